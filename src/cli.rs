@@ -1,0 +1,161 @@
+//! The command line exactly as `product-spec.md` §2 defines it.
+//!
+//! Parsing lives here so that every subcommand's options are one typed struct that its module
+//! consumes; `main.rs` only maps outcomes to exit codes (0 clean, 64 usage/config, 1 runtime).
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+/// Exit code for a clean exit.
+pub const EXIT_OK: u8 = 0;
+/// Exit code for a runtime failure.
+pub const EXIT_RUNTIME: u8 = 1;
+/// Exit code for invalid config or arguments (`EX_USAGE`); systemd does not restart on it.
+pub const EXIT_USAGE: u8 = 64;
+
+/// cellguard: safety controller for collaborative robot cells.
+#[derive(Debug, Parser)]
+#[command(name = "cellguard", version, about)]
+pub struct Cli {
+    /// The subcommand to run.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Every subcommand of the product spec.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the daemon.
+    Run(RunArgs),
+    /// Start sim-robot, simulated cameras and the daemon over loopback and print the dashboard URL.
+    Demo(DemoArgs),
+    /// Run the simulated UR controller alone.
+    SimRobot(SimRobotArgs),
+    /// Run a simulated camera that streams a scenario in the sensor protocol.
+    SimCamera(SimCameraArgs),
+    /// Feed a recording through the safety core and print the transcript.
+    Replay(ReplayArgs),
+    /// Validate a config file and print every problem with its key path.
+    CheckConfig(CheckConfigArgs),
+    /// Kinematics tools.
+    #[command(subcommand)]
+    Kin(KinCommand),
+}
+
+/// `cellguard run`.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Config file.
+    #[arg(long, default_value = "/etc/cellguard/cellguard.toml")]
+    pub config: PathBuf,
+}
+
+/// `cellguard demo`.
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// HTTP listen address of the daemon.
+    #[arg(long)]
+    pub http: Option<SocketAddr>,
+    /// Scenario name (from the built-in library) or path to a scenario TOML file.
+    #[arg(long)]
+    pub scenario: Option<String>,
+    /// Exit by itself after this many seconds (robot stopped first).
+    #[arg(long)]
+    pub duration: Option<f64>,
+}
+
+/// `cellguard sim-robot`.
+#[derive(Debug, Args)]
+pub struct SimRobotArgs {
+    /// Robot model name (ur3, ur5, ur10, ur3e, ur5e, ur10e, ur16e).
+    #[arg(long, default_value = "ur10")]
+    pub model: String,
+    /// Controller version reported over RTDE and the dashboard, X.Y.Z.B.
+    #[arg(long, default_value = "5.11.0.108249")]
+    pub controller_version: String,
+    /// Address to bind.
+    #[arg(long, default_value = "127.0.0.1")]
+    pub bind: std::net::IpAddr,
+    /// Move all ports: N dashboard, N+1 primary, N+2 secondary, N+3 realtime, N+4 RTDE.
+    #[arg(long)]
+    pub port_base: Option<u16>,
+    /// Initial joint angles in radians, q1,..,q6.
+    #[arg(long, value_delimiter = ',', num_args = 6, allow_hyphen_values = true)]
+    pub q0: Option<Vec<f64>>,
+}
+
+/// `cellguard sim-camera`.
+#[derive(Debug, Args)]
+pub struct SimCameraArgs {
+    /// Scenario TOML file.
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// Skeleton stream address of the daemon.
+    #[arg(long)]
+    pub connect: SocketAddr,
+    /// Camera id to play from the scenario (default: every camera in it).
+    #[arg(long)]
+    pub camera_id: Option<String>,
+    /// Depth stream address of the daemon; when given, rendered depth frames are sent too.
+    #[arg(long)]
+    pub depth: Option<SocketAddr>,
+}
+
+/// `cellguard replay`.
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// Recording file (NDJSON).
+    pub file: PathBuf,
+    /// Use this config instead of the one embedded in the recording.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+/// `cellguard check-config`.
+#[derive(Debug, Args)]
+pub struct CheckConfigArgs {
+    /// Config file to validate.
+    pub path: PathBuf,
+}
+
+/// `cellguard kin ...`.
+#[derive(Debug, Subcommand)]
+pub enum KinCommand {
+    /// Forward kinematics: flange pose and joint frames as JSON.
+    Fk(KinFkArgs),
+    /// Inverse kinematics: every closed-form solution as JSON.
+    Ik(KinIkArgs),
+}
+
+/// `cellguard kin fk`.
+#[derive(Debug, Args)]
+pub struct KinFkArgs {
+    /// Robot model name.
+    #[arg(long)]
+    pub model: String,
+    /// Joint angles in radians, q1,..,q6 (comma separated).
+    #[arg(long, allow_hyphen_values = true)]
+    pub q: String,
+}
+
+/// `cellguard kin ik`.
+#[derive(Debug, Args)]
+pub struct KinIkArgs {
+    /// Robot model name.
+    #[arg(long)]
+    pub model: String,
+    /// Flange pose x,y,z,rx,ry,rz (metres, rotation vector).
+    #[arg(long, allow_hyphen_values = true)]
+    pub pose: String,
+}
+
+/// The outcome of a subcommand, mapped to an exit code by `main`.
+#[derive(Debug)]
+pub enum Outcome {
+    /// Exit 0.
+    Ok,
+    /// Exit 64 with this message (bad arguments or config).
+    Usage(String),
+}

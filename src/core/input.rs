@@ -1,0 +1,87 @@
+//! Inputs to the safety core. Every input arrives with a monotonic `Time` from the shell.
+//!
+//! These are the shared contract between the I/O tasks (sensors, robot link, reload, HTTP) and
+//! the core; positions are in the world frame, SI units (metres, radians, seconds).
+
+use serde::{Deserialize, Serialize};
+
+use super::time::Time;
+
+/// The skeleton joint order a body's `joints` follow.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JointSet {
+    /// Kinect v2, 25 joints (thesis §2.6: SpineBase = 0 ... ThumbRight = 24).
+    KinectV2_25,
+    /// Azure Kinect body tracking, 32 joints.
+    K4abt32,
+}
+
+/// One tracked joint: world-frame position in metres and tracking confidence in [0, 1].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Joint {
+    /// Position in the world frame, metres.
+    pub position: [f64; 3],
+    /// Confidence in [0, 1]; low confidence means occluded or inferred, not absent.
+    pub confidence: f64,
+}
+
+/// One tracked person.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Body {
+    /// Tracker body id, stable while the person is tracked.
+    pub id: u64,
+    /// Joints in `JointSet` order; `None` for a joint the tracker did not report.
+    pub joints: Vec<Option<Joint>>,
+}
+
+/// One camera frame after ingestion: bodies already in the world frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CameraObservation {
+    /// Configured camera id.
+    pub camera_id: String,
+    /// Sequence number from the camera.
+    pub seq: u64,
+    /// Capture time mapped onto the shell's monotonic time line.
+    pub t_capture: Time,
+    /// The joint order of every body.
+    pub joint_set: JointSet,
+    /// Tracked people; empty means "seen, nobody there".
+    pub bodies: Vec<Body>,
+}
+
+/// The robot state the link delivers (latest wins), as read from RTDE.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RobotStatus {
+    /// `actual_q`, radians.
+    pub q: [f64; 6],
+    /// `actual_qd`, rad/s.
+    pub qd: [f64; 6],
+    /// `actual_TCP_pose`: x, y, z (m), rotation vector (rad).
+    pub tcp_pose: [f64; 6],
+    /// `speed_scaling`: the controller's actual scaling, 0..1.
+    pub speed_scaling: f64,
+    /// `target_speed_fraction`: the speed slider, 0..1.
+    pub target_speed_fraction: f64,
+    /// `robot_mode` (UR enum, e.g. 7 = RUNNING).
+    pub robot_mode: i32,
+    /// `safety_mode` (UR enum, e.g. 1 = NORMAL, 3 = PROTECTIVE_STOP).
+    pub safety_mode: i32,
+    /// `runtime_state` (UR enum, e.g. 2 = PLAYING).
+    pub runtime_state: u32,
+    /// Controller `timestamp`, seconds since controller start.
+    pub controller_time_s: f64,
+}
+
+/// An input to the core.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Input {
+    /// A camera frame.
+    Camera(CameraObservation),
+    /// A robot state sample.
+    RobotStatus(RobotStatus),
+    /// The robot link went down.
+    RobotLinkDown,
+    /// The shell asks for a safe stop and the end of operation.
+    ShutdownRequested,
+}

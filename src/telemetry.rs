@@ -1,0 +1,1 @@
+//! Tracing setup: human-readable on a terminal, journald-friendly under systemd.
