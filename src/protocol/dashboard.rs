@@ -1,0 +1,1 @@
+//! Dashboard server protocol (TCP 29999): commands and the exact reply strings.

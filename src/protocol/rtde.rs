@@ -1,0 +1,1 @@
+//! RTDE codec (TCP 30004): package framing, setup, data packages, text messages; protocol versions 1 and 2.

@@ -1,0 +1,1 @@
+//! Sensor protocol v1 codec: NDJSON skeleton messages and length-prefixed depth frames (product spec §4).

@@ -1,0 +1,1 @@
+//! URScript: the subset cellguard sends and the simulator interprets (parsing and program generation).

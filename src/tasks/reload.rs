@@ -1,0 +1,1 @@
+//! Config reload task: SIGHUP and file changes in the config's parent directory, validate, then hand over.

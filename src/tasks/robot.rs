@@ -1,0 +1,1 @@
+//! Robot link task: RTDE client, URScript and dashboard commands, reconnect with backoff.

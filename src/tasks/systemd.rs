@@ -1,0 +1,1 @@
+//! systemd notification: READY, RELOADING, STOPPING and a watchdog fed from the control loop.
