@@ -1,4 +1,21 @@
 //! Configuration: `RawConfig` (serde, deny_unknown_fields) validated into `Config`, every problem reported with its key path.
+//!
+//! Parsing goes in two steps so that one bad section does not hide the problems of the others:
+//! the text is first read as a TOML table (a syntax error is the only thing that stops
+//! everything), then each section is deserialized into its owner's `XxxRaw` type on its own and
+//! validated by its owner's `validate(raw, path, problems)`. Every problem lands in one
+//! [`ConfigError`] with its full key path. There are no defaults for safety limits; operational
+//! knobs (HTTP address, log level, recording directory) have documented defaults.
+
+use std::fmt;
+use std::io::Write;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use serde::Deserialize;
+use serde::de::DeserializeOwned;
+use sha2::{Digest, Sha256};
 
 use crate::cli::{CheckConfigArgs, Outcome};
 
@@ -11,11 +28,508 @@ pub struct ConfigProblem {
     pub message: String,
 }
 
-/// `cellguard check-config`.
-pub fn run_check_cli(_args: &CheckConfigArgs) -> anyhow::Result<Outcome> {
-    not_built("cellguard check-config")
+impl ConfigProblem {
+    /// A problem at `key_path`.
+    pub fn new(key_path: impl Into<String>, message: impl Into<String>) -> ConfigProblem {
+        ConfigProblem {
+            key_path: key_path.into(),
+            message: message.into(),
+        }
+    }
 }
 
-fn not_built(what: &str) -> anyhow::Result<crate::cli::Outcome> {
-    anyhow::bail!("{what} is not built yet")
+impl fmt::Display for ConfigProblem {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.key_path, self.message)
+    }
+}
+
+/// Why a config could not be used: every problem found, at once.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config file {path}")]
+    Read {
+        /// The path.
+        path: PathBuf,
+        /// The I/O error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The file was read but is not a valid config.
+    #[error("invalid config: {} problem(s)", problems.len())]
+    Invalid {
+        /// Every problem, in file order as far as possible.
+        problems: Vec<ConfigProblem>,
+    },
+}
+
+impl ConfigError {
+    /// Every problem as a `key.path: message` line (the read error for an unreadable file).
+    pub fn problem_lines(&self) -> Vec<String> {
+        match self {
+            ConfigError::Read { path, source } => {
+                vec![format!("{}: cannot read: {source}", path.display())]
+            }
+            ConfigError::Invalid { problems } => problems.iter().map(|p| p.to_string()).collect(),
+        }
+    }
+}
+
+/// The validated config of the whole daemon.
+#[derive(Debug, Clone)]
+pub struct Config {
+    /// `[http]`.
+    pub http: HttpConfig,
+    /// `[recording]`.
+    pub recording: RecordingConfig,
+    /// `[logging]`.
+    pub logging: LoggingConfig,
+    /// sha256 of the source text, hex.
+    pub sha256: String,
+    /// The source text (embedded in recordings).
+    pub source: String,
+}
+
+/// `[http]`: the status, metrics and dashboard server.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct HttpConfig {
+    /// Listen address (restart-only). Default `127.0.0.1:9100`.
+    pub listen: SocketAddr,
+    /// Bearer token `POST /api/reset` requires; `None` lets anyone who reaches the port reset.
+    pub reset_token: Option<String>,
+}
+
+/// `[recording]`: the flight recorder.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordingConfig {
+    /// Write recordings at all.
+    pub enabled: bool,
+    /// Directory recordings are written to.
+    pub dir: PathBuf,
+    /// How much input history is kept in memory and written.
+    pub window: Duration,
+    /// Oldest recordings beyond this count are deleted.
+    pub max_files: usize,
+    /// At most one automatic recording per this interval (stops come in bursts).
+    pub min_interval: Duration,
+}
+
+/// `[logging]`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LoggingConfig {
+    /// `tracing_subscriber::EnvFilter` directives, e.g. `info` or `info,cellguard::tasks=debug`.
+    pub level: String,
+    /// Output format.
+    pub format: LogFormat,
+}
+
+/// Log output format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LogFormat {
+    /// Human-readable on a terminal, journald-friendly (no colour, no timestamp) under systemd.
+    Auto,
+    /// Human-readable text.
+    Text,
+    /// One JSON object per line.
+    Json,
+}
+
+/// `[http]` as written.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HttpRaw {
+    /// `listen`: "ip:port".
+    pub listen: Option<String>,
+    /// `reset_token`.
+    pub reset_token: Option<String>,
+}
+
+/// `[recording]` as written.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordingRaw {
+    /// `enabled`.
+    pub enabled: Option<bool>,
+    /// `dir`.
+    pub dir: Option<PathBuf>,
+    /// `window_s`.
+    pub window_s: Option<f64>,
+    /// `max_files`.
+    pub max_files: Option<usize>,
+    /// `min_interval_s`.
+    pub min_interval_s: Option<f64>,
+}
+
+/// `[logging]` as written.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LoggingRaw {
+    /// `level`.
+    pub level: Option<String>,
+    /// `format`.
+    pub format: Option<LogFormat>,
+}
+
+/// Default HTTP listen address (product spec §5).
+pub const DEFAULT_HTTP_LISTEN: &str = "127.0.0.1:9100";
+/// Default recording directory (the unit's `StateDirectory`).
+pub const DEFAULT_RECORDING_DIR: &str = "/var/lib/cellguard/recordings";
+
+/// Every top-level section a config may have, and whether it must be present.
+const SECTIONS: &[(&str, bool)] = &[("http", false), ("recording", false), ("logging", false)];
+
+impl Config {
+    /// Parses and validates `text`; pure (no file, clock or environment access).
+    pub fn from_toml_str(text: &str) -> Result<Config, ConfigError> {
+        let mut problems = Vec::new();
+        let table: toml::Table = match toml::from_str(text) {
+            Ok(table) => table,
+            Err(err) => {
+                problems.push(syntax_problem(text, &err));
+                return Err(ConfigError::Invalid { problems });
+            }
+        };
+        for key in table.keys() {
+            if !SECTIONS.iter().any(|(name, _)| name == key) {
+                let known: Vec<&str> = SECTIONS.iter().map(|(name, _)| *name).collect();
+                problems.push(ConfigProblem::new(
+                    key.as_str(),
+                    format!("unknown section, expected one of {}", known.join(", ")),
+                ));
+            }
+        }
+        for (name, required) in SECTIONS {
+            if *required && !table.contains_key(*name) {
+                problems.push(ConfigProblem::new(*name, "missing section"));
+            }
+        }
+
+        let http_raw: Option<HttpRaw> = section(&table, "http", &mut problems);
+        let recording_raw: Option<RecordingRaw> = section(&table, "recording", &mut problems);
+        let logging_raw: Option<LoggingRaw> = section(&table, "logging", &mut problems);
+
+        let http = http_raw.and_then(|raw| validate_http(&raw, "http", &mut problems));
+        let recording =
+            recording_raw.and_then(|raw| validate_recording(&raw, "recording", &mut problems));
+        let logging = logging_raw.and_then(|raw| validate_logging(&raw, "logging", &mut problems));
+
+        match (http, recording, logging) {
+            (Some(http), Some(recording), Some(logging)) if problems.is_empty() => Ok(Config {
+                http,
+                recording,
+                logging,
+                sha256: sha256_hex(text.as_bytes()),
+                source: text.to_owned(),
+            }),
+            _ => {
+                if problems.is_empty() {
+                    // A validator returned None without saying why: still refuse the file.
+                    problems.push(ConfigProblem::new("", "invalid config"));
+                }
+                Err(ConfigError::Invalid { problems })
+            }
+        }
+    }
+
+    /// Reads and validates the file at `path`.
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        Config::from_toml_str(&text)
+    }
+
+    /// Key paths whose change needs a restart to take effect, comparing `self` (running)
+    /// with `new` (just loaded).
+    pub fn restart_only_changes(&self, new: &Config) -> Vec<String> {
+        let mut changed = Vec::new();
+        if self.http.listen != new.http.listen {
+            changed.push("http.listen".to_owned());
+        }
+        if self.logging.format != new.logging.format {
+            changed.push("logging.format".to_owned());
+        }
+        changed
+    }
+}
+
+/// Deserializes `table[name]` (an absent optional section reads as an empty table, so that
+/// the section's own defaults and "missing key" problems apply).
+fn section<T: DeserializeOwned>(
+    table: &toml::Table,
+    name: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<T> {
+    let value = table
+        .get(name)
+        .cloned()
+        .unwrap_or_else(|| toml::Value::Table(toml::Table::new()));
+    deserialize_value(value, name, problems)
+}
+
+/// Deserializes one TOML value into `T`, turning a serde error into a problem whose key path is
+/// `path` plus the inner path the error names.
+pub fn deserialize_value<T: DeserializeOwned>(
+    value: toml::Value,
+    path: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<T> {
+    match value.try_into::<T>() {
+        Ok(raw) => Some(raw),
+        Err(err) => {
+            problems.push(serde_problem(path, &err.to_string()));
+            None
+        }
+    }
+}
+
+/// toml's value deserializer ends its message with "in `a.b`" when the error is nested.
+fn serde_problem(path: &str, message: &str) -> ConfigProblem {
+    let message = message.trim();
+    if let Some((head, tail)) = message.rsplit_once("\nin `") {
+        let inner = tail.trim_end_matches('`');
+        let key_path = if path.is_empty() {
+            inner.to_owned()
+        } else {
+            format!("{path}.{inner}")
+        };
+        return ConfigProblem::new(key_path, head.trim());
+    }
+    ConfigProblem::new(path, message)
+}
+
+fn syntax_problem(text: &str, err: &toml::de::Error) -> ConfigProblem {
+    let location = err.span().map(|span| {
+        let before = &text[..span.start.min(text.len())];
+        let line = before.matches('\n').count() + 1;
+        let column = before.rsplit('\n').next().map_or(0, str::len) + 1;
+        format!("line {line}, column {column}")
+    });
+    ConfigProblem::new(
+        location.unwrap_or_else(|| "(file)".to_owned()),
+        format!("toml syntax: {}", err.message()),
+    )
+}
+
+/// Hex sha256 of `bytes`.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    let digest = Sha256::digest(bytes);
+    let mut out = String::with_capacity(64);
+    for byte in digest {
+        out.push_str(&format!("{byte:02x}"));
+    }
+    out
+}
+
+fn validate_http(
+    raw: &HttpRaw,
+    path: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<HttpConfig> {
+    let listen_text = raw.listen.as_deref().unwrap_or(DEFAULT_HTTP_LISTEN);
+    let listen = match listen_text.parse::<SocketAddr>() {
+        Ok(addr) => Some(addr),
+        Err(_) => {
+            problems.push(ConfigProblem::new(
+                format!("{path}.listen"),
+                format!("{listen_text:?} is not an ip:port address"),
+            ));
+            None
+        }
+    };
+    let reset_token = match raw.reset_token.as_deref() {
+        Some(token) if token.trim().is_empty() => {
+            problems.push(ConfigProblem::new(
+                format!("{path}.reset_token"),
+                "empty token; remove the key to disable the token check",
+            ));
+            None
+        }
+        Some(token) if token.len() < 8 => {
+            problems.push(ConfigProblem::new(
+                format!("{path}.reset_token"),
+                "token shorter than 8 characters",
+            ));
+            None
+        }
+        Some(token) => Some(token.to_owned()),
+        None => None,
+    };
+    Some(HttpConfig {
+        listen: listen?,
+        reset_token,
+    })
+}
+
+fn validate_recording(
+    raw: &RecordingRaw,
+    path: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<RecordingConfig> {
+    let window = seconds(
+        raw.window_s.unwrap_or(30.0),
+        1.0,
+        600.0,
+        &format!("{path}.window_s"),
+        problems,
+    );
+    let min_interval = seconds(
+        raw.min_interval_s.unwrap_or(5.0),
+        0.0,
+        3600.0,
+        &format!("{path}.min_interval_s"),
+        problems,
+    );
+    let max_files = raw.max_files.unwrap_or(200);
+    if max_files == 0 {
+        problems.push(ConfigProblem::new(
+            format!("{path}.max_files"),
+            "must be at least 1 (set enabled = false to disable recordings)",
+        ));
+    }
+    let dir = raw
+        .dir
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(DEFAULT_RECORDING_DIR));
+    if dir.as_os_str().is_empty() {
+        problems.push(ConfigProblem::new(format!("{path}.dir"), "empty path"));
+    }
+    Some(RecordingConfig {
+        enabled: raw.enabled.unwrap_or(true),
+        dir,
+        window: window?,
+        max_files,
+        min_interval: min_interval?,
+    })
+}
+
+fn validate_logging(
+    raw: &LoggingRaw,
+    path: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<LoggingConfig> {
+    let level = raw.level.clone().unwrap_or_else(|| "info".to_owned());
+    if tracing_subscriber::EnvFilter::try_new(&level).is_err() {
+        problems.push(ConfigProblem::new(
+            format!("{path}.level"),
+            format!("{level:?} is not a valid filter (e.g. \"info\" or \"info,cellguard=debug\")"),
+        ));
+        return None;
+    }
+    Some(LoggingConfig {
+        level,
+        format: raw.format.unwrap_or(LogFormat::Auto),
+    })
+}
+
+/// Checks a seconds value is finite and in `[min, max]`, and converts it.
+pub fn seconds(
+    value: f64,
+    min: f64,
+    max: f64,
+    key_path: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<Duration> {
+    if !value.is_finite() || value < min || value > max {
+        problems.push(ConfigProblem::new(
+            key_path,
+            format!("{value} is outside [{min}, {max}] seconds"),
+        ));
+        return None;
+    }
+    Some(Duration::from_secs_f64(value))
+}
+
+/// `cellguard check-config`.
+pub fn run_check_cli(args: &CheckConfigArgs) -> anyhow::Result<Outcome> {
+    let mut out = std::io::stdout().lock();
+    match Config::load(&args.path) {
+        Ok(config) => {
+            writeln!(
+                out,
+                "{}: ok (sha256 {})",
+                args.path.display(),
+                config.sha256
+            )?;
+            Ok(Outcome::Ok)
+        }
+        Err(err) => {
+            let lines = err.problem_lines();
+            for line in &lines {
+                writeln!(out, "{line}")?;
+            }
+            Ok(Outcome::Usage(format!(
+                "{}: {} problem(s)",
+                args.path.display(),
+                lines.len()
+            )))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn problems(text: &str) -> Vec<String> {
+        match Config::from_toml_str(text) {
+            Ok(_) => Vec::new(),
+            Err(err) => err.problem_lines(),
+        }
+    }
+
+    #[test]
+    fn every_problem_is_reported_with_its_key_path() {
+        let lines = problems(
+            "[http]\nlisten = \"nonsense\"\nreset_token = \"short\"\n\
+             [recording]\nwindow_s = -1\nbogus = 1\n[extra]\n",
+        );
+        assert!(
+            lines.iter().any(|l| l.starts_with("http.listen: ")),
+            "{lines:?}"
+        );
+        assert!(
+            lines.iter().any(|l| l.starts_with("http.reset_token: ")),
+            "{lines:?}"
+        );
+        assert!(
+            lines
+                .iter()
+                .any(|l| l.starts_with("recording: unknown field `bogus`")),
+            "{lines:?}"
+        );
+        assert!(
+            lines
+                .iter()
+                .any(|l| l.starts_with("extra: unknown section")),
+            "{lines:?}"
+        );
+    }
+
+    #[test]
+    fn nested_type_errors_name_the_inner_key() {
+        let lines = problems("[recording]\nwindow_s = \"thirty\"\n");
+        assert!(
+            lines.iter().any(|l| l.starts_with("recording.window_s: ")),
+            "{lines:?}"
+        );
+    }
+
+    #[test]
+    fn syntax_errors_carry_line_and_column() {
+        let lines = problems("[http]\nlisten = \n");
+        assert_eq!(lines.len(), 1, "{lines:?}");
+        assert!(lines[0].starts_with("line 2, column"), "{lines:?}");
+    }
+
+    #[test]
+    fn sha256_is_of_the_text() {
+        let config =
+            Config::from_toml_str("").unwrap_or_else(|e| panic!("{:?}", e.problem_lines()));
+        assert_eq!(config.sha256, sha256_hex(b""));
+        assert_eq!(config.http.listen.to_string(), DEFAULT_HTTP_LISTEN);
+    }
 }

@@ -1,1 +1,485 @@
 //! Prometheus metrics: one registry with typed handles, no global state (names: product spec §7).
+//!
+//! `prometheus-client` (the Prometheus org's crate) rather than the older `prometheus` crate:
+//! it is maintained, has no global registry, and its typed label sets make a misspelt label a
+//! compile error (ecosystem-notes §5.3). The handles are atomics, so any task may update them
+//! without a lock and `/metrics` encodes from `&Registry` without blocking anyone.
+//!
+//! Histogram buckets put a boundary exactly on every threshold that an alerting rule in
+//! `docs/operations.md` uses (for example 2 ms for the decision latency target), so the share
+//! of samples under a threshold is exact rather than interpolated.
+
+use std::sync::atomic::AtomicU64;
+
+use prometheus_client::encoding::EncodeLabelSet;
+use prometheus_client::metrics::counter::Counter;
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
+use prometheus_client::metrics::histogram::Histogram;
+use prometheus_client::registry::Registry;
+
+/// The safety state names of product spec §6, in the order the `cellguard_state` family lists them.
+pub const STATE_NAMES: [&str; 6] = [
+    "startup",
+    "normal",
+    "reduced_speed",
+    "monitored_stop",
+    "pose_stop",
+    "fault",
+];
+
+/// Decision latency buckets (seconds): frame received → robot command written. The 2 ms
+/// boundary is the p99 target; 1 ms and 5 ms bracket it for the alerting rule.
+pub const DECISION_LATENCY_BUCKETS: [f64; 14] = [
+    0.000_05, 0.000_1, 0.000_2, 0.000_3, 0.000_5, 0.000_75, 0.001, 0.001_5, 0.002, 0.003, 0.005,
+    0.01, 0.02, 0.05,
+];
+
+/// Capture latency buckets (seconds): camera capture → frame received. 0.1 s is the alert
+/// threshold; 0.033 s is one frame at 30 Hz.
+pub const CAPTURE_LATENCY_BUCKETS: [f64; 12] = [
+    0.005, 0.01, 0.02, 0.033, 0.05, 0.075, 0.1, 0.15, 0.2, 0.3, 0.5, 1.0,
+];
+
+/// Control cycle duration buckets (seconds): time the controller spends on one wake-up.
+pub const CYCLE_DURATION_BUCKETS: [f64; 10] = [
+    0.000_05, 0.000_1, 0.000_25, 0.000_5, 0.001, 0.002, 0.005, 0.01, 0.033, 0.1,
+];
+
+/// Label set `{camera}`.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct CameraLabels {
+    /// Configured camera id.
+    pub camera: String,
+}
+
+/// Label set `{camera, reason}`.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct RejectLabels {
+    /// Configured camera id, or `unknown` when the frame named no configured camera.
+    pub camera: String,
+    /// Short snake_case reason (`malformed`, `unknown_camera`, `joint_count`, ...).
+    pub reason: String,
+}
+
+/// Label set `{state}`.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct StateLabels {
+    /// A safety state name (product spec §6).
+    pub state: String,
+}
+
+/// Label set `{cause}`.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct CauseLabels {
+    /// Why the robot was stopped (the core's cause string).
+    pub cause: String,
+}
+
+/// Outcome of a config reload.
+#[derive(Debug, Clone, Copy, Hash, PartialEq, Eq)]
+pub enum ReloadResult {
+    /// The new file validated and was handed to the core.
+    Success,
+    /// The new file was rejected; the running config was kept.
+    Failure,
+}
+
+impl ReloadResult {
+    /// The label value: `success` or `failure`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ReloadResult::Success => "success",
+            ReloadResult::Failure => "failure",
+        }
+    }
+}
+
+/// Label set `{result}`.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct ReloadLabels {
+    /// `success` or `failure`.
+    pub result: String,
+}
+
+/// Label set of `cellguard_build_info`.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct BuildLabels {
+    /// Crate version.
+    pub version: String,
+}
+
+/// Label set of `cellguard_config_info`.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct ConfigLabels {
+    /// sha256 of the running config file.
+    pub sha256: String,
+}
+
+type GaugeF64 = Gauge<f64, AtomicU64>;
+
+/// Every metric of the daemon. Cheap to share as `Arc<Metrics>`; each handle is an atomic.
+#[derive(Debug)]
+pub struct Metrics {
+    registry: Registry,
+    /// `cellguard_state{state}`: 1 for the current state, 0 for the others.
+    pub state: Family<StateLabels, Gauge>,
+    /// `cellguard_speed_fraction`: the commanded speed fraction, 0..1 (0 while stopped).
+    pub speed_fraction: GaugeF64,
+    /// `cellguard_min_separation_meters`: NaN when nobody is seen.
+    pub min_separation_meters: GaugeF64,
+    /// `cellguard_protective_separation_meters`: the separation the law requires now.
+    pub protective_separation_meters: GaugeF64,
+    /// `cellguard_frames_total{camera}`: frames accepted.
+    pub frames: Family<CameraLabels, Counter>,
+    /// `cellguard_frames_rejected_total{camera,reason}`.
+    pub frames_rejected: Family<RejectLabels, Counter>,
+    /// `cellguard_camera_frame_age_seconds{camera}`: age of the newest accepted frame.
+    pub camera_frame_age_seconds: Family<CameraLabels, GaugeF64>,
+    /// `cellguard_camera_bodies{camera}`: bodies in the newest accepted frame.
+    pub camera_bodies: Family<CameraLabels, Gauge>,
+    /// `cellguard_decision_latency_seconds`: frame received → resulting robot command written.
+    pub decision_latency_seconds: Histogram,
+    /// `cellguard_capture_latency_seconds`: camera capture → frame received.
+    pub capture_latency_seconds: Histogram,
+    /// `cellguard_control_cycle_duration_seconds`: time spent in one controller wake-up.
+    pub control_cycle_duration_seconds: Histogram,
+    /// `cellguard_robot_connected`: 1 while the robot link is up.
+    pub robot_connected: Gauge,
+    /// `cellguard_robot_state_age_seconds`: age of the newest robot state sample.
+    pub robot_state_age_seconds: GaugeF64,
+    /// `cellguard_robot_commands_total`: commands written to the robot.
+    pub robot_commands: Counter,
+    /// `cellguard_stops_total{cause}`: entries into a stopping state, by cause.
+    pub stops: Family<CauseLabels, Counter>,
+    /// `cellguard_config_reloads_total{result}`.
+    pub config_reloads: Family<ReloadLabels, Counter>,
+    /// `cellguard_config_last_reload_successful`: 1 after a good (re)load, 0 after a rejected one.
+    pub config_last_reload_successful: Gauge,
+    /// `cellguard_config_last_reload_success_timestamp_seconds`: wall clock of the last good load.
+    pub config_last_reload_success_timestamp_seconds: GaugeF64,
+    /// `cellguard_config_info{sha256}`: 1 for the running config.
+    pub config_info: Family<ConfigLabels, Gauge>,
+    /// `cellguard_http_reset_requests_total{result}` is not worth a family: rejected resets.
+    pub reset_rejected: Counter,
+    /// `cellguard_recordings_written_total`.
+    pub recordings_written: Counter,
+}
+
+impl Metrics {
+    /// A fresh registry with every metric registered (zeroes, NaN separation).
+    pub fn new() -> Metrics {
+        let mut registry = Registry::with_prefix("cellguard");
+        let state = Family::<StateLabels, Gauge>::default();
+        registry.register(
+            "state",
+            "1 for the current safety state (product spec section 6), 0 for the others",
+            state.clone(),
+        );
+        for name in STATE_NAMES {
+            state
+                .get_or_create(&StateLabels {
+                    state: name.to_owned(),
+                })
+                .set(0);
+        }
+        let speed_fraction = GaugeF64::default();
+        registry.register(
+            "speed_fraction",
+            "Commanded speed fraction, 0..1 (0 while stopped)",
+            speed_fraction.clone(),
+        );
+        let min_separation_meters = GaugeF64::default();
+        min_separation_meters.set(f64::NAN);
+        registry.register(
+            "min_separation_meters",
+            "Minimum surface separation between any person and the robot (NaN when nobody is seen)",
+            min_separation_meters.clone(),
+        );
+        let protective_separation_meters = GaugeF64::default();
+        protective_separation_meters.set(f64::NAN);
+        registry.register(
+            "protective_separation_meters",
+            "Separation the active law requires at the current speed",
+            protective_separation_meters.clone(),
+        );
+        let frames = Family::<CameraLabels, Counter>::default();
+        registry.register("frames", "Camera frames accepted", frames.clone());
+        let frames_rejected = Family::<RejectLabels, Counter>::default();
+        registry.register(
+            "frames_rejected",
+            "Camera frames dropped, by camera and reason",
+            frames_rejected.clone(),
+        );
+        let camera_frame_age_seconds = Family::<CameraLabels, GaugeF64>::default();
+        registry.register(
+            "camera_frame_age_seconds",
+            "Age of the newest accepted frame of each camera",
+            camera_frame_age_seconds.clone(),
+        );
+        let camera_bodies = Family::<CameraLabels, Gauge>::default();
+        registry.register(
+            "camera_bodies",
+            "Bodies in the newest accepted frame of each camera",
+            camera_bodies.clone(),
+        );
+        let decision_latency_seconds = Histogram::new(DECISION_LATENCY_BUCKETS);
+        registry.register(
+            "decision_latency_seconds",
+            "Frame received on the socket to the resulting robot command written",
+            decision_latency_seconds.clone(),
+        );
+        let capture_latency_seconds = Histogram::new(CAPTURE_LATENCY_BUCKETS);
+        registry.register(
+            "capture_latency_seconds",
+            "Camera capture time to frame received",
+            capture_latency_seconds.clone(),
+        );
+        let control_cycle_duration_seconds = Histogram::new(CYCLE_DURATION_BUCKETS);
+        registry.register(
+            "control_cycle_duration_seconds",
+            "Time the controller spends handling one wake-up",
+            control_cycle_duration_seconds.clone(),
+        );
+        let robot_connected = Gauge::default();
+        registry.register(
+            "robot_connected",
+            "1 while the robot link is up",
+            robot_connected.clone(),
+        );
+        let robot_state_age_seconds = GaugeF64::default();
+        robot_state_age_seconds.set(f64::NAN);
+        registry.register(
+            "robot_state_age_seconds",
+            "Age of the newest robot state sample",
+            robot_state_age_seconds.clone(),
+        );
+        let robot_commands = Counter::default();
+        registry.register(
+            "robot_commands",
+            "Commands the controller sent to the robot link",
+            robot_commands.clone(),
+        );
+        let stops = Family::<CauseLabels, Counter>::default();
+        registry.register(
+            "stops",
+            "Entries into a stopping state, by cause",
+            stops.clone(),
+        );
+        let config_reloads = Family::<ReloadLabels, Counter>::default();
+        registry.register(
+            "config_reloads",
+            "Config reload attempts, by result",
+            config_reloads.clone(),
+        );
+        for result in [ReloadResult::Success, ReloadResult::Failure] {
+            let _ = config_reloads.get_or_create(&ReloadLabels {
+                result: result.as_str().to_owned(),
+            });
+        }
+        let config_last_reload_successful = Gauge::default();
+        registry.register(
+            "config_last_reload_successful",
+            "1 when the last config (re)load succeeded, 0 when it was rejected",
+            config_last_reload_successful.clone(),
+        );
+        let config_last_reload_success_timestamp_seconds = GaugeF64::default();
+        registry.register(
+            "config_last_reload_success_timestamp_seconds",
+            "Unix time of the last successful config (re)load",
+            config_last_reload_success_timestamp_seconds.clone(),
+        );
+        let config_info = Family::<ConfigLabels, Gauge>::default();
+        registry.register(
+            "config_info",
+            "1 for the sha256 of the running config",
+            config_info.clone(),
+        );
+        let reset_rejected = Counter::default();
+        registry.register(
+            "reset_rejected",
+            "POST /api/reset requests rejected for a missing or wrong token",
+            reset_rejected.clone(),
+        );
+        let recordings_written = Counter::default();
+        registry.register(
+            "recordings_written",
+            "Flight recordings written to disk",
+            recordings_written.clone(),
+        );
+        let build_info = Family::<BuildLabels, Gauge>::default();
+        registry.register("build", "Build information", build_info.clone());
+        build_info
+            .get_or_create(&BuildLabels {
+                version: env!("CARGO_PKG_VERSION").to_owned(),
+            })
+            .set(1);
+        Metrics {
+            registry,
+            state,
+            speed_fraction,
+            min_separation_meters,
+            protective_separation_meters,
+            frames,
+            frames_rejected,
+            camera_frame_age_seconds,
+            camera_bodies,
+            decision_latency_seconds,
+            capture_latency_seconds,
+            control_cycle_duration_seconds,
+            robot_connected,
+            robot_state_age_seconds,
+            robot_commands,
+            stops,
+            config_reloads,
+            config_last_reload_successful,
+            config_last_reload_success_timestamp_seconds,
+            config_info,
+            reset_rejected,
+            recordings_written,
+        }
+    }
+
+    /// The Prometheus text exposition (format 0.0.4) of every metric.
+    pub fn encode(&self) -> String {
+        let mut out = String::with_capacity(8 * 1024);
+        // Writing into a String cannot fail; an encoder error would be a bug in the crate and
+        // an empty scrape is the honest result.
+        if prometheus_client::encoding::prometheus_text::encode(&mut out, &self.registry).is_err() {
+            out.clear();
+        }
+        out
+    }
+
+    /// The content type of [`Metrics::encode`].
+    pub const CONTENT_TYPE: &'static str =
+        prometheus_client::encoding::prometheus_text::CONTENT_TYPE;
+
+    /// Counts one accepted frame of `camera`.
+    pub fn frame_accepted(&self, camera: &str) {
+        self.frames.get_or_create(&camera_labels(camera)).inc();
+    }
+
+    /// Counts one rejected frame.
+    pub fn frame_rejected(&self, camera: &str, reason: &str) {
+        self.frames_rejected
+            .get_or_create(&RejectLabels {
+                camera: camera.to_owned(),
+                reason: reason.to_owned(),
+            })
+            .inc();
+    }
+
+    /// Registers a configured camera so its series exist (at 0) before its first frame.
+    pub fn declare_camera(&self, camera: &str) {
+        let labels = camera_labels(camera);
+        let _ = self.frames.get_or_create(&labels);
+        self.camera_frame_age_seconds
+            .get_or_create(&labels)
+            .set(f64::NAN);
+        let _ = self.camera_bodies.get_or_create(&labels);
+    }
+
+    /// Sets `cellguard_state{state}`: 1 for `current`, 0 for the rest.
+    pub fn set_state(&self, current: &str) {
+        for name in STATE_NAMES {
+            let value = i64::from(name == current);
+            self.state
+                .get_or_create(&StateLabels {
+                    state: name.to_owned(),
+                })
+                .set(value);
+        }
+    }
+
+    /// Counts one entry into a stopping state.
+    pub fn stopped(&self, cause: &str) {
+        self.stops
+            .get_or_create(&CauseLabels {
+                cause: cause.to_owned(),
+            })
+            .inc();
+    }
+
+    /// Records a config (re)load outcome.
+    pub fn config_reloaded(&self, result: ReloadResult) {
+        self.config_reloads
+            .get_or_create(&ReloadLabels {
+                result: result.as_str().to_owned(),
+            })
+            .inc();
+        self.config_last_reload_successful
+            .set(i64::from(result == ReloadResult::Success));
+    }
+
+    /// Marks `sha256` as the running config (and no other).
+    pub fn set_config_sha256(&self, sha256: &str) {
+        self.config_info.clear();
+        self.config_info
+            .get_or_create(&ConfigLabels {
+                sha256: sha256.to_owned(),
+            })
+            .set(1);
+    }
+}
+
+impl Default for Metrics {
+    fn default() -> Self {
+        Metrics::new()
+    }
+}
+
+fn camera_labels(camera: &str) -> CameraLabels {
+    CameraLabels {
+        camera: camera.to_owned(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exposition_carries_the_spec_names() {
+        let metrics = Metrics::new();
+        metrics.declare_camera("cam0");
+        metrics.frame_accepted("cam0");
+        metrics.frame_rejected("cam0", "malformed");
+        metrics.stopped("person_in_stop_zone");
+        metrics.set_state("normal");
+        metrics.decision_latency_seconds.observe(0.0012);
+        let text = metrics.encode();
+        for name in [
+            "cellguard_state{state=\"normal\"} 1",
+            "cellguard_state{state=\"fault\"} 0",
+            "cellguard_speed_fraction ",
+            "cellguard_min_separation_meters ",
+            "cellguard_protective_separation_meters ",
+            "cellguard_frames_total{camera=\"cam0\"} 1",
+            "cellguard_frames_rejected_total{camera=\"cam0\",reason=\"malformed\"} 1",
+            "cellguard_camera_frame_age_seconds{camera=\"cam0\"}",
+            "cellguard_decision_latency_seconds_bucket{le=\"0.002\"} 1",
+            "cellguard_decision_latency_seconds_bucket{le=\"0.001\"} 0",
+            "cellguard_capture_latency_seconds_bucket{le=\"0.1\"} 0",
+            "cellguard_robot_connected 0",
+            "cellguard_robot_state_age_seconds ",
+            "cellguard_stops_total{cause=\"person_in_stop_zone\"} 1",
+            "cellguard_config_reloads_total{result=\"failure\"} 0",
+            "cellguard_config_last_reload_successful 0",
+        ] {
+            assert!(text.contains(name), "missing {name:?} in:\n{text}");
+        }
+    }
+
+    #[test]
+    fn reload_outcome_moves_the_success_gauge_both_ways() {
+        let metrics = Metrics::new();
+        metrics.config_reloaded(ReloadResult::Success);
+        assert_eq!(metrics.config_last_reload_successful.get(), 1);
+        metrics.config_reloaded(ReloadResult::Failure);
+        assert_eq!(metrics.config_last_reload_successful.get(), 0);
+        let text = metrics.encode();
+        assert!(text.contains("cellguard_config_reloads_total{result=\"success\"} 1"));
+        assert!(text.contains("cellguard_config_reloads_total{result=\"failure\"} 1"));
+    }
+}

@@ -1,1 +1,637 @@
 //! HTTP task: health, readiness, status, SSE events, metrics, reset and the dashboard (product spec §5).
+//!
+//! The router only ever reads the controller's `watch` snapshot and the atomics of
+//! [`Metrics`]; it holds no lock the controller needs, so a slow or hostile client cannot delay
+//! a safety decision. The one write is `POST /api/reset`, which queues
+//! [`Request::OperatorReset`] on a bounded channel with `try_send` (never waits) and lets the
+//! core decide. Bodies are capped at [`MAX_BODY_BYTES`] and request headers at
+//! [`MAX_HEADER_BYTES`].
+
+use std::convert::Infallible;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
+
+use axum::Router;
+use axum::extract::{DefaultBodyLimit, Request as HttpRequest, State};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::middleware::{self, Next};
+use axum::response::sse::{Event, KeepAlive, Sse};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use futures_util::Stream;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use tokio::sync::{mpsc, watch};
+use tokio_util::sync::CancellationToken;
+
+use crate::metrics::Metrics;
+use crate::tasks::controller::{Clock, Request};
+
+/// Largest request body accepted (the API takes no real bodies).
+pub const MAX_BODY_BYTES: usize = 4 * 1024;
+/// Largest total size of request header names and values accepted.
+pub const MAX_HEADER_BYTES: usize = 8 * 1024;
+/// Interval of the periodic snapshots on `/api/events` (20 Hz, above the spec's 10 Hz floor).
+pub const EVENTS_INTERVAL: Duration = Duration::from_millis(50);
+/// `/healthz` fails when the controller has not published a snapshot for this long.
+pub const LIVENESS_WINDOW: Duration = Duration::from_secs(1);
+
+/// The `/api/status` document (product spec §5 plus the fields agreed for the dashboard).
+///
+/// Times (`since_ms`, `now_ms`, `events[].t_ms`) are milliseconds on the daemon's monotonic
+/// time line (since start), so `now_ms - since_ms` is how long the current state has lasted.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Status {
+    /// Safety state name (product spec §6).
+    pub state: String,
+    /// Why the robot is slowed or stopped, or null.
+    pub cause: Option<String>,
+    /// When the current state was entered.
+    pub since_ms: u64,
+    /// When this snapshot was taken.
+    pub now_ms: u64,
+    /// The commanded speed fraction, 0..1 (0 while stopped).
+    pub speed_fraction: f64,
+    /// Minimum person-robot separation, null when nobody is seen.
+    pub min_separation_m: Option<f64>,
+    /// Separation the law requires at the current speed.
+    pub protective_separation_m: Option<f64>,
+    /// The closest robot-link/body-part pair, or null.
+    pub closest: Option<ClosestStatus>,
+    /// One entry per configured camera.
+    pub cameras: Vec<CameraStatus>,
+    /// The robot link and the latest robot state.
+    pub robot: RobotLinkStatus,
+    /// The running config.
+    pub config: ConfigStatus,
+    /// Shapes for the dashboard's 3D view.
+    pub geometry: GeometryStatus,
+    /// The separation law's parameters.
+    pub zones: ZonesStatus,
+    /// The last state changes, oldest first (at most [`MAX_EVENTS`]).
+    pub events: Vec<StateEvent>,
+}
+
+/// How many state changes `/api/status` keeps.
+pub const MAX_EVENTS: usize = 50;
+
+/// The closest pair of the latest separation computation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ClosestStatus {
+    /// Robot link name (`geometry::RobotLink::as_str`).
+    pub link: String,
+    /// Tracker body id.
+    pub body_id: u64,
+    /// Bone or joint name.
+    pub part: String,
+    /// Witness point on the robot, world frame, metres.
+    pub robot_point: [f64; 3],
+    /// Witness point on the person, world frame, metres.
+    pub human_point: [f64; 3],
+    /// Surface-to-surface distance, metres.
+    pub distance_m: f64,
+}
+
+/// One camera's health.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CameraStatus {
+    /// Configured id.
+    pub id: String,
+    /// Whether the camera must be fresh for the robot to move.
+    pub required: bool,
+    /// A sensor connection from this camera is open.
+    pub connected: bool,
+    /// The newest accepted frame is within the camera's timeout.
+    pub fresh: bool,
+    /// Age of the newest accepted frame, null before the first.
+    pub age_ms: Option<f64>,
+    /// Bodies in the newest accepted frame.
+    pub bodies: usize,
+    /// Accepted frames per second over the last second.
+    pub fps: f64,
+    /// Frames rejected since start.
+    pub rejects_total: u64,
+}
+
+/// The robot link and the latest state sample (nulls before the first sample).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RobotLinkStatus {
+    /// The link is up.
+    pub connected: bool,
+    /// Age of the newest state sample.
+    pub age_ms: Option<f64>,
+    /// `actual_q`, radians.
+    pub q: Option<[f64; 6]>,
+    /// `actual_TCP_pose`: metres and rotation vector.
+    pub tcp_pose: Option<[f64; 6]>,
+    /// Controller speed scaling, 0..1.
+    pub speed_scaling: Option<f64>,
+    /// Speed slider, 0..1.
+    pub target_speed_fraction: Option<f64>,
+    /// UR `robot_mode`.
+    pub robot_mode: Option<i32>,
+    /// UR `safety_mode`.
+    pub safety_mode: Option<i32>,
+    /// UR `runtime_state`.
+    pub runtime_state: Option<u32>,
+}
+
+/// The running config.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ConfigStatus {
+    /// sha256 of the file's bytes, hex.
+    pub sha256: String,
+    /// Wall-clock time the running config was loaded, RFC 3339.
+    pub loaded_at: String,
+    /// Path it was loaded from.
+    pub path: String,
+    /// Whether the last (re)load attempt succeeded.
+    pub last_reload_successful: bool,
+    /// Problems of the last rejected reload, each `key.path: message`.
+    pub last_reload_problems: Vec<String>,
+}
+
+/// Shapes for the dashboard's 3D view.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct GeometryStatus {
+    /// Robot link capsules at the latest joint angles.
+    pub robot_capsules: Vec<CapsuleStatus>,
+    /// Bodies as last seen, per camera, world frame.
+    pub bodies: Vec<BodyStatus>,
+    /// Camera poses.
+    pub cameras: Vec<CameraPoseStatus>,
+}
+
+/// One robot link capsule.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CapsuleStatus {
+    /// Link name.
+    pub link: String,
+    /// Segment start, metres.
+    pub a: [f64; 3],
+    /// Segment end, metres.
+    pub b: [f64; 3],
+    /// Radius, metres.
+    pub radius: f64,
+}
+
+/// One tracked body.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BodyStatus {
+    /// Camera id.
+    pub camera: String,
+    /// Tracker body id.
+    pub id: u64,
+    /// Joint set name (`kinect_v2_25`, `k4abt_32`).
+    pub joint_set: String,
+    /// `[x, y, z, confidence]` per joint, null for a missing joint.
+    pub joints: Vec<Option<[f64; 4]>>,
+}
+
+/// One camera pose.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CameraPoseStatus {
+    /// Camera id.
+    pub id: String,
+    /// Position, world frame, metres.
+    pub position: [f64; 3],
+    /// Unit viewing direction, world frame.
+    pub forward: [f64; 3],
+    /// Horizontal and vertical field of view, degrees.
+    pub fov_deg: [f64; 2],
+}
+
+/// The separation law's parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ZonesStatus {
+    /// `zones` or `iso15066`.
+    pub law: String,
+    /// Stop distance (zones law), metres.
+    pub stop_distance_m: Option<f64>,
+    /// Slow distance (zones law), metres.
+    pub slow_distance_m: Option<f64>,
+    /// Margin the separation must clear before a resume, metres.
+    pub resume_hysteresis_m: Option<f64>,
+}
+
+/// One state change.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StateEvent {
+    /// When, on the monotonic time line.
+    pub t_ms: u64,
+    /// The state entered.
+    pub state: String,
+    /// Its cause, or null.
+    pub cause: Option<String>,
+}
+
+impl Status {
+    /// The snapshot before the controller's first cycle: stopped, nothing known.
+    pub fn initial(config: ConfigStatus, zones: ZonesStatus) -> Status {
+        Status {
+            state: "startup".to_owned(),
+            cause: Some("starting".to_owned()),
+            since_ms: 0,
+            now_ms: 0,
+            speed_fraction: 0.0,
+            min_separation_m: None,
+            protective_separation_m: None,
+            closest: None,
+            cameras: Vec::new(),
+            robot: RobotLinkStatus::disconnected(),
+            config,
+            geometry: GeometryStatus::default(),
+            zones,
+            events: Vec::new(),
+        }
+    }
+
+    /// Why the daemon is not ready (empty when ready): the robot link is down or stale, or a
+    /// required camera is not fresh.
+    pub fn not_ready_reasons(&self) -> Vec<String> {
+        let mut reasons = Vec::new();
+        if !self.robot.connected {
+            reasons.push("robot link down".to_owned());
+        }
+        for camera in self.cameras.iter().filter(|c| c.required) {
+            if !camera.connected {
+                reasons.push(format!("camera {} not connected", camera.id));
+            } else if !camera.fresh {
+                reasons.push(format!("camera {} stale", camera.id));
+            }
+        }
+        reasons
+    }
+}
+
+impl RobotLinkStatus {
+    /// No link, no state.
+    pub fn disconnected() -> RobotLinkStatus {
+        RobotLinkStatus {
+            connected: false,
+            age_ms: None,
+            q: None,
+            tcp_pose: None,
+            speed_scaling: None,
+            target_speed_fraction: None,
+            robot_mode: None,
+            safety_mode: None,
+            runtime_state: None,
+        }
+    }
+}
+
+/// What the router needs: snapshots to read, metrics to encode, and where to queue a reset.
+#[derive(Debug, Clone)]
+pub struct HttpState {
+    /// The controller's latest snapshot.
+    pub status: watch::Receiver<Arc<Status>>,
+    /// The registry to encode on `/metrics`.
+    pub metrics: Arc<Metrics>,
+    /// Operator requests to the controller.
+    pub requests: mpsc::Sender<Request>,
+    /// Bearer token `POST /api/reset` requires; `None` means no token is configured. A watch so
+    /// that a config reload can change it.
+    pub reset_token: watch::Receiver<Option<String>>,
+    /// The daemon's monotonic clock (for the liveness check).
+    pub clock: Clock,
+    /// Ends the `/api/events` streams so a graceful shutdown does not wait on them.
+    pub shutdown: CancellationToken,
+}
+
+/// The router with every route of product spec §5 and the dashboard's assets.
+pub fn router(state: HttpState) -> Router {
+    Router::new()
+        .route("/", get(dashboard_index))
+        .route("/app.js", get(dashboard_js))
+        .route("/style.css", get(dashboard_css))
+        .route("/vendor/uplot.iife.min.js", get(uplot_js))
+        .route("/vendor/uplot.min.css", get(uplot_css))
+        .route("/healthz", get(healthz))
+        .route("/readyz", get(readyz))
+        .route("/metrics", get(metrics))
+        .route("/api/status", get(status))
+        .route("/api/events", get(events))
+        .route("/api/reset", post(reset))
+        .layer(DefaultBodyLimit::max(MAX_BODY_BYTES))
+        .layer(middleware::from_fn(limit_request_size))
+        .with_state(state)
+}
+
+/// Serves `router(state)` on `listener` until `shutdown` is cancelled.
+pub async fn run(
+    listener: tokio::net::TcpListener,
+    state: HttpState,
+    shutdown: CancellationToken,
+) -> std::io::Result<()> {
+    let app = router(state);
+    axum::serve(
+        listener,
+        app.into_make_service_with_connect_info::<SocketAddr>(),
+    )
+    .with_graceful_shutdown(async move { shutdown.cancelled().await })
+    .await
+}
+
+async fn limit_request_size(request: HttpRequest, next: Next) -> Response {
+    let size: usize = request
+        .headers()
+        .iter()
+        .map(|(name, value)| name.as_str().len() + value.len())
+        .sum();
+    if size > MAX_HEADER_BYTES {
+        return (
+            StatusCode::REQUEST_HEADER_FIELDS_TOO_LARGE,
+            "request headers too large\n",
+        )
+            .into_response();
+    }
+    // No route reads a body; refuse large declared bodies before anything buffers them.
+    let declared = request
+        .headers()
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse::<usize>().ok());
+    if declared.is_some_and(|len| len > MAX_BODY_BYTES) {
+        return (StatusCode::PAYLOAD_TOO_LARGE, "request body too large\n").into_response();
+    }
+    next.run(request).await
+}
+
+const INDEX_HTML: &str = include_str!("../dashboard/index.html");
+const APP_JS: &str = include_str!("../dashboard/app.js");
+const STYLE_CSS: &str = include_str!("../dashboard/style.css");
+const UPLOT_JS: &str = include_str!("../dashboard/uplot.iife.min.js");
+const UPLOT_CSS: &str = include_str!("../dashboard/uplot.min.css");
+
+fn asset(content_type: &'static str, body: &'static str) -> Response {
+    (
+        [
+            (header::CONTENT_TYPE, content_type),
+            (header::CACHE_CONTROL, "no-cache"),
+        ],
+        body,
+    )
+        .into_response()
+}
+
+async fn dashboard_index() -> Response {
+    asset("text/html; charset=utf-8", INDEX_HTML)
+}
+
+async fn dashboard_js() -> Response {
+    asset("text/javascript; charset=utf-8", APP_JS)
+}
+
+async fn dashboard_css() -> Response {
+    asset("text/css; charset=utf-8", STYLE_CSS)
+}
+
+async fn uplot_js() -> Response {
+    asset("text/javascript; charset=utf-8", UPLOT_JS)
+}
+
+async fn uplot_css() -> Response {
+    asset("text/css; charset=utf-8", UPLOT_CSS)
+}
+
+fn json<T: Serialize>(code: StatusCode, value: &T) -> Response {
+    match serde_json::to_vec(value) {
+        Ok(body) => (
+            code,
+            [
+                (header::CONTENT_TYPE, "application/json"),
+                (header::CACHE_CONTROL, "no-store"),
+            ],
+            body,
+        )
+            .into_response(),
+        Err(_) => StatusCode::INTERNAL_SERVER_ERROR.into_response(),
+    }
+}
+
+async fn healthz(State(state): State<HttpState>) -> Response {
+    let published = state.status.borrow().now_ms;
+    let now_ms = state.clock.now().as_nanos() / 1_000_000;
+    let age_ms = now_ms.saturating_sub(published);
+    let window_ms = u64::try_from(LIVENESS_WINDOW.as_millis()).unwrap_or(u64::MAX);
+    if age_ms <= window_ms {
+        json(
+            StatusCode::OK,
+            &serde_json::json!({"status": "pass", "last_cycle_age_ms": age_ms}),
+        )
+    } else {
+        json(
+            StatusCode::SERVICE_UNAVAILABLE,
+            &serde_json::json!({"status": "fail", "last_cycle_age_ms": age_ms,
+                "reason": "control loop has not cycled within the liveness window"}),
+        )
+    }
+}
+
+async fn readyz(State(state): State<HttpState>) -> Response {
+    let status = Arc::clone(&state.status.borrow());
+    let reasons = status.not_ready_reasons();
+    let body = serde_json::json!({
+        "ready": reasons.is_empty(),
+        "reasons": reasons,
+        "state": status.state,
+        "cause": status.cause,
+    });
+    let code = if reasons.is_empty() {
+        StatusCode::OK
+    } else {
+        StatusCode::SERVICE_UNAVAILABLE
+    };
+    json(code, &body)
+}
+
+async fn metrics(State(state): State<HttpState>) -> Response {
+    (
+        [(header::CONTENT_TYPE, Metrics::CONTENT_TYPE)],
+        state.metrics.encode(),
+    )
+        .into_response()
+}
+
+async fn status(State(state): State<HttpState>) -> Response {
+    let status = Arc::clone(&state.status.borrow());
+    json(StatusCode::OK, &*status)
+}
+
+/// `/api/events`: an unnamed (`onmessage`) event with the full status every
+/// [`EVENTS_INTERVAL`], and a named `state` event as soon as the state changes.
+async fn events(
+    State(state): State<HttpState>,
+) -> Sse<impl Stream<Item = Result<Event, Infallible>>> {
+    struct Feed {
+        rx: watch::Receiver<Arc<Status>>,
+        tick: tokio::time::Interval,
+        last_state: Option<(String, Option<String>)>,
+        shutdown: CancellationToken,
+    }
+    let mut tick = tokio::time::interval(EVENTS_INTERVAL);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut rx = state.status.clone();
+    rx.mark_changed();
+    let feed = Feed {
+        rx,
+        tick,
+        last_state: None,
+        shutdown: state.shutdown.clone(),
+    };
+    let stream = futures_util::stream::unfold(feed, |mut feed| async move {
+        loop {
+            tokio::select! {
+                () = feed.shutdown.cancelled() => return None,
+                _ = feed.tick.tick() => {
+                    let status = Arc::clone(&feed.rx.borrow_and_update());
+                    let event = Event::default().json_data(&*status).unwrap_or_default();
+                    return Some((Ok(event), feed));
+                }
+                changed = feed.rx.changed() => {
+                    if changed.is_err() {
+                        return None;
+                    }
+                    let status = Arc::clone(&feed.rx.borrow_and_update());
+                    let key = (status.state.clone(), status.cause.clone());
+                    if feed.last_state.as_ref() != Some(&key) {
+                        feed.last_state = Some(key);
+                        let change = StateEvent {
+                            t_ms: status.since_ms,
+                            state: status.state.clone(),
+                            cause: status.cause.clone(),
+                        };
+                        let event = Event::default()
+                            .event("state")
+                            .json_data(&change)
+                            .unwrap_or_default();
+                        return Some((Ok(event), feed));
+                    }
+                }
+            }
+        }
+    });
+    Sse::new(stream).keep_alive(KeepAlive::default())
+}
+
+/// The outcome of `POST /api/reset`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ResetResponse {
+    /// The reset was queued for the core.
+    pub accepted: bool,
+    /// State after the core handled it (or the current state when it was not queued).
+    pub state: String,
+    /// Cause after the core handled it.
+    pub cause: Option<String>,
+    /// Why it was refused, when it was.
+    pub error: Option<String>,
+}
+
+async fn reset(State(state): State<HttpState>, headers: HeaderMap) -> Response {
+    let expected = state.reset_token.borrow().clone();
+    if let Some(expected) = expected {
+        let presented = bearer_token(&headers);
+        let ok = presented.is_some_and(|token| token_matches(token, &expected));
+        if !ok {
+            state.metrics.reset_rejected.inc();
+            tracing::warn!("operator reset refused: missing or wrong bearer token");
+            let status = Arc::clone(&state.status.borrow());
+            let mut response = json(
+                StatusCode::UNAUTHORIZED,
+                &ResetResponse {
+                    accepted: false,
+                    state: status.state.clone(),
+                    cause: status.cause.clone(),
+                    error: Some("missing or wrong bearer token".to_owned()),
+                },
+            );
+            response.headers_mut().insert(
+                header::WWW_AUTHENTICATE,
+                HeaderValue::from_static("Bearer realm=\"cellguard\""),
+            );
+            return response;
+        }
+    }
+    let mut rx = state.status.clone();
+    rx.borrow_and_update();
+    if state.requests.try_send(Request::OperatorReset).is_err() {
+        let status = Arc::clone(&state.status.borrow());
+        return json(
+            StatusCode::SERVICE_UNAVAILABLE,
+            &ResetResponse {
+                accepted: false,
+                state: status.state.clone(),
+                cause: status.cause.clone(),
+                error: Some("controller busy or stopped".to_owned()),
+            },
+        );
+    }
+    tracing::info!("operator reset requested over http");
+    // Report the state after the core has seen the reset: wait for the next two snapshots (the
+    // one in flight may predate the reset), bounded so a wedged controller cannot hang us.
+    let _ = tokio::time::timeout(Duration::from_millis(500), async {
+        for _ in 0..2 {
+            if rx.changed().await.is_err() {
+                break;
+            }
+        }
+    })
+    .await;
+    let status = Arc::clone(&rx.borrow());
+    json(
+        StatusCode::OK,
+        &ResetResponse {
+            accepted: true,
+            state: status.state.clone(),
+            cause: status.cause.clone(),
+            error: None,
+        },
+    )
+}
+
+fn bearer_token(headers: &HeaderMap) -> Option<&str> {
+    let value = headers.get(header::AUTHORIZATION)?.to_str().ok()?;
+    let (scheme, token) = value.split_once(' ')?;
+    scheme
+        .eq_ignore_ascii_case("bearer")
+        .then_some(token.trim())
+}
+
+/// Constant-time comparison: both sides are hashed first, so the comparison runs over 32
+/// bytes whatever the lengths, and the fold touches every byte.
+fn token_matches(presented: &str, expected: &str) -> bool {
+    let a = Sha256::digest(presented.as_bytes());
+    let b = Sha256::digest(expected.as_bytes());
+    let diff = a
+        .iter()
+        .zip(b.iter())
+        .fold(0u8, |acc, (x, y)| acc | (x ^ y));
+    diff == 0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn token_compare_accepts_only_the_exact_token() {
+        assert!(token_matches("s3cret", "s3cret"));
+        assert!(!token_matches("s3cre", "s3cret"));
+        assert!(!token_matches("s3cret ", "s3cret"));
+        assert!(!token_matches("", "s3cret"));
+    }
+
+    #[test]
+    fn bearer_scheme_is_case_insensitive_and_required() {
+        let mut headers = HeaderMap::new();
+        headers.insert(
+            header::AUTHORIZATION,
+            HeaderValue::from_static("bearer abc"),
+        );
+        assert_eq!(bearer_token(&headers), Some("abc"));
+        headers.insert(header::AUTHORIZATION, HeaderValue::from_static("Basic abc"));
+        assert_eq!(bearer_token(&headers), None);
+    }
+}
