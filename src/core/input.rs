@@ -50,6 +50,21 @@ pub struct CameraObservation {
     pub bodies: Vec<Body>,
 }
 
+/// One depth camera frame after ingestion: points in the world frame, metres, already cropped
+/// to the cell volume and with the static background removed. The core applies
+/// `perception::pointcloud::self_filter_and_separation` with its latest robot state.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PointCloudObservation {
+    /// Configured camera id.
+    pub camera_id: String,
+    /// Sequence number from the camera.
+    pub seq: u64,
+    /// Capture time mapped onto the shell's monotonic time line.
+    pub t_capture: Time,
+    /// World-frame points, metres; empty means "seen, nothing dynamic in the cell".
+    pub points: Vec<[f32; 3]>,
+}
+
 /// The robot state the link delivers (latest wins), as read from RTDE.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RobotStatus {
@@ -78,6 +93,8 @@ pub struct RobotStatus {
 pub enum Input {
     /// A camera frame.
     Camera(CameraObservation),
+    /// A depth camera frame reduced to world-frame points.
+    PointCloud(PointCloudObservation),
     /// A robot state sample.
     RobotStatus(RobotStatus),
     /// The robot link went down.

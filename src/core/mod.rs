@@ -9,6 +9,8 @@ pub mod input;
 pub mod output;
 pub mod time;
 
-pub use input::{Body, CameraObservation, Input, Joint, JointSet, RobotStatus};
+pub use input::{
+    Body, CameraObservation, Input, Joint, JointSet, PointCloudObservation, RobotStatus,
+};
 pub use output::{Output, RobotCommand};
 pub use time::Time;

@@ -1,1 +1,16 @@
-//! Perception (pure): joint sets, depth deprojection, background and robot self-filtering, point-cloud separation.
+//! Perception (pure): joint-set tables, camera extrinsics, skeleton validation, depth
+//! deprojection, and the point-cloud pipeline (crop, background, robot self-filter, outlier
+//! guard, separation).
+//!
+//! Invariants: nothing here reads a clock, a socket or a file; every function takes its data
+//! and time as arguments. Data that cannot be trusted is refused with a
+//! [`crate::protocol::sensor::RejectReason`], never silently repaired into "nobody there".
+
+#![deny(clippy::disallowed_methods, clippy::disallowed_types)]
+#![warn(missing_docs)]
+
+pub mod depth;
+pub mod extrinsics;
+pub mod joints;
+pub mod pointcloud;
+pub mod skeleton;

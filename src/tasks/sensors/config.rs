@@ -1,0 +1,599 @@
+//! The `[sensors]` and `[[cameras]]` config sections: raw TOML mirrors and their validation
+//! into typed values (HELPERS config convention: every problem with its full key path).
+//!
+//! Safety-relevant values have no default: a camera's `timeout_ms` and its pose must be
+//! written down. Operational knobs (listen addresses, connection limits) have defaults.
+//! `required` defaults to `true`, the fail-safe choice.
+
+use std::net::{IpAddr, SocketAddr};
+use std::time::Duration;
+
+use serde::Deserialize;
+
+use crate::config::ConfigProblem;
+use crate::core::JointSet;
+use crate::perception::extrinsics::Extrinsics;
+use crate::perception::joints::parse_joint_set;
+use crate::perception::skeleton::{SkeletonSpec, Units};
+use crate::protocol::sensor::DEFAULT_MAX_DEPTH_FRAME_BYTES;
+
+/// Default skeleton listen address (product spec §4).
+pub const DEFAULT_SKELETON_LISTEN: &str = "127.0.0.1:7700";
+/// Default depth listen address (product spec §4).
+pub const DEFAULT_DEPTH_LISTEN: &str = "127.0.0.1:7701";
+/// Default limit of concurrent sensor connections (both ports together).
+pub const DEFAULT_MAX_CONNECTIONS: usize = 16;
+/// Default idle timeout: a connection that delivers no complete message for this long is
+/// closed, so silent connections cannot hold connection slots forever.
+pub const DEFAULT_IDLE_TIMEOUT_MS: u64 = 10_000;
+
+/// `[sensors]` as written.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorsConfigRaw {
+    /// Skeleton NDJSON listen address; default `127.0.0.1:7700`.
+    pub skeleton_listen: Option<String>,
+    /// Depth frame listen address; default `127.0.0.1:7701`.
+    pub depth_listen: Option<String>,
+    /// Shared token every connection must present in its `hello`; none by default.
+    pub token: Option<String>,
+    /// Concurrent connections across both ports; default 16.
+    pub max_connections: Option<usize>,
+    /// Largest depth frame in bytes; default 8 MiB.
+    pub max_depth_frame_bytes: Option<usize>,
+    /// Close a connection idle for this long; default 10000.
+    pub idle_timeout_ms: Option<u64>,
+}
+
+/// `[sensors]`, validated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SensorsConfig {
+    /// Skeleton listen address.
+    pub skeleton_listen: SocketAddr,
+    /// Depth listen address.
+    pub depth_listen: SocketAddr,
+    /// Shared token, when configured.
+    pub token: Option<String>,
+    /// Concurrent connection limit.
+    pub max_connections: usize,
+    /// Depth frame size limit.
+    pub max_depth_frame_bytes: usize,
+    /// Idle connection timeout.
+    pub idle_timeout: Duration,
+}
+
+/// `[cameras.pose]` as written: position plus either Euler angles or a quaternion.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoseRaw {
+    /// Camera position x in the world frame, metres.
+    pub x_m: Option<f64>,
+    /// Camera position y, metres.
+    pub y_m: Option<f64>,
+    /// Camera position z, metres.
+    pub z_m: Option<f64>,
+    /// Intrinsic XYZ Euler angle about x, degrees (thesis §6.1).
+    pub alpha_deg: Option<f64>,
+    /// About the new y, degrees.
+    pub beta_deg: Option<f64>,
+    /// About the newest z, degrees.
+    pub gamma_deg: Option<f64>,
+    /// Orientation as a unit quaternion `[w, x, y, z]`, instead of the Euler angles.
+    pub quaternion_wxyz: Option<[f64; 4]>,
+}
+
+/// One `[[cameras]]` entry as written.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraConfigRaw {
+    /// Camera id, as sent in `camera_id` (letters, digits, `_`, `-`; at most 32).
+    pub id: Option<String>,
+    /// `kinect_v2_25` or `k4abt_32`.
+    pub joint_set: Option<String>,
+    /// A camera silent for this long is stale (stale means stop). Required.
+    pub timeout_ms: Option<u64>,
+    /// Whether the cell may run without this camera; default true (fail-safe).
+    pub required: Option<bool>,
+    /// Peer addresses (IP or CIDR) allowed to speak for this camera; default loopback only.
+    pub allowed_sources: Option<Vec<String>>,
+    /// When set (`m` or `mm`), frames in other units are refused.
+    pub units: Option<String>,
+    /// `synchronized` (default: `t_capture_ns` is trusted for latency and refused when older
+    /// than `timeout_ms`) or `unsynchronized` (capture time = receive time).
+    pub clock: Option<String>,
+    /// Camera-to-world pose. Required.
+    pub pose: Option<PoseRaw>,
+    /// Horizontal and vertical field of view, degrees, for the dashboard; default Kinect v2.
+    pub fov_deg: Option<[f64; 2]>,
+}
+
+/// How capture timestamps are treated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CaptureClock {
+    /// Sender and daemon clocks are synchronised (chrony/PTP): latency is measured and a frame
+    /// older than the timeout at receipt is refused.
+    Synchronized,
+    /// Sender clock unknown: the capture time is taken to be the receive time.
+    Unsynchronized,
+}
+
+/// An allowed source: an address and prefix length.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SourceNet {
+    /// Network address.
+    pub addr: IpAddr,
+    /// Prefix length in bits.
+    pub prefix: u8,
+}
+
+impl SourceNet {
+    /// Parses `10.0.0.5`, `10.0.0.0/24`, `::1`.
+    pub fn parse(s: &str) -> Option<SourceNet> {
+        let (addr, prefix) = match s.split_once('/') {
+            Some((a, p)) => (a.parse::<IpAddr>().ok()?, Some(p.parse::<u8>().ok()?)),
+            None => (s.parse::<IpAddr>().ok()?, None),
+        };
+        let max = if addr.is_ipv4() { 32 } else { 128 };
+        let prefix = prefix.unwrap_or(max);
+        (prefix <= max).then_some(SourceNet { addr, prefix })
+    }
+
+    /// Whether `ip` is inside this network (IPv4-mapped IPv6 peers match IPv4 entries).
+    pub fn contains(&self, ip: IpAddr) -> bool {
+        let ip = match ip {
+            IpAddr::V6(v6) => v6.to_ipv4_mapped().map(IpAddr::V4).unwrap_or(ip),
+            v4 => v4,
+        };
+        match (self.addr, ip) {
+            (IpAddr::V4(net), IpAddr::V4(ip)) => {
+                let mask = u32::MAX
+                    .checked_shl(32 - u32::from(self.prefix))
+                    .unwrap_or(0);
+                u32::from(net) & mask == u32::from(ip) & mask
+            }
+            (IpAddr::V6(net), IpAddr::V6(ip)) => {
+                let mask = u128::MAX
+                    .checked_shl(128 - u32::from(self.prefix))
+                    .unwrap_or(0);
+                u128::from(net) & mask == u128::from(ip) & mask
+            }
+            _ => false,
+        }
+    }
+}
+
+/// One camera, validated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraConfig {
+    /// Camera id.
+    pub id: String,
+    /// What its skeleton frames are checked against (joint set, units, pose).
+    pub spec: SkeletonSpec,
+    /// Staleness timeout.
+    pub timeout: Duration,
+    /// Whether the cell may run without it.
+    pub required: bool,
+    /// Allowed peer networks.
+    pub allowed_sources: Vec<SourceNet>,
+    /// Capture clock treatment.
+    pub clock: CaptureClock,
+    /// Field of view (h, v) in degrees, for display.
+    pub fov_deg: [f64; 2],
+}
+
+impl CameraConfig {
+    /// Whether a peer address may speak for this camera.
+    pub fn allows(&self, ip: IpAddr) -> bool {
+        self.allowed_sources.iter().any(|net| net.contains(ip))
+    }
+
+    /// The joint set.
+    pub fn joint_set(&self) -> JointSet {
+        self.spec.joint_set
+    }
+}
+
+/// Validates `[sensors]` (a missing section is all defaults).
+pub fn validate(
+    raw: &SensorsConfigRaw,
+    path: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<SensorsConfig> {
+    let n_before = problems.len();
+    let mut addr = |value: &Option<String>, key: &str, default: &str| {
+        let text = value.as_deref().unwrap_or(default);
+        match text.parse::<SocketAddr>() {
+            Ok(a) => Some(a),
+            Err(_) => {
+                problem(
+                    problems,
+                    format!("{path}.{key}"),
+                    format!("{text:?} is not an address like 127.0.0.1:7700"),
+                );
+                None
+            }
+        }
+    };
+    let skeleton_listen = addr(
+        &raw.skeleton_listen,
+        "skeleton_listen",
+        DEFAULT_SKELETON_LISTEN,
+    );
+    let depth_listen = addr(&raw.depth_listen, "depth_listen", DEFAULT_DEPTH_LISTEN);
+    if let Some(token) = &raw.token
+        && (token.is_empty() || token.len() > 256)
+    {
+        problem(
+            problems,
+            format!("{path}.token"),
+            "must be 1 to 256 characters".into(),
+        );
+    }
+    let max_connections = raw.max_connections.unwrap_or(DEFAULT_MAX_CONNECTIONS);
+    if !(1..=1024).contains(&max_connections) {
+        problem(
+            problems,
+            format!("{path}.max_connections"),
+            "must be 1..=1024".into(),
+        );
+    }
+    let max_depth_frame_bytes = raw
+        .max_depth_frame_bytes
+        .unwrap_or(DEFAULT_MAX_DEPTH_FRAME_BYTES);
+    if !(1024..=64 * 1024 * 1024).contains(&max_depth_frame_bytes) {
+        problem(
+            problems,
+            format!("{path}.max_depth_frame_bytes"),
+            "must be 1 KiB ..= 64 MiB".into(),
+        );
+    }
+    let idle_timeout_ms = raw.idle_timeout_ms.unwrap_or(DEFAULT_IDLE_TIMEOUT_MS);
+    if idle_timeout_ms < 100 {
+        problem(
+            problems,
+            format!("{path}.idle_timeout_ms"),
+            "must be at least 100".into(),
+        );
+    }
+    if problems.len() != n_before {
+        return None;
+    }
+    Some(SensorsConfig {
+        skeleton_listen: skeleton_listen?,
+        depth_listen: depth_listen?,
+        token: raw.token.clone(),
+        max_connections,
+        max_depth_frame_bytes,
+        idle_timeout: Duration::from_millis(idle_timeout_ms),
+    })
+}
+
+/// Validates every `[[cameras]]` entry (`path` is `cameras`); ids must be unique and at least
+/// one camera must be configured (a cell nobody watches cannot be declared free).
+pub fn validate_cameras(
+    raw: &[CameraConfigRaw],
+    path: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<Vec<CameraConfig>> {
+    let n_before = problems.len();
+    if raw.is_empty() {
+        problem(
+            problems,
+            path.to_owned(),
+            "at least one [[cameras]] entry is required".into(),
+        );
+    }
+    let mut cameras = Vec::new();
+    for (i, cam) in raw.iter().enumerate() {
+        let key = format!("{path}[{i}]");
+        if let Some(c) = validate_camera(cam, &key, problems) {
+            if cameras.iter().any(|other: &CameraConfig| other.id == c.id) {
+                problem(
+                    problems,
+                    format!("{key}.id"),
+                    format!("duplicate camera id {:?}", c.id),
+                );
+            }
+            cameras.push(c);
+        }
+    }
+    (problems.len() == n_before).then_some(cameras)
+}
+
+fn validate_camera(
+    raw: &CameraConfigRaw,
+    key: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<CameraConfig> {
+    let n_before = problems.len();
+    let id = match &raw.id {
+        None => {
+            problem(problems, format!("{key}.id"), "missing".into());
+            None
+        }
+        Some(id) if !is_valid_id(id) => {
+            problem(
+                problems,
+                format!("{key}.id"),
+                format!("{id:?}: use 1-32 letters, digits, '_' or '-' (not \"unknown\")"),
+            );
+            None
+        }
+        Some(id) => Some(id.clone()),
+    };
+    let joint_set = match raw.joint_set.as_deref() {
+        None => {
+            problem(problems, format!("{key}.joint_set"), "missing".into());
+            None
+        }
+        Some(name) => {
+            let set = parse_joint_set(name);
+            if set.is_none() {
+                problem(
+                    problems,
+                    format!("{key}.joint_set"),
+                    format!("{name:?}: expected \"kinect_v2_25\" or \"k4abt_32\""),
+                );
+            }
+            set
+        }
+    };
+    let timeout = match raw.timeout_ms {
+        None => {
+            problem(
+                problems,
+                format!("{key}.timeout_ms"),
+                "missing (no default for a safety timeout)".into(),
+            );
+            None
+        }
+        Some(ms) if !(1..=10_000).contains(&ms) => {
+            problem(
+                problems,
+                format!("{key}.timeout_ms"),
+                format!("{ms}: must be 1..=10000"),
+            );
+            None
+        }
+        Some(ms) => Some(Duration::from_millis(ms)),
+    };
+    let units = match raw.units.as_deref() {
+        None => None,
+        Some(u) => {
+            let parsed = Units::parse(u);
+            if parsed.is_none() {
+                problem(
+                    problems,
+                    format!("{key}.units"),
+                    format!("{u:?}: expected \"m\" or \"mm\""),
+                );
+            }
+            parsed
+        }
+    };
+    let clock = match raw.clock.as_deref() {
+        None | Some("synchronized") => CaptureClock::Synchronized,
+        Some("unsynchronized") => CaptureClock::Unsynchronized,
+        Some(other) => {
+            problem(
+                problems,
+                format!("{key}.clock"),
+                format!("{other:?}: expected \"synchronized\" or \"unsynchronized\""),
+            );
+            CaptureClock::Synchronized
+        }
+    };
+    let default_sources = ["127.0.0.1".to_owned(), "::1".to_owned()];
+    let sources = raw.allowed_sources.as_deref().unwrap_or(&default_sources);
+    let mut allowed_sources = Vec::new();
+    for (j, s) in sources.iter().enumerate() {
+        match SourceNet::parse(s) {
+            Some(net) => allowed_sources.push(net),
+            None => problem(
+                problems,
+                format!("{key}.allowed_sources[{j}]"),
+                format!("{s:?} is not an IP address or CIDR network"),
+            ),
+        }
+    }
+    if sources.is_empty() {
+        problem(
+            problems,
+            format!("{key}.allowed_sources"),
+            "empty: no sender could ever connect".into(),
+        );
+    }
+    let extrinsics = match &raw.pose {
+        None => {
+            problem(
+                problems,
+                format!("{key}.pose"),
+                "missing: give x_m, y_m, z_m and alpha_deg, beta_deg, gamma_deg or quaternion_wxyz"
+                    .into(),
+            );
+            None
+        }
+        Some(pose) => validate_pose(pose, &format!("{key}.pose"), problems),
+    };
+    let fov_deg = raw.fov_deg.unwrap_or([70.0, 60.0]);
+    if !fov_deg
+        .iter()
+        .all(|v| v.is_finite() && *v > 0.0 && *v < 180.0)
+    {
+        problem(
+            problems,
+            format!("{key}.fov_deg"),
+            "each angle must be in (0, 180)".into(),
+        );
+    }
+    if problems.len() != n_before {
+        return None;
+    }
+    Some(CameraConfig {
+        id: id?,
+        spec: SkeletonSpec {
+            joint_set: joint_set?,
+            units,
+            extrinsics: extrinsics?,
+        },
+        timeout: timeout?,
+        required: raw.required.unwrap_or(true),
+        allowed_sources,
+        clock,
+        fov_deg,
+    })
+}
+
+/// Validates a `pose` table (also used by the scenario files of the simulated camera).
+pub fn validate_pose(
+    raw: &PoseRaw,
+    key: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<Extrinsics> {
+    let n_before = problems.len();
+    let mut need = |v: Option<f64>, name: &str| {
+        if v.is_none() {
+            problem(problems, format!("{key}.{name}"), "missing".into());
+        }
+        v.unwrap_or(0.0)
+    };
+    let xyz = [
+        need(raw.x_m, "x_m"),
+        need(raw.y_m, "y_m"),
+        need(raw.z_m, "z_m"),
+    ];
+    let euler = [raw.alpha_deg, raw.beta_deg, raw.gamma_deg];
+    let result = match (raw.quaternion_wxyz, euler) {
+        (Some(q), [None, None, None]) => Extrinsics::from_quaternion_wxyz(xyz, q),
+        (None, [Some(a), Some(b), Some(g)]) => Extrinsics::from_euler_xyz_deg(xyz, a, b, g),
+        (Some(_), _) => {
+            problem(
+                problems,
+                format!("{key}.quaternion_wxyz"),
+                "give either quaternion_wxyz or the Euler angles, not both".into(),
+            );
+            return None;
+        }
+        (None, _) => {
+            problem(
+                problems,
+                key.to_owned(),
+                "give all of alpha_deg, beta_deg, gamma_deg (or quaternion_wxyz)".into(),
+            );
+            return None;
+        }
+    };
+    match result {
+        Ok(e) if problems.len() == n_before => Some(e),
+        Ok(_) => None,
+        Err(e) => {
+            problem(problems, key.to_owned(), e.to_string());
+            None
+        }
+    }
+}
+
+fn is_valid_id(id: &str) -> bool {
+    !id.is_empty()
+        && id.len() <= 32
+        && id != crate::tasks::sensors::UNKNOWN_CAMERA
+        && id
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+}
+
+fn problem(problems: &mut Vec<ConfigProblem>, key_path: String, message: String) {
+    problems.push(ConfigProblem { key_path, message });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse_cameras(text: &str) -> (Option<Vec<CameraConfig>>, Vec<ConfigProblem>) {
+        #[derive(Deserialize)]
+        struct Doc {
+            #[serde(default)]
+            cameras: Vec<CameraConfigRaw>,
+        }
+        let doc: Doc = toml::from_str(text).unwrap();
+        let mut problems = Vec::new();
+        (
+            validate_cameras(&doc.cameras, "cameras", &mut problems),
+            problems,
+        )
+    }
+
+    #[test]
+    fn a_complete_camera_validates() {
+        let (cams, problems) = parse_cameras(
+            r#"
+            [[cameras]]
+            id = "cam0"
+            joint_set = "kinect_v2_25"
+            timeout_ms = 200
+            allowed_sources = ["10.0.0.0/24", "::1"]
+            pose = { x_m = 3.0, y_m = 0.0, z_m = 2.0, alpha_deg = -110.0, beta_deg = 0.0, gamma_deg = 90.0 }
+            "#,
+        );
+        assert!(problems.is_empty(), "{problems:?}");
+        let cam = &cams.unwrap()[0];
+        assert!(cam.required);
+        assert_eq!(cam.clock, CaptureClock::Synchronized);
+        assert!(cam.allows("10.0.0.77".parse().unwrap()));
+        assert!(!cam.allows("10.0.1.77".parse().unwrap()));
+        assert!(cam.allows("::1".parse().unwrap()));
+        assert!(!cam.allows("127.0.0.1".parse().unwrap()));
+    }
+
+    #[test]
+    fn every_problem_is_reported_with_its_path() {
+        let (cams, problems) = parse_cameras(
+            r#"
+            [[cameras]]
+            id = "cam 0"
+            joint_set = "mediapipe_33"
+            units = "cm"
+            allowed_sources = ["nowhere"]
+            pose = { x_m = 1.0, y_m = 0.0, alpha_deg = 0.0, beta_deg = 0.0, gamma_deg = 0.0, quaternion_wxyz = [1.0, 0.0, 0.0, 0.0] }
+
+            [[cameras]]
+            id = "b"
+            joint_set = "k4abt_32"
+            timeout_ms = 100
+            "#,
+        );
+        assert!(cams.is_none());
+        let paths: Vec<_> = problems.iter().map(|p| p.key_path.as_str()).collect();
+        for want in [
+            "cameras[0].id",
+            "cameras[0].joint_set",
+            "cameras[0].timeout_ms",
+            "cameras[0].units",
+            "cameras[0].allowed_sources[0]",
+            "cameras[0].pose.z_m",
+            "cameras[0].pose.quaternion_wxyz",
+            "cameras[1].pose",
+        ] {
+            assert!(paths.contains(&want), "{want} not in {paths:?}");
+        }
+        let (_, problems) = parse_cameras("");
+        assert_eq!(problems[0].key_path, "cameras");
+    }
+
+    #[test]
+    fn sensors_defaults_and_bad_addresses() {
+        let mut problems = Vec::new();
+        let s = validate(&SensorsConfigRaw::default(), "sensors", &mut problems).unwrap();
+        assert_eq!(s.skeleton_listen, "127.0.0.1:7700".parse().unwrap());
+        assert_eq!(s.depth_listen, "127.0.0.1:7701".parse().unwrap());
+        let raw = SensorsConfigRaw {
+            skeleton_listen: Some("localhost".into()),
+            token: Some(String::new()),
+            ..Default::default()
+        };
+        assert!(validate(&raw, "sensors", &mut problems).is_none());
+        let paths: Vec<_> = problems.iter().map(|p| p.key_path.as_str()).collect();
+        assert_eq!(paths, ["sensors.skeleton_listen", "sensors.token"]);
+    }
+}
