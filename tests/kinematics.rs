@@ -35,7 +35,10 @@ fn fk_matches_reference_poses_for_ur10_and_ur10e() {
         for (q, expected) in [([0.0; 6], zero_ref), (home, home_ref)] {
             let got = pose_to_ur(&model.fk(&q).flange);
             let (dp, dr) = pose_error(&ur_to_pose(&got), &ur_to_pose(&expected));
-            assert!(dp < 1e-12 && dr < 1e-12, "{name} {q:?}: {got:?} vs {expected:?}");
+            assert!(
+                dp < 1e-12 && dr < 1e-12,
+                "{name} {q:?}: {got:?} vs {expected:?}"
+            );
         }
     }
 }
@@ -47,7 +50,11 @@ fn ik_returns_the_generating_configuration_for_every_model() {
         let q = [0.3, -1.2, 1.1, -0.5, 0.7, 2.0];
         let target = model.fk(&q).flange;
         let sols = model.ik(&target);
-        assert!(!sols.is_empty() && sols.len() <= 8, "{name}: {}", sols.len());
+        assert!(
+            !sols.is_empty() && sols.len() <= 8,
+            "{name}: {}",
+            sols.len()
+        );
         assert!(
             sols.iter()
                 .any(|s| s.iter().zip(q.iter()).all(|(a, b)| (a - b).abs() < 1e-8)),
