@@ -5,6 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::config::CoreConfig;
 use super::time::Time;
 
 /// The skeleton joint order a body's `joints` follow.
@@ -15,6 +16,42 @@ pub enum JointSet {
     KinectV2_25,
     /// Azure Kinect body tracking, 32 joints.
     K4abt32,
+}
+
+impl JointSet {
+    /// The spec name (`kinect_v2_25`, `k4abt_32`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            JointSet::KinectV2_25 => "kinect_v2_25",
+            JointSet::K4abt32 => "k4abt_32",
+        }
+    }
+
+    /// Number of joints a body of this set carries.
+    pub fn joint_count(self) -> usize {
+        match self {
+            JointSet::KinectV2_25 => 25,
+            JointSet::K4abt32 => 32,
+        }
+    }
+
+    /// Index of the head joint (Kinect v2 `Head` = 3, k4abt `HEAD` = 26).
+    pub fn head(self) -> usize {
+        match self {
+            JointSet::KinectV2_25 => 3,
+            JointSet::K4abt32 => 26,
+        }
+    }
+
+    /// Indices of the joints that count as "a hand" for the pose stop: wrist, hand and hand tip
+    /// of both sides (Kinect v2: 6, 7, 21 left; 10, 11, 23 right; k4abt: 7, 8, 9 left; 14, 15,
+    /// 16 right).
+    pub fn hand_joints(self) -> &'static [usize] {
+        match self {
+            JointSet::KinectV2_25 => &[6, 7, 21, 10, 11, 23],
+            JointSet::K4abt32 => &[7, 8, 9, 14, 15, 16],
+        }
+    }
 }
 
 /// One tracked joint: world-frame position in metres and tracking confidence in [0, 1].
@@ -93,12 +130,20 @@ pub struct RobotStatus {
 pub enum Input {
     /// A camera frame.
     Camera(CameraObservation),
-    /// A depth camera frame reduced to world-frame points.
+    /// A depth camera's point set.
     PointCloud(PointCloudObservation),
-    /// A robot state sample.
+    /// A robot state sample (also proves that the link is up).
     RobotStatus(RobotStatus),
+    /// The robot link is (re)connected. Informational: motion needs a fresh `RobotStatus`.
+    RobotLinkUp,
     /// The robot link went down.
     RobotLinkDown,
+    /// A validated new configuration; the core decides when it takes effect. Not serialized:
+    /// recordings store the config text, not this value.
+    #[serde(skip)]
+    ConfigChanged(Box<CoreConfig>),
+    /// The operator acknowledged a latched stop (`POST /api/reset`).
+    OperatorReset,
     /// The shell asks for a safe stop and the end of operation.
     ShutdownRequested,
 }

@@ -1,16 +1,32 @@
 //! The deterministic safety core: a pure state machine from timestamped observations to robot
 //! commands (quinn-proto shape: `handle_input` / `handle_timeout` in, `poll_output` /
 //! `poll_timeout` out). It owns no socket, clock, thread or random number.
+//!
+//! Reading order: [`input`] and [`output`] (the contract with the shell), [`config`] (the
+//! `[safety]` section and [`CoreConfig`]), [`state`] (states and causes), [`law`] (the zones
+//! and ISO/TS 15066 formulas), then [`Controller`]. The rules and the hazards they cover are in
+//! `docs/safety.md`.
 
 #![deny(clippy::disallowed_methods, clippy::disallowed_types)]
 #![warn(missing_docs)]
 
+pub mod config;
+mod controller;
+pub mod eval;
 pub mod input;
+pub mod law;
+mod merge;
 pub mod output;
+pub mod snapshot;
+pub mod state;
 pub mod time;
+pub mod track;
 
-pub use input::{
-    Body, CameraObservation, Input, Joint, JointSet, PointCloudObservation, RobotStatus,
-};
-pub use output::{Output, RobotCommand};
+pub use config::{CameraRequirement, CoreConfig, SafetyConfig, SafetyConfigRaw};
+pub use controller::{Controller, EVENT_HISTORY, RAMP_TICK};
+pub use eval::ClosestPair;
+pub use input::{Body, CameraObservation, Input, Joint, JointSet, PointCloudObservation, RobotStatus};
+pub use output::{Alarm, Output, RobotCommand};
+pub use snapshot::CoreSnapshot;
+pub use state::{Cause, Implausible, SafetyState};
 pub use time::Time;

@@ -2,6 +2,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::state::Cause;
+use super::time::Time;
+
 /// A command for the robot link. The link turns it into RTDE inputs, URScript or dashboard calls.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum RobotCommand {
@@ -16,9 +19,43 @@ pub enum RobotCommand {
     Resume,
 }
 
+/// Something an operator or the log should know about; never a command.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Alarm {
+    /// The core entered `fault` with this cause.
+    Fault(Cause),
+    /// An operator reset was refused (nothing latched, or the hand is still raised, or the
+    /// core is in a state a reset cannot leave).
+    ResetRejected {
+        /// Why.
+        reason: String,
+    },
+    /// A config change was accepted; `deferred` when it loosens a limit while a hazard is
+    /// present, so only its tightening parts apply now.
+    ConfigAccepted {
+        /// The loosening parts wait for a stop or a clear cell.
+        deferred: bool,
+    },
+    /// A deferred config change has now fully taken effect.
+    ConfigApplied,
+}
+
 /// Everything the core asks the shell to do or to know.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Output {
     /// Send this command to the robot.
     Robot(RobotCommand),
+    /// The safety state changed (by name, or the cause of a stopped state changed).
+    StateChanged {
+        /// When.
+        at: Time,
+        /// The previous state name.
+        from: String,
+        /// The new state name.
+        to: String,
+        /// The cause of the new state, if it is a stopped state.
+        cause: Option<Cause>,
+    },
+    /// An alarm for operators and logs.
+    Alarm(Alarm),
 }

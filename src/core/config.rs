@@ -1,0 +1,516 @@
+//! The `[safety]` config section (raw TOML mirror and validated form) and `CoreConfig`, the
+//! whole configuration the core runs on: the safety section plus the robot model, geometry and
+//! camera requirements the daemon composes from the other sections.
+//!
+//! No safety limit has a default: every distance, speed, time and the separation law must be
+//! written in the file. Defaults exist only for knobs that do not loosen safety (see each field).
+
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::ConfigProblem;
+use crate::geometry::{HumanModel, RobotGeometry};
+use crate::kinematics::RobotModel;
+
+/// Lowest speed fraction the core ever commands while moving. UR controllers protective-stop
+/// when the slider goes to 0 and back, and drivers clamp to [0.01, 1].
+pub const MIN_SPEED_FLOOR: f64 = 0.01;
+
+/// `[safety]` as written in TOML.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SafetyConfigRaw {
+    /// `"zones"` (thesis: stop / slow distance) or `"iso15066"` (protective separation distance).
+    pub law: Option<String>,
+    /// Extra clearance the separation must exceed before a monitored stop resumes.
+    pub resume_hysteresis_m: Option<f64>,
+    /// How long every stop or fault cause must stay cleared before motion resumes.
+    pub resume_delay_ms: Option<u64>,
+    /// Largest speed-fraction increase per second (slowing down is never rate-limited).
+    pub speed_ramp_per_s: Option<f64>,
+    /// Lowest commanded speed fraction while moving, at least 0.01.
+    pub min_speed_fraction: Option<f64>,
+    /// Joint deceleration of the stop command, rad/s².
+    pub stop_deceleration_rad_s2: Option<f64>,
+    /// Robot state older than this is stale: fault.
+    pub robot_state_timeout_ms: Option<u64>,
+    /// Plausibility: a person moving faster than this between two frames of one camera is a
+    /// tracking error (fault), not a person.
+    pub max_human_speed_mps: Option<f64>,
+    /// `[safety.zones]`.
+    pub zones: Option<ZonesRaw>,
+    /// `[safety.iso15066]`.
+    pub iso15066: Option<Iso15066Raw>,
+    /// `[safety.pose_stop]`.
+    pub pose_stop: Option<PoseStopRaw>,
+}
+
+/// `[safety.zones]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ZonesRaw {
+    /// Separation at or below which the robot stops.
+    pub stop_distance_m: Option<f64>,
+    /// Separation at or above which the robot runs at full speed; linear in between.
+    pub slow_distance_m: Option<f64>,
+}
+
+/// `[safety.iso15066]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Iso15066Raw {
+    /// v_h: human approach speed (ISO/TS 15066 assumes 1.6 m/s when not monitored).
+    pub human_speed_mps: Option<f64>,
+    /// T_r: reaction time of the whole chain (camera latency, processing, command, controller).
+    pub reaction_time_ms: Option<u64>,
+    /// C: intrusion distance (ISO 13855 detection capability).
+    pub intrusion_distance_m: Option<f64>,
+    /// Z_d: position uncertainty of the human sensing.
+    pub human_uncertainty_m: Option<f64>,
+    /// Z_r: position uncertainty of the robot.
+    pub robot_uncertainty_m: Option<f64>,
+    /// Lower bound on the robot speed toward a person at full slider, whatever the measured
+    /// joint speeds say (0 = trust the measured per-link speed; the program's TCP limit = most
+    /// conservative).
+    pub assumed_robot_speed_mps: Option<f64>,
+    /// `"deceleration"` (T_s = v/a, S_s = v²/2a) or `"table"` (interpolated measurements).
+    pub stopping: Option<String>,
+    /// Cartesian deceleration of the robot when stopping, m/s² (for `stopping = "deceleration"`).
+    pub stopping_deceleration_mps2: Option<f64>,
+    /// Measured stopping behaviour (for `stopping = "table"`), rows in increasing speed.
+    pub stopping_table: Option<Vec<StoppingRowRaw>>,
+}
+
+/// One row of a measured stopping table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StoppingRowRaw {
+    /// Robot speed at the stop signal.
+    pub speed_mps: Option<f64>,
+    /// T_s: measured stopping time from that speed.
+    pub time_ms: Option<u64>,
+    /// S_s: measured stopping distance from that speed.
+    pub distance_m: Option<f64>,
+}
+
+/// `[safety.pose_stop]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoseStopRaw {
+    /// Whether a raised hand stops the robot.
+    pub enabled: Option<bool>,
+    /// A hand joint this far above the same person's head joint counts as raised.
+    pub hand_above_head_margin_m: Option<f64>,
+    /// The hand must stay raised this long (debounce of tracking glitches).
+    pub hold_time_ms: Option<u64>,
+    /// `"manual"` (operator reset, only once the hand is down) or `"auto"` (hand down for the
+    /// resume delay).
+    pub reset: Option<String>,
+    /// Optional thesis rule: any hand joint above this absolute height (world z) also counts.
+    pub absolute_hand_height_m: Option<f64>,
+    /// Joints below this tracking confidence are ignored by the pose rule (default 0.5: Kinect
+    /// "inferred" joints do not raise a hand). Operational knob: the pose stop is an extra stop,
+    /// never the protection against collisions.
+    pub min_confidence: Option<f64>,
+}
+
+/// The separation law.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub enum Law {
+    /// Thesis §6.4/6.5: stop distance, slow distance, linear speed in between.
+    Zones(Zones),
+    /// ISO/TS 15066 §5.5.4 protective separation distance.
+    Iso15066(Iso15066),
+}
+
+impl Law {
+    /// `"zones"` or `"iso15066"`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Law::Zones(_) => "zones",
+            Law::Iso15066(_) => "iso15066",
+        }
+    }
+}
+
+/// Validated `[safety.zones]`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Zones {
+    /// Stop at or below this separation, metres.
+    pub stop_distance_m: f64,
+    /// Full speed at or beyond this separation, metres (> stop distance).
+    pub slow_distance_m: f64,
+}
+
+/// How the robot's stopping time and distance depend on its speed.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub enum StoppingModel {
+    /// Constant Cartesian deceleration a: T_s = v/a, S_s = v²/(2a).
+    Deceleration {
+        /// m/s², > 0.
+        deceleration_mps2: f64,
+    },
+    /// Measured rows (speed, T_s, S_s), strictly increasing in speed. Below the first row the
+    /// first row applies; beyond the last row the robot may not go.
+    Table(Vec<StoppingRow>),
+}
+
+/// One validated stopping-table row.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StoppingRow {
+    /// m/s.
+    pub speed_mps: f64,
+    /// Seconds.
+    pub time_s: f64,
+    /// Metres.
+    pub distance_m: f64,
+}
+
+/// Validated `[safety.iso15066]`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Iso15066 {
+    /// v_h, m/s.
+    pub human_speed_mps: f64,
+    /// T_r, seconds.
+    pub reaction_time_s: f64,
+    /// C, metres.
+    pub intrusion_distance_m: f64,
+    /// Z_d, metres.
+    pub human_uncertainty_m: f64,
+    /// Z_r, metres.
+    pub robot_uncertainty_m: f64,
+    /// Lower bound on the robot speed toward the person at full slider, m/s.
+    pub assumed_robot_speed_mps: f64,
+    /// T_s and S_s as functions of the robot speed.
+    pub stopping: StoppingModel,
+}
+
+/// Pose-stop reset policy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum ResetPolicy {
+    /// Operator reset, accepted only once no hand is raised.
+    Manual,
+    /// Released after no hand has been raised for the resume delay.
+    Auto,
+}
+
+/// Validated `[safety.pose_stop]`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PoseStop {
+    /// Hand above head by this much counts as raised, metres.
+    pub margin_m: f64,
+    /// Debounce time.
+    pub hold_time: Duration,
+    /// Reset policy.
+    pub reset: ResetPolicy,
+    /// Optional absolute hand height rule (thesis: 1.8 m).
+    pub absolute_hand_height_m: Option<f64>,
+    /// Joints below this confidence are ignored by the pose rule.
+    pub min_confidence: f64,
+}
+
+/// Validated `[safety]`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SafetyConfig {
+    /// The separation law in force.
+    pub law: Law,
+    /// The zones section when written (kept even under the ISO law, for reloads).
+    pub zones: Option<Zones>,
+    /// The ISO section when written.
+    pub iso15066: Option<Iso15066>,
+    /// Resume hysteresis, metres.
+    pub resume_hysteresis_m: f64,
+    /// Resume delay.
+    pub resume_delay: Duration,
+    /// Speed ramp, fraction per second.
+    pub speed_ramp_per_s: f64,
+    /// Speed floor while moving, in [0.01, 1].
+    pub min_speed_fraction: f64,
+    /// Stop deceleration, rad/s².
+    pub stop_deceleration_rad_s2: f64,
+    /// Robot state timeout.
+    pub robot_state_timeout: Duration,
+    /// Plausibility bound on human speed between frames, m/s.
+    pub max_human_speed_mps: f64,
+    /// Pose stop, `None` when disabled.
+    pub pose_stop: Option<PoseStop>,
+}
+
+/// What the core needs to know about one configured camera.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CameraRequirement {
+    /// Camera id as in `[[cameras]]`.
+    pub id: String,
+    /// A required camera that goes stale faults the core; an optional one just stops counting.
+    pub required: bool,
+    /// A frame older than this is stale (spec default: 3 frame periods, set by the cameras section).
+    pub timeout: Duration,
+}
+
+/// Everything the core runs on. Built by the daemon from the validated sections.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CoreConfig {
+    /// `[safety]`.
+    pub safety: SafetyConfig,
+    /// The robot's kinematic model (joint limits, speed limits).
+    pub robot: RobotModel,
+    /// Robot link capsules.
+    pub geometry: RobotGeometry,
+    /// Human capsule radii.
+    pub human: HumanModel,
+    /// Configured cameras, in config order.
+    pub cameras: Vec<CameraRequirement>,
+}
+
+fn need<T: Clone>(v: &Option<T>, path: &str, key: &str, problems: &mut Vec<ConfigProblem>) -> Option<T> {
+    if v.is_none() {
+        problems.push(ConfigProblem {
+            key_path: format!("{path}.{key}"),
+            message: "missing (safety limits have no default)".to_string(),
+        });
+    }
+    v.clone()
+}
+
+fn check(ok: bool, path: &str, key: &str, message: &str, problems: &mut Vec<ConfigProblem>) -> bool {
+    if !ok {
+        problems.push(ConfigProblem {
+            key_path: format!("{path}.{key}"),
+            message: message.to_string(),
+        });
+    }
+    ok
+}
+
+/// A finite value `>= lo` (or `> lo` when `strict`).
+fn num(
+    v: &Option<f64>,
+    path: &str,
+    key: &str,
+    lo: f64,
+    strict: bool,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<f64> {
+    let x = need(v, path, key, problems)?;
+    let ok = x.is_finite() && if strict { x > lo } else { x >= lo };
+    let msg = if strict {
+        format!("must be a finite number > {lo}")
+    } else {
+        format!("must be a finite number >= {lo}")
+    };
+    check(ok, path, key, &msg, problems).then_some(x)
+}
+
+fn millis(v: &Option<u64>, path: &str, key: &str, positive: bool, problems: &mut Vec<ConfigProblem>) -> Option<Duration> {
+    let x = need(v, path, key, problems)?;
+    check(!positive || x > 0, path, key, "must be > 0", problems).then_some(Duration::from_millis(x))
+}
+
+/// Validates `[safety]`, pushing every problem with its full key path (`path` is the section
+/// path, normally `"safety"`).
+pub fn validate(raw: &SafetyConfigRaw, path: &str, problems: &mut Vec<ConfigProblem>) -> Option<SafetyConfig> {
+    let before = problems.len();
+    let law_name = need(&raw.law, path, "law", problems);
+    let hyst = num(&raw.resume_hysteresis_m, path, "resume_hysteresis_m", 0.0, false, problems);
+    let delay = millis(&raw.resume_delay_ms, path, "resume_delay_ms", false, problems);
+    let ramp = num(&raw.speed_ramp_per_s, path, "speed_ramp_per_s", 0.0, true, problems);
+    let floor = num(&raw.min_speed_fraction, path, "min_speed_fraction", MIN_SPEED_FLOOR, false, problems)
+        .filter(|f| check(*f <= 1.0, path, "min_speed_fraction", "must be <= 1", problems));
+    let decel = num(&raw.stop_deceleration_rad_s2, path, "stop_deceleration_rad_s2", 0.0, true, problems);
+    let robot_timeout = millis(&raw.robot_state_timeout_ms, path, "robot_state_timeout_ms", true, problems);
+    let max_human = num(&raw.max_human_speed_mps, path, "max_human_speed_mps", 0.0, true, problems);
+
+    let zones = raw
+        .zones
+        .as_ref()
+        .and_then(|z| validate_zones(z, &format!("{path}.zones"), problems));
+    let iso = raw
+        .iso15066
+        .as_ref()
+        .and_then(|i| validate_iso(i, &format!("{path}.iso15066"), problems));
+
+    let law = match law_name.as_deref() {
+        Some("zones") => {
+            if raw.zones.is_none() {
+                need::<()>(&None, path, "zones", problems);
+            }
+            zones.clone().map(Law::Zones)
+        }
+        Some("iso15066") => {
+            if raw.iso15066.is_none() {
+                need::<()>(&None, path, "iso15066", problems);
+            }
+            iso.clone().map(Law::Iso15066)
+        }
+        Some(other) => {
+            check(false, path, "law", &format!("unknown law {other:?} (expected \"zones\" or \"iso15066\")"), problems);
+            None
+        }
+        None => None,
+    };
+
+    let pose_stop = match &raw.pose_stop {
+        None => {
+            need::<()>(&None, path, "pose_stop", problems);
+            None
+        }
+        Some(p) => validate_pose(p, &format!("{path}.pose_stop"), problems),
+    };
+
+    if problems.len() != before {
+        return None;
+    }
+    Some(SafetyConfig {
+        law: law?,
+        zones,
+        iso15066: iso,
+        resume_hysteresis_m: hyst?,
+        resume_delay: delay?,
+        speed_ramp_per_s: ramp?,
+        min_speed_fraction: floor?,
+        stop_deceleration_rad_s2: decel?,
+        robot_state_timeout: robot_timeout?,
+        max_human_speed_mps: max_human?,
+        pose_stop: pose_stop.flatten(),
+    })
+}
+
+fn validate_zones(raw: &ZonesRaw, path: &str, problems: &mut Vec<ConfigProblem>) -> Option<Zones> {
+    let stop = num(&raw.stop_distance_m, path, "stop_distance_m", 0.0, false, problems);
+    let slow = num(&raw.slow_distance_m, path, "slow_distance_m", 0.0, false, problems);
+    let (stop, slow) = (stop?, slow?);
+    check(slow > stop, path, "slow_distance_m", "must be greater than stop_distance_m", problems).then_some(Zones {
+        stop_distance_m: stop,
+        slow_distance_m: slow,
+    })
+}
+
+fn validate_iso(raw: &Iso15066Raw, path: &str, problems: &mut Vec<ConfigProblem>) -> Option<Iso15066> {
+    let vh = num(&raw.human_speed_mps, path, "human_speed_mps", 0.0, true, problems);
+    let tr = millis(&raw.reaction_time_ms, path, "reaction_time_ms", true, problems);
+    let c = num(&raw.intrusion_distance_m, path, "intrusion_distance_m", 0.0, false, problems);
+    let zd = num(&raw.human_uncertainty_m, path, "human_uncertainty_m", 0.0, false, problems);
+    let zr = num(&raw.robot_uncertainty_m, path, "robot_uncertainty_m", 0.0, false, problems);
+    let vr = num(&raw.assumed_robot_speed_mps, path, "assumed_robot_speed_mps", 0.0, false, problems);
+    let stopping = match need(&raw.stopping, path, "stopping", problems).as_deref() {
+        Some("deceleration") => num(
+            &raw.stopping_deceleration_mps2,
+            path,
+            "stopping_deceleration_mps2",
+            0.0,
+            true,
+            problems,
+        )
+        .map(|a| StoppingModel::Deceleration { deceleration_mps2: a }),
+        Some("table") => validate_table(raw.stopping_table.as_deref(), path, problems),
+        Some(other) => {
+            check(
+                false,
+                path,
+                "stopping",
+                &format!("unknown stopping model {other:?} (expected \"deceleration\" or \"table\")"),
+                problems,
+            );
+            None
+        }
+        None => None,
+    };
+    Some(Iso15066 {
+        human_speed_mps: vh?,
+        reaction_time_s: tr?.as_secs_f64(),
+        intrusion_distance_m: c?,
+        human_uncertainty_m: zd?,
+        robot_uncertainty_m: zr?,
+        assumed_robot_speed_mps: vr?,
+        stopping: stopping?,
+    })
+}
+
+fn validate_table(rows: Option<&[StoppingRowRaw]>, path: &str, problems: &mut Vec<ConfigProblem>) -> Option<StoppingModel> {
+    let Some(rows) = rows else {
+        need::<()>(&None, path, "stopping_table", problems);
+        return None;
+    };
+    if !check(!rows.is_empty(), path, "stopping_table", "needs at least one row", problems) {
+        return None;
+    }
+    let mut out = Vec::with_capacity(rows.len());
+    let mut ok = true;
+    for (i, r) in rows.iter().enumerate() {
+        let p = format!("{path}.stopping_table[{i}]");
+        let v = num(&r.speed_mps, &p, "speed_mps", 0.0, true, problems);
+        let t = millis(&r.time_ms, &p, "time_ms", false, problems);
+        let d = num(&r.distance_m, &p, "distance_m", 0.0, false, problems);
+        match (v, t, d) {
+            (Some(v), Some(t), Some(d)) => {
+                if let Some(prev) = out.last().copied() {
+                    let prev: StoppingRow = prev;
+                    ok &= check(v > prev.speed_mps, &p, "speed_mps", "rows must be in strictly increasing speed", problems);
+                    ok &= check(
+                        t.as_secs_f64() >= prev.time_s && d >= prev.distance_m,
+                        &p,
+                        "time_ms",
+                        "stopping time and distance must not decrease with speed",
+                        problems,
+                    );
+                }
+                out.push(StoppingRow {
+                    speed_mps: v,
+                    time_s: t.as_secs_f64(),
+                    distance_m: d,
+                });
+            }
+            _ => ok = false,
+        }
+    }
+    ok.then_some(StoppingModel::Table(out))
+}
+
+fn validate_pose(raw: &PoseStopRaw, path: &str, problems: &mut Vec<ConfigProblem>) -> Option<Option<PoseStop>> {
+    let enabled = need(&raw.enabled, path, "enabled", problems)?;
+    if !enabled {
+        return Some(None);
+    }
+    let margin = num(&raw.hand_above_head_margin_m, path, "hand_above_head_margin_m", 0.0, false, problems);
+    let hold = millis(&raw.hold_time_ms, path, "hold_time_ms", false, problems);
+    let reset = match need(&raw.reset, path, "reset", problems).as_deref() {
+        Some("manual") => Some(ResetPolicy::Manual),
+        Some("auto") => Some(ResetPolicy::Auto),
+        Some(other) => {
+            check(false, path, "reset", &format!("unknown reset policy {other:?} (expected \"manual\" or \"auto\")"), problems);
+            None
+        }
+        None => None,
+    };
+    let abs = match raw.absolute_hand_height_m {
+        None => Some(None),
+        Some(h) => check(h.is_finite() && h > 0.0, path, "absolute_hand_height_m", "must be a finite number > 0", problems)
+            .then_some(Some(h)),
+    };
+    let conf = raw.min_confidence.unwrap_or(0.5);
+    let conf_ok = check(
+        (0.0..=1.0).contains(&conf),
+        path,
+        "min_confidence",
+        "must be in [0, 1]",
+        problems,
+    );
+    Some(Some(PoseStop {
+        margin_m: margin?,
+        hold_time: hold?,
+        reset: reset?,
+        absolute_hand_height_m: abs?,
+        min_confidence: conf_ok.then_some(conf)?,
+    }))
+}
+
+impl SafetyConfig {
+    /// The stop distance of the zones law (for the dashboard), if that section is written.
+    pub fn stop_distance_m(&self) -> Option<f64> {
+        match &self.law {
+            Law::Zones(z) => Some(z.stop_distance_m),
+            Law::Iso15066(_) => None,
+        }
+    }
+}

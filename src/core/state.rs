@@ -1,0 +1,194 @@
+//! The safety states (product spec §6), the causes that put the core in them, and alarms.
+
+use std::fmt;
+
+use serde::{Deserialize, Serialize};
+
+use super::time::Time;
+
+/// Why the core is not moving the robot at the speed its law would allow.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Cause {
+    /// Zones law: someone is at or inside the stop distance.
+    SeparationBelowStopDistance,
+    /// ISO law: even the lowest speed would not keep the protective separation distance.
+    SeparationBelowProtectiveDistance,
+    /// A tracked person holds a hand above their own head.
+    HandAboveHead {
+        /// Camera that saw it.
+        camera_id: String,
+        /// Tracker body id.
+        body_id: u64,
+    },
+    /// The optional thesis rule: a hand above an absolute height.
+    HandAboveAbsoluteHeight {
+        /// Camera that saw it.
+        camera_id: String,
+        /// Tracker body id.
+        body_id: u64,
+    },
+    /// A required camera sent nothing for its timeout.
+    CameraStale {
+        /// The camera.
+        camera_id: String,
+    },
+    /// No camera at all is fresh (nothing is watching the cell).
+    NoFreshCamera,
+    /// Robot state is older than the robot state timeout.
+    RobotStateStale,
+    /// The robot link reported down.
+    RobotLinkDown,
+    /// A camera sent data that cannot be real.
+    ImplausibleCamera {
+        /// The camera.
+        camera_id: String,
+        /// What was wrong.
+        reason: Implausible,
+    },
+    /// The robot reported a state that cannot be real.
+    ImplausibleRobot {
+        /// What was wrong.
+        reason: Implausible,
+    },
+    /// The shell asked for shutdown; the core is finished.
+    Shutdown,
+}
+
+/// Why a piece of data was judged implausible.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Implausible {
+    /// NaN or infinity, or a confidence outside [0, 1].
+    NonFinite,
+    /// A coordinate beyond any cell (|x| > 100 m).
+    OutOfRange,
+    /// A body with a joint count that does not match its joint set.
+    WrongJointCount,
+    /// A person moved faster than the configured bound between two frames.
+    Teleport,
+    /// Capture time ahead of the receive time by more than the camera timeout.
+    FutureTimestamp,
+    /// A joint angle outside the model's position limits.
+    JointOutOfLimits,
+    /// A joint speed beyond the model's speed limit.
+    JointOverspeed,
+    /// Speed scaling or slider outside [0, 1].
+    ScalingOutOfRange,
+}
+
+impl Implausible {
+    /// snake_case name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Implausible::NonFinite => "non_finite",
+            Implausible::OutOfRange => "out_of_range",
+            Implausible::WrongJointCount => "wrong_joint_count",
+            Implausible::Teleport => "teleport",
+            Implausible::FutureTimestamp => "future_timestamp",
+            Implausible::JointOutOfLimits => "joint_out_of_limits",
+            Implausible::JointOverspeed => "joint_overspeed",
+            Implausible::ScalingOutOfRange => "scaling_out_of_range",
+        }
+    }
+}
+
+impl Cause {
+    /// A short label with bounded cardinality, for `cellguard_stops_total{cause}`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Cause::SeparationBelowStopDistance => "separation_below_stop_distance",
+            Cause::SeparationBelowProtectiveDistance => "separation_below_protective_distance",
+            Cause::HandAboveHead { .. } => "hand_above_head",
+            Cause::HandAboveAbsoluteHeight { .. } => "hand_above_absolute_height",
+            Cause::CameraStale { .. } => "camera_stale",
+            Cause::NoFreshCamera => "no_fresh_camera",
+            Cause::RobotStateStale => "robot_state_stale",
+            Cause::RobotLinkDown => "robot_link_down",
+            Cause::ImplausibleCamera { .. } => "implausible_camera",
+            Cause::ImplausibleRobot { .. } => "implausible_robot",
+            Cause::Shutdown => "shutdown",
+        }
+    }
+}
+
+impl fmt::Display for Cause {
+    /// The kind, with its details in parentheses: `camera_stale(cam0)`,
+    /// `hand_above_head(cam0 body 3)`, `implausible_camera(cam1 teleport)`.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.kind())?;
+        match self {
+            Cause::HandAboveHead { camera_id, body_id } | Cause::HandAboveAbsoluteHeight { camera_id, body_id } => {
+                write!(f, "({camera_id} body {body_id})")
+            }
+            Cause::CameraStale { camera_id } => write!(f, "({camera_id})"),
+            Cause::ImplausibleCamera { camera_id, reason } => write!(f, "({camera_id} {})", reason.as_str()),
+            Cause::ImplausibleRobot { reason } => write!(f, "({})", reason.as_str()),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// The safety state (product spec §6). `name()` gives the spec strings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum SafetyState {
+    /// Stopped until every required input is fresh.
+    Startup,
+    /// Full speed allowed by the law.
+    Normal,
+    /// The law allows this fraction (< 1) of full speed.
+    ReducedSpeed {
+        /// Speed fraction the separation law allows (before the ramp).
+        fraction: f64,
+    },
+    /// Safety-rated monitored stop: someone is too close.
+    MonitoredStop {
+        /// Which separation rule.
+        cause: Cause,
+        /// When the stop began.
+        since: Time,
+    },
+    /// Latched stop by a raised hand.
+    PoseStop {
+        /// Who raised it.
+        cause: Cause,
+        /// When the stop began.
+        since: Time,
+    },
+    /// Inputs are stale, missing or implausible.
+    Fault {
+        /// The first active fault cause.
+        cause: Cause,
+        /// When the fault began.
+        since: Time,
+    },
+}
+
+impl SafetyState {
+    /// `startup`, `normal`, `reduced_speed`, `monitored_stop`, `pose_stop` or `fault`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            SafetyState::Startup => "startup",
+            SafetyState::Normal => "normal",
+            SafetyState::ReducedSpeed { .. } => "reduced_speed",
+            SafetyState::MonitoredStop { .. } => "monitored_stop",
+            SafetyState::PoseStop { .. } => "pose_stop",
+            SafetyState::Fault { .. } => "fault",
+        }
+    }
+
+    /// The cause, for the stopped states.
+    pub fn cause(&self) -> Option<&Cause> {
+        match self {
+            SafetyState::MonitoredStop { cause, .. }
+            | SafetyState::PoseStop { cause, .. }
+            | SafetyState::Fault { cause, .. } => Some(cause),
+            _ => None,
+        }
+    }
+
+    /// Whether the robot may move in this state.
+    pub fn is_moving(&self) -> bool {
+        matches!(self, SafetyState::Normal | SafetyState::ReducedSpeed { .. })
+    }
+}

@@ -1,0 +1,378 @@
+//! Per-source tracking: the latest accepted frame of each camera and the latest robot state,
+//! their freshness deadlines, and the plausibility checks that decide whether data is real.
+//!
+//! Hazard covered here: acting on data that is stale, out of order or impossible as if it were
+//! a true picture of the cell (the thesis and ssm_safety read a missing person as "nobody
+//! there"; here missing means stale, and stale or impossible means stop).
+
+use std::time::Duration;
+
+use crate::geometry::{self, BodyCapsules, HumanModel, RobotCapsules, RobotGeometry};
+use crate::kinematics::RobotModel;
+
+use super::config::CameraRequirement;
+use super::input::{Body, CameraObservation, PointCloudObservation, RobotStatus};
+use super::state::Implausible;
+use super::time::Time;
+
+/// Coordinates beyond this (m) cannot be in any cell: a unit or calibration error.
+pub const MAX_ABS_COORDINATE_M: f64 = 100.0;
+
+/// Tolerance on the model's joint speed limits before a reported speed is implausible.
+const JOINT_SPEED_TOLERANCE: f64 = 1.2;
+
+/// Tolerance on joint position limits (rad): encoders report slightly past a soft limit.
+const JOINT_LIMIT_TOLERANCE_RAD: f64 = 0.01;
+
+/// The accepted skeleton frame of one camera.
+#[derive(Debug, Clone)]
+pub struct SkeletonFrame {
+    /// The observation as received.
+    pub obs: CameraObservation,
+    /// Receive time.
+    pub received: Time,
+    /// Capsules of each body, precomputed once per frame.
+    pub capsules: Vec<BodyCapsules>,
+    /// Stale at or after this time.
+    pub deadline: Time,
+}
+
+/// The accepted point-cloud frame of one camera.
+#[derive(Debug, Clone)]
+pub struct CloudFrame {
+    /// The observation as received.
+    pub obs: PointCloudObservation,
+    /// Stale at or after this time.
+    pub deadline: Time,
+}
+
+/// What the core knows about one configured camera.
+#[derive(Debug, Clone)]
+pub struct CameraTrack {
+    /// The configured requirement.
+    pub req: CameraRequirement,
+    /// Latest accepted skeleton frame.
+    pub skeleton: Option<SkeletonFrame>,
+    /// Latest accepted point cloud.
+    pub cloud: Option<CloudFrame>,
+    /// Set by an implausible frame, cleared by the next plausible one.
+    pub implausible: Option<Implausible>,
+    /// Highest sequence number accepted (frames at or below it are replays or reorders).
+    pub last_seq: Option<u64>,
+    /// Latest capture time accepted.
+    pub last_capture: Option<Time>,
+    /// Frames accepted / ignored (out of order) counters.
+    pub accepted: u64,
+    /// Frames dropped as out of order or duplicate.
+    pub out_of_order: u64,
+}
+
+/// Outcome of offering a frame to a camera track.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrameVerdict {
+    /// Accepted: freshness renewed.
+    Accepted,
+    /// Older than or equal to what we have: ignored, freshness not renewed.
+    OutOfOrder,
+    /// Impossible data: the camera's data is dropped and the core faults.
+    Implausible(Implausible),
+}
+
+fn finite_point(p: &[f64; 3]) -> Result<(), Implausible> {
+    if !p.iter().all(|v| v.is_finite()) {
+        return Err(Implausible::NonFinite);
+    }
+    if p.iter().any(|v| v.abs() > MAX_ABS_COORDINATE_M) {
+        return Err(Implausible::OutOfRange);
+    }
+    Ok(())
+}
+
+/// Checks one skeleton observation on its own (no history).
+pub fn check_skeleton(obs: &CameraObservation) -> Result<(), Implausible> {
+    for body in &obs.bodies {
+        if body.joints.len() != obs.joint_set.joint_count() {
+            return Err(Implausible::WrongJointCount);
+        }
+        for j in body.joints.iter().flatten() {
+            finite_point(&j.position)?;
+            if !(0.0..=1.0).contains(&j.confidence) {
+                return Err(Implausible::NonFinite);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Mean displacement speed (m/s) of the joints a body has in both frames, or `None` when they
+/// share no joint.
+fn body_speed(prev: &Body, next: &Body, dt_s: f64) -> Option<f64> {
+    let mut sum = [0.0; 3];
+    let mut n = 0usize;
+    for (a, b) in prev.joints.iter().zip(&next.joints) {
+        if let (Some(a), Some(b)) = (a, b) {
+            for k in 0..3 {
+                sum[k] += b.position[k] - a.position[k];
+            }
+            n += 1;
+        }
+    }
+    if n == 0 {
+        return None;
+    }
+    let inv = 1.0 / n as f64;
+    let d = (sum[0] * sum[0] + sum[1] * sum[1] + sum[2] * sum[2]).sqrt() * inv;
+    Some(if dt_s > 0.0 { d / dt_s } else if d > 0.0 { f64::INFINITY } else { 0.0 })
+}
+
+impl CameraTrack {
+    /// A track with no data yet (stale).
+    pub fn new(req: CameraRequirement) -> CameraTrack {
+        CameraTrack {
+            req,
+            skeleton: None,
+            cloud: None,
+            implausible: None,
+            last_seq: None,
+            last_capture: None,
+            accepted: 0,
+            out_of_order: 0,
+        }
+    }
+
+    fn deadline(&self, t_capture: Time, now: Time) -> Time {
+        // Fresh from the earlier of capture and receive time: a capture stamp in the future
+        // must not extend freshness.
+        t_capture.min(now).saturating_add(self.req.timeout)
+    }
+
+    fn check_order(&mut self, seq: u64, t_capture: Time, now: Time) -> Result<(), FrameVerdict> {
+        if t_capture > now.saturating_add(self.req.timeout) {
+            return Err(FrameVerdict::Implausible(Implausible::FutureTimestamp));
+        }
+        let older_seq = self.last_seq.is_some_and(|s| seq <= s);
+        let older_time = self.last_capture.is_some_and(|t| t_capture < t);
+        if older_seq || older_time {
+            self.out_of_order += 1;
+            return Err(FrameVerdict::OutOfOrder);
+        }
+        Ok(())
+    }
+
+    fn reject(&mut self, why: Implausible) -> FrameVerdict {
+        // Drop everything this camera told us: its picture of the cell is not trustworthy.
+        self.skeleton = None;
+        self.cloud = None;
+        self.implausible = Some(why);
+        FrameVerdict::Implausible(why)
+    }
+
+    /// Offers a skeleton frame.
+    pub fn offer_skeleton(
+        &mut self,
+        obs: CameraObservation,
+        now: Time,
+        human: &HumanModel,
+        max_human_speed_mps: f64,
+    ) -> FrameVerdict {
+        if let Err(v) = self.check_order(obs.seq, obs.t_capture, now) {
+            return match v {
+                FrameVerdict::Implausible(why) => self.reject(why),
+                other => other,
+            };
+        }
+        if let Err(why) = check_skeleton(&obs) {
+            return self.reject(why);
+        }
+        // Hazard: a tracking glitch that swaps or jumps a body (a person "teleporting" away
+        // from the robot would read as safe). Compare with the previous frame of this camera.
+        if let Some(prev) = &self.skeleton {
+            let dt = obs.t_capture.saturating_duration_since(prev.obs.t_capture).as_secs_f64();
+            for body in &obs.bodies {
+                if let Some(old) = prev.obs.bodies.iter().find(|b| b.id == body.id)
+                    && prev.obs.joint_set == obs.joint_set
+                    && body_speed(old, body, dt).is_some_and(|v| v > max_human_speed_mps)
+                {
+                    return self.reject(Implausible::Teleport);
+                }
+            }
+        }
+        let capsules = obs
+            .bodies
+            .iter()
+            .map(|b| geometry::body_capsules(human, obs.joint_set, b))
+            .collect();
+        self.last_seq = Some(obs.seq);
+        self.last_capture = Some(obs.t_capture);
+        self.implausible = None;
+        self.accepted += 1;
+        let deadline = self.deadline(obs.t_capture, now);
+        self.skeleton = Some(SkeletonFrame {
+            obs,
+            received: now,
+            capsules,
+            deadline,
+        });
+        FrameVerdict::Accepted
+    }
+
+    /// Offers a point-cloud frame.
+    pub fn offer_cloud(&mut self, obs: PointCloudObservation, now: Time) -> FrameVerdict {
+        if let Err(v) = self.check_order(obs.seq, obs.t_capture, now) {
+            return match v {
+                FrameVerdict::Implausible(why) => self.reject(why),
+                other => other,
+            };
+        }
+        for p in &obs.points {
+            let p = [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])];
+            if let Err(why) = finite_point(&p) {
+                return self.reject(why);
+            }
+        }
+        self.last_seq = Some(obs.seq);
+        self.last_capture = Some(obs.t_capture);
+        self.implausible = None;
+        self.accepted += 1;
+        let deadline = self.deadline(obs.t_capture, now);
+        self.cloud = Some(CloudFrame { obs, deadline });
+        FrameVerdict::Accepted
+    }
+
+    /// The skeleton frame, if still fresh at `now`.
+    pub fn fresh_skeleton(&self, now: Time) -> Option<&SkeletonFrame> {
+        self.skeleton.as_ref().filter(|f| now < f.deadline)
+    }
+
+    /// The cloud frame, if still fresh at `now`.
+    pub fn fresh_cloud(&self, now: Time) -> Option<&CloudFrame> {
+        self.cloud.as_ref().filter(|f| now < f.deadline)
+    }
+
+    /// Fresh when any of its data is fresh.
+    pub fn is_fresh(&self, now: Time) -> bool {
+        self.fresh_skeleton(now).is_some() || self.fresh_cloud(now).is_some()
+    }
+
+    /// Age of the newest data (from capture time), if any.
+    pub fn age(&self, now: Time) -> Option<Duration> {
+        let t = [
+            self.skeleton.as_ref().map(|f| f.obs.t_capture),
+            self.cloud.as_ref().map(|f| f.obs.t_capture),
+        ]
+        .into_iter()
+        .flatten()
+        .max()?;
+        Some(now.saturating_duration_since(t))
+    }
+
+    /// Next staleness deadline after `now`.
+    pub fn next_deadline(&self, now: Time) -> Option<Time> {
+        [
+            self.skeleton.as_ref().map(|f| f.deadline),
+            self.cloud.as_ref().map(|f| f.deadline),
+        ]
+        .into_iter()
+        .flatten()
+        .filter(|d| *d > now)
+        .min()
+    }
+}
+
+/// The robot as the core knows it.
+#[derive(Debug, Clone, Default)]
+pub struct RobotTrack {
+    /// Link state as last reported.
+    pub connected: bool,
+    /// Whether the link was ever up (before that, "down" is startup, not a fault).
+    pub ever_connected: bool,
+    /// Latest plausible status and its receive time.
+    pub status: Option<(RobotStatus, Time)>,
+    /// Capsules at the latest status, and at `q + qd·h` (for link velocities).
+    pub capsules: Option<(RobotCapsules, RobotCapsules)>,
+    /// Set by an implausible status, cleared by the next plausible one.
+    pub implausible: Option<Implausible>,
+}
+
+/// Time step of the forward-kinematics finite difference for link velocities (s).
+pub const FD_STEP_S: f64 = 1e-3;
+
+/// Checks a robot status against the model.
+pub fn check_robot(st: &RobotStatus, model: &RobotModel) -> Result<(), Implausible> {
+    let all = st
+        .q
+        .iter()
+        .chain(&st.qd)
+        .chain(&st.tcp_pose)
+        .chain([&st.speed_scaling, &st.target_speed_fraction, &st.controller_time_s]);
+    if !all.into_iter().all(|v| v.is_finite()) {
+        return Err(Implausible::NonFinite);
+    }
+    if !(0.0..=1.0).contains(&st.speed_scaling) || !(0.0..=1.0).contains(&st.target_speed_fraction) {
+        return Err(Implausible::ScalingOutOfRange);
+    }
+    let lim = model.joint_limits();
+    for i in 0..6 {
+        if st.q[i] < lim.lower[i] - JOINT_LIMIT_TOLERANCE_RAD || st.q[i] > lim.upper[i] + JOINT_LIMIT_TOLERANCE_RAD {
+            return Err(Implausible::JointOutOfLimits);
+        }
+        if st.qd[i].abs() > model.max_joint_speed()[i] * JOINT_SPEED_TOLERANCE {
+            return Err(Implausible::JointOverspeed);
+        }
+    }
+    Ok(())
+}
+
+impl RobotTrack {
+    /// Offers a status; on success caches the capsules at `q` and `q + qd·h`.
+    pub fn offer(
+        &mut self,
+        st: RobotStatus,
+        now: Time,
+        model: &RobotModel,
+        geom: &RobotGeometry,
+    ) -> Result<(), Implausible> {
+        self.connected = true;
+        self.ever_connected = true;
+        if let Err(why) = check_robot(&st, model) {
+            self.status = None;
+            self.capsules = None;
+            self.implausible = Some(why);
+            return Err(why);
+        }
+        let caps = geometry::robot_capsules(model, geom, &st.q);
+        let mut q2 = st.q;
+        for (q, qd) in q2.iter_mut().zip(&st.qd) {
+            *q += qd * FD_STEP_S;
+        }
+        let caps2 = geometry::robot_capsules(model, geom, &q2);
+        self.capsules = Some((caps, caps2));
+        self.status = Some((st, now));
+        self.implausible = None;
+        Ok(())
+    }
+
+    /// Recomputes the cached capsules (after a geometry change).
+    pub fn recompute(&mut self, model: &RobotModel, geom: &RobotGeometry) {
+        if let Some((st, now)) = self.status.take() {
+            let _ = self.offer(st, now, model, geom);
+        }
+    }
+
+    /// The link went down: forget the state (it no longer describes the robot).
+    pub fn link_down(&mut self) {
+        self.connected = false;
+        self.status = None;
+        self.capsules = None;
+    }
+
+    /// Stale at or after this time.
+    pub fn deadline(&self, timeout: Duration) -> Option<Time> {
+        self.status.as_ref().map(|(_, t)| t.saturating_add(timeout))
+    }
+
+    /// Whether the state is fresh at `now`.
+    pub fn is_fresh(&self, now: Time, timeout: Duration) -> bool {
+        self.deadline(timeout).is_some_and(|d| now < d)
+    }
+}
