@@ -263,7 +263,12 @@ pub struct CoreConfig {
     pub cameras: Vec<CameraRequirement>,
 }
 
-fn need<T: Clone>(v: &Option<T>, path: &str, key: &str, problems: &mut Vec<ConfigProblem>) -> Option<T> {
+fn need<T: Clone>(
+    v: &Option<T>,
+    path: &str,
+    key: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<T> {
     if v.is_none() {
         problems.push(ConfigProblem {
             key_path: format!("{path}.{key}"),
@@ -273,7 +278,13 @@ fn need<T: Clone>(v: &Option<T>, path: &str, key: &str, problems: &mut Vec<Confi
     v.clone()
 }
 
-fn check(ok: bool, path: &str, key: &str, message: &str, problems: &mut Vec<ConfigProblem>) -> bool {
+fn check(
+    ok: bool,
+    path: &str,
+    key: &str,
+    message: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> bool {
     if !ok {
         problems.push(ConfigProblem {
             key_path: format!("{path}.{key}"),
@@ -302,24 +313,90 @@ fn num(
     check(ok, path, key, &msg, problems).then_some(x)
 }
 
-fn millis(v: &Option<u64>, path: &str, key: &str, positive: bool, problems: &mut Vec<ConfigProblem>) -> Option<Duration> {
+fn millis(
+    v: &Option<u64>,
+    path: &str,
+    key: &str,
+    positive: bool,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<Duration> {
     let x = need(v, path, key, problems)?;
-    check(!positive || x > 0, path, key, "must be > 0", problems).then_some(Duration::from_millis(x))
+    check(!positive || x > 0, path, key, "must be > 0", problems)
+        .then_some(Duration::from_millis(x))
 }
 
 /// Validates `[safety]`, pushing every problem with its full key path (`path` is the section
 /// path, normally `"safety"`).
-pub fn validate(raw: &SafetyConfigRaw, path: &str, problems: &mut Vec<ConfigProblem>) -> Option<SafetyConfig> {
+pub fn validate(
+    raw: &SafetyConfigRaw,
+    path: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<SafetyConfig> {
     let before = problems.len();
     let law_name = need(&raw.law, path, "law", problems);
-    let hyst = num(&raw.resume_hysteresis_m, path, "resume_hysteresis_m", 0.0, false, problems);
-    let delay = millis(&raw.resume_delay_ms, path, "resume_delay_ms", false, problems);
-    let ramp = num(&raw.speed_ramp_per_s, path, "speed_ramp_per_s", 0.0, true, problems);
-    let floor = num(&raw.min_speed_fraction, path, "min_speed_fraction", MIN_SPEED_FLOOR, false, problems)
-        .filter(|f| check(*f <= 1.0, path, "min_speed_fraction", "must be <= 1", problems));
-    let decel = num(&raw.stop_deceleration_rad_s2, path, "stop_deceleration_rad_s2", 0.0, true, problems);
-    let robot_timeout = millis(&raw.robot_state_timeout_ms, path, "robot_state_timeout_ms", true, problems);
-    let max_human = num(&raw.max_human_speed_mps, path, "max_human_speed_mps", 0.0, true, problems);
+    let hyst = num(
+        &raw.resume_hysteresis_m,
+        path,
+        "resume_hysteresis_m",
+        0.0,
+        false,
+        problems,
+    );
+    let delay = millis(
+        &raw.resume_delay_ms,
+        path,
+        "resume_delay_ms",
+        false,
+        problems,
+    );
+    let ramp = num(
+        &raw.speed_ramp_per_s,
+        path,
+        "speed_ramp_per_s",
+        0.0,
+        true,
+        problems,
+    );
+    let floor = num(
+        &raw.min_speed_fraction,
+        path,
+        "min_speed_fraction",
+        MIN_SPEED_FLOOR,
+        false,
+        problems,
+    )
+    .filter(|f| {
+        check(
+            *f <= 1.0,
+            path,
+            "min_speed_fraction",
+            "must be <= 1",
+            problems,
+        )
+    });
+    let decel = num(
+        &raw.stop_deceleration_rad_s2,
+        path,
+        "stop_deceleration_rad_s2",
+        0.0,
+        true,
+        problems,
+    );
+    let robot_timeout = millis(
+        &raw.robot_state_timeout_ms,
+        path,
+        "robot_state_timeout_ms",
+        true,
+        problems,
+    );
+    let max_human = num(
+        &raw.max_human_speed_mps,
+        path,
+        "max_human_speed_mps",
+        0.0,
+        true,
+        problems,
+    );
 
     let zones = raw
         .zones
@@ -344,7 +421,13 @@ pub fn validate(raw: &SafetyConfigRaw, path: &str, problems: &mut Vec<ConfigProb
             iso.clone().map(Law::Iso15066)
         }
         Some(other) => {
-            check(false, path, "law", &format!("unknown law {other:?} (expected \"zones\" or \"iso15066\")"), problems);
+            check(
+                false,
+                path,
+                "law",
+                &format!("unknown law {other:?} (expected \"zones\" or \"iso15066\")"),
+                problems,
+            );
             None
         }
         None => None,
@@ -377,22 +460,88 @@ pub fn validate(raw: &SafetyConfigRaw, path: &str, problems: &mut Vec<ConfigProb
 }
 
 fn validate_zones(raw: &ZonesRaw, path: &str, problems: &mut Vec<ConfigProblem>) -> Option<Zones> {
-    let stop = num(&raw.stop_distance_m, path, "stop_distance_m", 0.0, false, problems);
-    let slow = num(&raw.slow_distance_m, path, "slow_distance_m", 0.0, false, problems);
+    let stop = num(
+        &raw.stop_distance_m,
+        path,
+        "stop_distance_m",
+        0.0,
+        false,
+        problems,
+    );
+    let slow = num(
+        &raw.slow_distance_m,
+        path,
+        "slow_distance_m",
+        0.0,
+        false,
+        problems,
+    );
     let (stop, slow) = (stop?, slow?);
-    check(slow > stop, path, "slow_distance_m", "must be greater than stop_distance_m", problems).then_some(Zones {
+    check(
+        slow > stop,
+        path,
+        "slow_distance_m",
+        "must be greater than stop_distance_m",
+        problems,
+    )
+    .then_some(Zones {
         stop_distance_m: stop,
         slow_distance_m: slow,
     })
 }
 
-fn validate_iso(raw: &Iso15066Raw, path: &str, problems: &mut Vec<ConfigProblem>) -> Option<Iso15066> {
-    let vh = num(&raw.human_speed_mps, path, "human_speed_mps", 0.0, true, problems);
-    let tr = millis(&raw.reaction_time_ms, path, "reaction_time_ms", true, problems);
-    let c = num(&raw.intrusion_distance_m, path, "intrusion_distance_m", 0.0, false, problems);
-    let zd = num(&raw.human_uncertainty_m, path, "human_uncertainty_m", 0.0, false, problems);
-    let zr = num(&raw.robot_uncertainty_m, path, "robot_uncertainty_m", 0.0, false, problems);
-    let vr = num(&raw.assumed_robot_speed_mps, path, "assumed_robot_speed_mps", 0.0, false, problems);
+fn validate_iso(
+    raw: &Iso15066Raw,
+    path: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<Iso15066> {
+    let vh = num(
+        &raw.human_speed_mps,
+        path,
+        "human_speed_mps",
+        0.0,
+        true,
+        problems,
+    );
+    let tr = millis(
+        &raw.reaction_time_ms,
+        path,
+        "reaction_time_ms",
+        true,
+        problems,
+    );
+    let c = num(
+        &raw.intrusion_distance_m,
+        path,
+        "intrusion_distance_m",
+        0.0,
+        false,
+        problems,
+    );
+    let zd = num(
+        &raw.human_uncertainty_m,
+        path,
+        "human_uncertainty_m",
+        0.0,
+        false,
+        problems,
+    );
+    let zr = num(
+        &raw.robot_uncertainty_m,
+        path,
+        "robot_uncertainty_m",
+        0.0,
+        false,
+        problems,
+    );
+    let vr = num(
+        &raw.assumed_robot_speed_mps,
+        path,
+        "assumed_robot_speed_mps",
+        0.0,
+        false,
+        problems,
+    );
     let stopping = match need(&raw.stopping, path, "stopping", problems).as_deref() {
         Some("deceleration") => num(
             &raw.stopping_deceleration_mps2,
@@ -402,14 +551,18 @@ fn validate_iso(raw: &Iso15066Raw, path: &str, problems: &mut Vec<ConfigProblem>
             true,
             problems,
         )
-        .map(|a| StoppingModel::Deceleration { deceleration_mps2: a }),
+        .map(|a| StoppingModel::Deceleration {
+            deceleration_mps2: a,
+        }),
         Some("table") => validate_table(raw.stopping_table.as_deref(), path, problems),
         Some(other) => {
             check(
                 false,
                 path,
                 "stopping",
-                &format!("unknown stopping model {other:?} (expected \"deceleration\" or \"table\")"),
+                &format!(
+                    "unknown stopping model {other:?} (expected \"deceleration\" or \"table\")"
+                ),
                 problems,
             );
             None
@@ -427,12 +580,22 @@ fn validate_iso(raw: &Iso15066Raw, path: &str, problems: &mut Vec<ConfigProblem>
     })
 }
 
-fn validate_table(rows: Option<&[StoppingRowRaw]>, path: &str, problems: &mut Vec<ConfigProblem>) -> Option<StoppingModel> {
+fn validate_table(
+    rows: Option<&[StoppingRowRaw]>,
+    path: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<StoppingModel> {
     let Some(rows) = rows else {
         need::<()>(&None, path, "stopping_table", problems);
         return None;
     };
-    if !check(!rows.is_empty(), path, "stopping_table", "needs at least one row", problems) {
+    if !check(
+        !rows.is_empty(),
+        path,
+        "stopping_table",
+        "needs at least one row",
+        problems,
+    ) {
         return None;
     }
     let mut out = Vec::with_capacity(rows.len());
@@ -446,7 +609,13 @@ fn validate_table(rows: Option<&[StoppingRowRaw]>, path: &str, problems: &mut Ve
             (Some(v), Some(t), Some(d)) => {
                 if let Some(prev) = out.last().copied() {
                     let prev: StoppingRow = prev;
-                    ok &= check(v > prev.speed_mps, &p, "speed_mps", "rows must be in strictly increasing speed", problems);
+                    ok &= check(
+                        v > prev.speed_mps,
+                        &p,
+                        "speed_mps",
+                        "rows must be in strictly increasing speed",
+                        problems,
+                    );
                     ok &= check(
                         t.as_secs_f64() >= prev.time_s && d >= prev.distance_m,
                         &p,
@@ -467,26 +636,49 @@ fn validate_table(rows: Option<&[StoppingRowRaw]>, path: &str, problems: &mut Ve
     ok.then_some(StoppingModel::Table(out))
 }
 
-fn validate_pose(raw: &PoseStopRaw, path: &str, problems: &mut Vec<ConfigProblem>) -> Option<Option<PoseStop>> {
+fn validate_pose(
+    raw: &PoseStopRaw,
+    path: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<Option<PoseStop>> {
     let enabled = need(&raw.enabled, path, "enabled", problems)?;
     if !enabled {
         return Some(None);
     }
-    let margin = num(&raw.hand_above_head_margin_m, path, "hand_above_head_margin_m", 0.0, false, problems);
+    let margin = num(
+        &raw.hand_above_head_margin_m,
+        path,
+        "hand_above_head_margin_m",
+        0.0,
+        false,
+        problems,
+    );
     let hold = millis(&raw.hold_time_ms, path, "hold_time_ms", false, problems);
     let reset = match need(&raw.reset, path, "reset", problems).as_deref() {
         Some("manual") => Some(ResetPolicy::Manual),
         Some("auto") => Some(ResetPolicy::Auto),
         Some(other) => {
-            check(false, path, "reset", &format!("unknown reset policy {other:?} (expected \"manual\" or \"auto\")"), problems);
+            check(
+                false,
+                path,
+                "reset",
+                &format!("unknown reset policy {other:?} (expected \"manual\" or \"auto\")"),
+                problems,
+            );
             None
         }
         None => None,
     };
     let abs = match raw.absolute_hand_height_m {
         None => Some(None),
-        Some(h) => check(h.is_finite() && h > 0.0, path, "absolute_hand_height_m", "must be a finite number > 0", problems)
-            .then_some(Some(h)),
+        Some(h) => check(
+            h.is_finite() && h > 0.0,
+            path,
+            "absolute_hand_height_m",
+            "must be a finite number > 0",
+            problems,
+        )
+        .then_some(Some(h)),
     };
     let conf = raw.min_confidence.unwrap_or(0.5);
     let conf_ok = check(

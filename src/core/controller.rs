@@ -69,7 +69,12 @@ impl Controller {
     /// A core in `startup`. Its first output is a stop: whatever the robot was doing before
     /// cellguard started, it stays stopped until every required input is fresh.
     pub fn new(config: CoreConfig, now: Time) -> Controller {
-        let cameras = config.cameras.iter().cloned().map(CameraTrack::new).collect();
+        let cameras = config
+            .cameras
+            .iter()
+            .cloned()
+            .map(CameraTrack::new)
+            .collect();
         let mut c = Controller {
             cfg: config,
             pending: None,
@@ -128,13 +133,20 @@ impl Controller {
         let mut t: Vec<Time> = Vec::new();
         t.extend(self.cameras.iter().filter_map(|c| c.next_deadline(now)));
         t.extend(self.robot.deadline(self.cfg.safety.robot_state_timeout));
-        for l in [&self.fault, &self.stop_latch, &self.pose_latch].into_iter().flatten() {
+        for l in [&self.fault, &self.stop_latch, &self.pose_latch]
+            .into_iter()
+            .flatten()
+        {
             t.extend(l.clear_since.map(|s| s.saturating_add(delay)));
         }
         if self.pose_latch.is_none()
             && let Some(p) = &self.cfg.safety.pose_stop
         {
-            t.extend(self.raised.values().map(|(s, _)| s.saturating_add(p.hold_time)));
+            t.extend(
+                self.raised
+                    .values()
+                    .map(|(s, _)| s.saturating_add(p.hold_time)),
+            );
         }
         if self.state.is_moving() && self.ramp < self.target() {
             t.push(self.last_ramp.saturating_add(RAMP_TICK));
@@ -256,11 +268,19 @@ impl Controller {
         };
         let cam = &self.cameras[i];
         let id = cam.req.id.clone();
-        let Some(frame) = cam.skeleton.as_ref() else { return };
+        let Some(frame) = cam.skeleton.as_ref() else {
+            return;
+        };
         let js = frame.obs.joint_set;
         let mut seen: Vec<(u64, Option<Cause>)> = Vec::with_capacity(frame.obs.bodies.len());
         for body in &frame.obs.bodies {
-            let ok = |k: usize| body.joints.get(k).copied().flatten().filter(|j| j.confidence >= pose.min_confidence);
+            let ok = |k: usize| {
+                body.joints
+                    .get(k)
+                    .copied()
+                    .flatten()
+                    .filter(|j| j.confidence >= pose.min_confidence)
+            };
             let head = ok(js.head());
             let hands = js.hand_joints().iter().filter_map(|k| ok(*k));
             let mut cause = None;
@@ -272,7 +292,11 @@ impl Controller {
                     });
                     break;
                 }
-                if pose.absolute_hand_height_m.is_some_and(|z| h.position[2] > z) && cause.is_none() {
+                if pose
+                    .absolute_hand_height_m
+                    .is_some_and(|z| h.position[2] > z)
+                    && cause.is_none()
+                {
                     cause = Some(Cause::HandAboveAbsoluteHeight {
                         camera_id: id.clone(),
                         body_id: body.id,
@@ -281,10 +305,14 @@ impl Controller {
             }
             seen.push((body.id, cause));
         }
-        self.raised.retain(|(cam, body), _| *cam != id || seen.iter().any(|(b, c)| b == body && c.is_some()));
+        self.raised.retain(|(cam, body), _| {
+            *cam != id || seen.iter().any(|(b, c)| b == body && c.is_some())
+        });
         for (body, cause) in seen {
             if let Some(cause) = cause {
-                self.raised.entry((id.clone(), body)).or_insert((now, cause));
+                self.raised
+                    .entry((id.clone(), body))
+                    .or_insert((now, cause));
             }
         }
     }
@@ -293,7 +321,9 @@ impl Controller {
         let reason = match &self.pose_latch {
             None => "nothing is latched",
             Some(_) if self.pose_present(now) => "a hand is still raised",
-            Some(l) if !self.latch_camera_fresh(&l.cause, now) => "the camera that saw the pose is not fresh",
+            Some(l) if !self.latch_camera_fresh(&l.cause, now) => {
+                "the camera that saw the pose is not fresh"
+            }
             Some(_) => {
                 // Hazard: an unexpected restart. Manual reset is a separate, explicit action and
                 // only accepted once the pose is gone; motion then still needs every other rule.
@@ -312,11 +342,13 @@ impl Controller {
         self.install(merged);
         if tighter_or_equal {
             self.pending = None;
-            self.outputs.push_back(Output::Alarm(Alarm::ConfigAccepted { deferred: false }));
+            self.outputs
+                .push_back(Output::Alarm(Alarm::ConfigAccepted { deferred: false }));
         } else {
             // Hazard: a looser limit taking effect while someone is inside the old one.
             self.pending = Some(Box::new(new));
-            self.outputs.push_back(Output::Alarm(Alarm::ConfigAccepted { deferred: true }));
+            self.outputs
+                .push_back(Output::Alarm(Alarm::ConfigAccepted { deferred: true }));
         }
     }
 
@@ -352,7 +384,10 @@ impl Controller {
         };
         self.transition(now, to);
         // Hazard: cellguard exits and the robot keeps going. The last output is a stop.
-        if !matches!(self.outputs.back(), Some(Output::Robot(RobotCommand::Stop { .. }))) {
+        if !matches!(
+            self.outputs.back(),
+            Some(Output::Robot(RobotCommand::Stop { .. }))
+        ) {
             self.push_stop();
         }
     }
@@ -363,8 +398,19 @@ impl Controller {
         self.maybe_apply_pending();
         let fault = self.fault_condition(now);
         self.eval = match (&self.robot.capsules, &self.robot.status) {
-            (Some(caps), Some((st, _))) if self.robot.is_fresh(now, self.cfg.safety.robot_state_timeout) => {
-                Some(eval::evaluate(now, &self.cfg.safety, &self.cameras, caps, st, self.sent))
+            (Some(caps), Some((st, _)))
+                if self
+                    .robot
+                    .is_fresh(now, self.cfg.safety.robot_state_timeout) =>
+            {
+                Some(eval::evaluate(
+                    now,
+                    &self.cfg.safety,
+                    &self.cameras,
+                    caps,
+                    st,
+                    self.sent,
+                ))
             }
             _ => None,
         };
@@ -376,7 +422,9 @@ impl Controller {
             Law::Iso15066(_) => Cause::SeparationBelowProtectiveDistance,
         };
         match sep {
-            Some((true, _)) => update_latch(&mut self.stop_latch, Some(stop_cause), now, delay, false),
+            Some((true, _)) => {
+                update_latch(&mut self.stop_latch, Some(stop_cause), now, delay, false)
+            }
             Some((false, true)) => update_latch(&mut self.stop_latch, None, now, delay, false),
             // Not clear (inside the hysteresis band) or nothing known: no progress to resume.
             _ => {
@@ -410,11 +458,18 @@ impl Controller {
         if !self.robot.connected {
             return Some(Cause::RobotLinkDown);
         }
-        if !self.robot.is_fresh(now, self.cfg.safety.robot_state_timeout) {
+        if !self
+            .robot
+            .is_fresh(now, self.cfg.safety.robot_state_timeout)
+        {
             return Some(Cause::RobotStateStale);
         }
         // Hazard: a blind camera read as an empty cell (the thesis's fail-unsafe path).
-        if let Some(c) = self.cameras.iter().find(|c| c.req.required && !c.is_fresh(now)) {
+        if let Some(c) = self
+            .cameras
+            .iter()
+            .find(|c| c.req.required && !c.is_fresh(now))
+        {
             return Some(Cause::CameraStale {
                 camera_id: c.req.id.clone(),
             });
@@ -427,19 +482,29 @@ impl Controller {
 
     fn all_inputs_ready(&self, now: Time) -> bool {
         self.robot.connected
-            && self.robot.is_fresh(now, self.cfg.safety.robot_state_timeout)
-            && self.cameras.iter().all(|c| !c.req.required || c.is_fresh(now))
+            && self
+                .robot
+                .is_fresh(now, self.cfg.safety.robot_state_timeout)
+            && self
+                .cameras
+                .iter()
+                .all(|c| !c.req.required || c.is_fresh(now))
             && self.cameras.iter().any(|c| c.is_fresh(now))
     }
 
     fn pose_present(&self, now: Time) -> bool {
-        let fresh = |cam: &String| self.cameras.iter().any(|c| c.req.id == *cam && c.fresh_skeleton(now).is_some());
+        let fresh = |cam: &String| {
+            self.cameras
+                .iter()
+                .any(|c| c.req.id == *cam && c.fresh_skeleton(now).is_some())
+        };
         self.raised.keys().any(|(cam, _)| fresh(cam))
     }
 
     fn latch_camera_fresh(&self, cause: &Cause, now: Time) -> bool {
         match cause {
-            Cause::HandAboveHead { camera_id, .. } | Cause::HandAboveAbsoluteHeight { camera_id, .. } => self
+            Cause::HandAboveHead { camera_id, .. }
+            | Cause::HandAboveAbsoluteHeight { camera_id, .. } => self
                 .cameras
                 .iter()
                 .any(|c| c.req.id == *camera_id && c.fresh_skeleton(now).is_some()),
@@ -477,7 +542,10 @@ impl Controller {
         }
         if pose.reset == ResetPolicy::Auto {
             let present = self.pose_present(now);
-            let cam_fresh = self.pose_latch.as_ref().is_some_and(|l| self.latch_camera_fresh(&l.cause, now));
+            let cam_fresh = self
+                .pose_latch
+                .as_ref()
+                .is_some_and(|l| self.latch_camera_fresh(&l.cause, now));
             let delay = self.cfg.safety.resume_delay;
             if let Some(l) = &mut self.pose_latch {
                 if present || !cam_fresh {
@@ -520,7 +588,9 @@ impl Controller {
         }
         match &self.eval {
             Some(e) if e.allowed >= 1.0 => SafetyState::Normal,
-            Some(e) => SafetyState::ReducedSpeed { fraction: e.allowed },
+            Some(e) => SafetyState::ReducedSpeed {
+                fraction: e.allowed,
+            },
             None => {
                 // No fault yet no evaluation cannot happen (a fresh robot state is a precondition
                 // of "no fault"); fall back to stopping.
@@ -557,7 +627,8 @@ impl Controller {
             if let SafetyState::Fault { cause, .. } = &self.state
                 && *cause != Cause::Shutdown
             {
-                self.outputs.push_back(Output::Alarm(Alarm::Fault(cause.clone())));
+                self.outputs
+                    .push_back(Output::Alarm(Alarm::Fault(cause.clone())));
             }
             self.record_event(now, self.state.cause().cloned());
         }
@@ -579,7 +650,8 @@ impl Controller {
             self.sent = start;
             self.ramp = start;
             self.last_ramp = now;
-            self.outputs.push_back(Output::Robot(RobotCommand::SetSpeedFraction(start)));
+            self.outputs
+                .push_back(Output::Robot(RobotCommand::SetSpeedFraction(start)));
             self.outputs.push_back(Output::Robot(RobotCommand::Resume));
             return;
         }
@@ -599,7 +671,8 @@ impl Controller {
         };
         if send {
             self.sent = self.ramp;
-            self.outputs.push_back(Output::Robot(RobotCommand::SetSpeedFraction(self.ramp)));
+            self.outputs
+                .push_back(Output::Robot(RobotCommand::SetSpeedFraction(self.ramp)));
         }
     }
 
@@ -635,7 +708,13 @@ impl Controller {
 /// Advances a latch: an active cause (re)arms it, a cleared cause starts the resume timer, and
 /// the latch releases after the cause has stayed clear for `delay`. `follow` makes the latch's
 /// cause track the currently active one (faults show what is wrong now).
-fn update_latch(latch: &mut Option<Latch>, active: Option<Cause>, now: Time, delay: Duration, follow: bool) {
+fn update_latch(
+    latch: &mut Option<Latch>,
+    active: Option<Cause>,
+    now: Time,
+    delay: Duration,
+    follow: bool,
+) {
     match (latch.as_mut(), active) {
         (None, Some(cause)) => {
             *latch = Some(Latch {

@@ -3,11 +3,11 @@
 
 use crate::geometry::{self, LinkCapsule, RobotCapsules};
 
-use super::config::{Iso15066, Law, SafetyConfig, MIN_SPEED_FLOOR};
+use super::config::{Iso15066, Law, MIN_SPEED_FLOOR, SafetyConfig};
 use super::input::RobotStatus;
 use super::law;
-use super::track::{CameraTrack, FD_STEP_S};
 use super::time::Time;
+use super::track::{CameraTrack, FD_STEP_S};
 
 /// The closest robot-human pair, as the dashboard shows it.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -67,7 +67,11 @@ fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
 fn point_velocity(now: &LinkCapsule, next: &LinkCapsule, p: [f64; 3]) -> [f64; 3] {
     let ab = sub(now.b, now.a);
     let len2 = dot(ab, ab);
-    let t = if len2 > 0.0 { (dot(sub(p, now.a), ab) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    let t = if len2 > 0.0 {
+        (dot(sub(p, now.a), ab) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     let va = sub(next.a, now.a);
     let vb = sub(next.b, now.b);
     let inv = 1.0 / FD_STEP_S;
@@ -169,9 +173,7 @@ fn link_pairs(
     let effective = (status.target_speed_fraction * status.speed_scaling).max(MIN_SPEED_FLOOR);
     let mut out = Vec::with_capacity(caps.links.len());
     for (link, next) in caps.links.iter().zip(&caps_next.links) {
-        let single = RobotCapsules {
-            links: vec![link.clone()],
-        };
+        let single = RobotCapsules { links: vec![*link] };
         let mut best: Option<(f64, [f64; 3], [f64; 3])> = None;
         let mut keep = |d: f64, r: [f64; 3], h: [f64; 3]| {
             if best.is_none_or(|b| d < b.0) {
@@ -197,9 +199,16 @@ fn link_pairs(
         // Hazard: the robot's own motion toward the person. Only the component toward the
         // person counts (ISO/TS 15066 v_r); when the points coincide every direction is
         // "toward", so take the full speed.
-        let toward = if len > 1e-9 { (dot(v, n) / len).max(0.0) } else { dot(v, v).sqrt() };
+        let toward = if len > 1e-9 {
+            (dot(v, n) / len).max(0.0)
+        } else {
+            dot(v, v).sqrt()
+        };
         let v_full = (toward / effective).max(iso.assumed_robot_speed_mps);
-        out.push(LinkPair { separation_m: d, v_full });
+        out.push(LinkPair {
+            separation_m: d,
+            v_full,
+        });
     }
     out
 }

@@ -20,7 +20,9 @@ pub fn zones_fraction(zones: &Zones, separation_m: f64) -> Option<f64> {
 /// beyond what the stopping model covers (the robot may not go that fast).
 pub fn stopping(model: &StoppingModel, v: f64) -> Option<(f64, f64)> {
     match model {
-        StoppingModel::Deceleration { deceleration_mps2: a } => Some((v / a, v * v / (2.0 * a))),
+        StoppingModel::Deceleration {
+            deceleration_mps2: a,
+        } => Some((v / a, v * v / (2.0 * a))),
         StoppingModel::Table(rows) => {
             let first = rows.first()?;
             if v <= first.speed_mps {
@@ -69,7 +71,9 @@ pub fn max_robot_speed(iso: &Iso15066, separation_m: f64) -> Option<f64> {
         return None;
     }
     match &iso.stopping {
-        StoppingModel::Deceleration { deceleration_mps2: a } => {
+        StoppingModel::Deceleration {
+            deceleration_mps2: a,
+        } => {
             // v²/(2a) + v (T_r + v_h/a) + (v_h T_r + K - d) <= 0, largest root.
             let b = iso.reaction_time_s + iso.human_speed_mps / a;
             let c = s0 - separation_m; // <= 0 here
@@ -136,14 +140,19 @@ mod tests {
             distance_m: 0.225,
         }]);
         let sp = protective_distance(&iso(table), 1.0).unwrap_or(0.0);
-        assert!((sp - (1.6 * 0.7 + 0.25 + 0.225 + 0.35)).abs() < 1e-12, "{sp}");
+        assert!(
+            (sp - (1.6 * 0.7 + 0.25 + 0.225 + 0.35)).abs() < 1e-12,
+            "{sp}"
+        );
         assert!((sp - 1.945).abs() < 1e-9);
     }
 
     #[test]
     fn max_speed_inverts_protective_distance() {
         for model in [
-            StoppingModel::Deceleration { deceleration_mps2: 1.5 },
+            StoppingModel::Deceleration {
+                deceleration_mps2: 1.5,
+            },
             StoppingModel::Table(vec![
                 StoppingRow {
                     speed_mps: 0.25,
@@ -167,7 +176,10 @@ mod tests {
                 assert!(sp <= d + 1e-9, "S_p({v}) = {sp} > {d}");
                 // Highest: a bit faster breaks the bound (unless capped by the table).
                 if let Some(sp_more) = protective_distance(&p, v + 1e-3) {
-                    assert!(sp_more > d - 1e-9, "v = {v} is not the highest speed for d = {d}");
+                    assert!(
+                        sp_more > d - 1e-9,
+                        "v = {v} is not the highest speed for d = {d}"
+                    );
                 }
             }
         }

@@ -6,7 +6,8 @@
 //! robot is stopped or the cell is clear (`Controller` decides when).
 
 use super::config::{
-    CameraRequirement, CoreConfig, Iso15066, Law, PoseStop, ResetPolicy, SafetyConfig, StoppingModel, Zones,
+    CameraRequirement, CoreConfig, Iso15066, Law, PoseStop, ResetPolicy, SafetyConfig,
+    StoppingModel, Zones,
 };
 
 /// Whether two configs are identical (the new config is then no looser than the merge).
@@ -23,11 +24,16 @@ fn zones(a: &Zones, b: &Zones) -> Zones {
 
 fn iso(a: &Iso15066, b: &Iso15066) -> Iso15066 {
     let stopping = match (&a.stopping, &b.stopping) {
-        (StoppingModel::Deceleration { deceleration_mps2: x }, StoppingModel::Deceleration { deceleration_mps2: y }) => {
+        (
             StoppingModel::Deceleration {
-                deceleration_mps2: x.min(*y),
-            }
-        }
+                deceleration_mps2: x,
+            },
+            StoppingModel::Deceleration {
+                deceleration_mps2: y,
+            },
+        ) => StoppingModel::Deceleration {
+            deceleration_mps2: x.min(*y),
+        },
         // Two different tables or models do not merge limit by limit: keep the old one until
         // the new config applies in full.
         (old, _) => old.clone(),
@@ -107,7 +113,11 @@ fn cameras(a: &[CameraRequirement], b: &[CameraRequirement]) -> Vec<CameraRequir
             None => y.clone(),
         })
         .collect();
-    out.extend(a.iter().filter(|x| !b.iter().any(|y| y.id == x.id)).cloned());
+    out.extend(
+        a.iter()
+            .filter(|x| !b.iter().any(|y| y.id == x.id))
+            .cloned(),
+    );
     out
 }
 
@@ -118,7 +128,7 @@ pub fn most_restrictive(old: &CoreConfig, new: &CoreConfig) -> CoreConfig {
         safety: safety(&old.safety, &new.safety),
         robot: old.robot.clone(),
         geometry: old.geometry.clone(),
-        human: old.human.clone(),
+        human: old.human,
         cameras: cameras(&old.cameras, &new.cameras),
     }
 }

@@ -15,7 +15,7 @@ mod controller;
 pub mod eval;
 pub mod input;
 pub mod law;
-mod merge;
+pub mod merge;
 pub mod output;
 pub mod snapshot;
 pub mod state;
@@ -25,8 +25,13 @@ pub mod track;
 pub use config::{CameraRequirement, CoreConfig, SafetyConfig, SafetyConfigRaw};
 pub use controller::{Controller, EVENT_HISTORY, RAMP_TICK};
 pub use eval::ClosestPair;
-pub use input::{Body, CameraObservation, Input, Joint, JointSet, PointCloudObservation, RobotStatus};
+pub use input::{
+    Body, CameraObservation, Input, Joint, JointSet, PointCloudObservation, RobotStatus,
+};
 pub use output::{Alarm, Output, RobotCommand};
 pub use snapshot::CoreSnapshot;
 pub use state::{Cause, Implausible, SafetyState};
 pub use time::Time;
+
+#[cfg(test)]
+mod tests;

@@ -197,17 +197,21 @@ pub(super) fn build(v: View<'_>) -> CoreSnapshot {
             })
         })
         .collect();
-    let robot_capsules = v.robot.capsules.as_ref().map_or_else(Vec::new, |(caps, _)| {
-        caps.links
-            .iter()
-            .map(|l| CapsuleSnapshot {
-                link: l.link.as_str().to_string(),
-                a: l.a,
-                b: l.b,
-                radius: l.radius,
-            })
-            .collect()
-    });
+    let robot_capsules = v
+        .robot
+        .capsules
+        .as_ref()
+        .map_or_else(Vec::new, |(caps, _)| {
+            caps.links
+                .iter()
+                .map(|l| CapsuleSnapshot {
+                    link: l.link.as_str().to_string(),
+                    a: l.a,
+                    b: l.b,
+                    radius: l.radius,
+                })
+                .collect()
+        });
     let (stop, slow) = match &s.law {
         Law::Zones(z) => (Some(z.stop_distance_m), Some(z.slow_distance_m)),
         Law::Iso15066(_) => (None, None),
@@ -228,7 +232,11 @@ pub(super) fn build(v: View<'_>) -> CoreSnapshot {
         robot: RobotSnapshot {
             connected: v.robot.connected,
             fresh: v.robot.is_fresh(now, s.robot_state_timeout),
-            age_ms: v.robot.status.as_ref().map(|(_, t)| ms(now.saturating_duration_since(*t))),
+            age_ms: v
+                .robot
+                .status
+                .as_ref()
+                .map(|(_, t)| ms(now.saturating_duration_since(*t))),
             status: v.robot.status.as_ref().map(|(st, _)| st.clone()),
         },
         robot_capsules,
@@ -241,6 +249,10 @@ pub(super) fn build(v: View<'_>) -> CoreSnapshot {
         },
         events: v.events.iter().cloned().collect(),
         config_pending: v.pending,
-        ignored_inputs: v.ignored.iter().map(|(k, n)| ((*k).to_string(), *n)).collect(),
+        ignored_inputs: v
+            .ignored
+            .iter()
+            .map(|(k, n)| ((*k).to_string(), *n))
+            .collect(),
     }
 }

@@ -118,11 +118,14 @@ impl fmt::Display for Cause {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.kind())?;
         match self {
-            Cause::HandAboveHead { camera_id, body_id } | Cause::HandAboveAbsoluteHeight { camera_id, body_id } => {
+            Cause::HandAboveHead { camera_id, body_id }
+            | Cause::HandAboveAbsoluteHeight { camera_id, body_id } => {
                 write!(f, "({camera_id} body {body_id})")
             }
             Cause::CameraStale { camera_id } => write!(f, "({camera_id})"),
-            Cause::ImplausibleCamera { camera_id, reason } => write!(f, "({camera_id} {})", reason.as_str()),
+            Cause::ImplausibleCamera { camera_id, reason } => {
+                write!(f, "({camera_id} {})", reason.as_str())
+            }
             Cause::ImplausibleRobot { reason } => write!(f, "({})", reason.as_str()),
             _ => Ok(()),
         }

@@ -111,8 +111,8 @@ fn body_speed(prev: &Body, next: &Body, dt_s: f64) -> Option<f64> {
     let mut n = 0usize;
     for (a, b) in prev.joints.iter().zip(&next.joints) {
         if let (Some(a), Some(b)) = (a, b) {
-            for k in 0..3 {
-                sum[k] += b.position[k] - a.position[k];
+            for (s, (pb, pa)) in sum.iter_mut().zip(b.position.iter().zip(&a.position)) {
+                *s += pb - pa;
             }
             n += 1;
         }
@@ -122,7 +122,13 @@ fn body_speed(prev: &Body, next: &Body, dt_s: f64) -> Option<f64> {
     }
     let inv = 1.0 / n as f64;
     let d = (sum[0] * sum[0] + sum[1] * sum[1] + sum[2] * sum[2]).sqrt() * inv;
-    Some(if dt_s > 0.0 { d / dt_s } else if d > 0.0 { f64::INFINITY } else { 0.0 })
+    Some(if dt_s > 0.0 {
+        d / dt_s
+    } else if d > 0.0 {
+        f64::INFINITY
+    } else {
+        0.0
+    })
 }
 
 impl CameraTrack {
@@ -187,7 +193,10 @@ impl CameraTrack {
         // Hazard: a tracking glitch that swaps or jumps a body (a person "teleporting" away
         // from the robot would read as safe). Compare with the previous frame of this camera.
         if let Some(prev) = &self.skeleton {
-            let dt = obs.t_capture.saturating_duration_since(prev.obs.t_capture).as_secs_f64();
+            let dt = obs
+                .t_capture
+                .saturating_duration_since(prev.obs.t_capture)
+                .as_secs_f64();
             for body in &obs.bodies {
                 if let Some(old) = prev.obs.bodies.iter().find(|b| b.id == body.id)
                     && prev.obs.joint_set == obs.joint_set
@@ -299,21 +308,23 @@ pub const FD_STEP_S: f64 = 1e-3;
 
 /// Checks a robot status against the model.
 pub fn check_robot(st: &RobotStatus, model: &RobotModel) -> Result<(), Implausible> {
-    let all = st
-        .q
-        .iter()
-        .chain(&st.qd)
-        .chain(&st.tcp_pose)
-        .chain([&st.speed_scaling, &st.target_speed_fraction, &st.controller_time_s]);
+    let all = st.q.iter().chain(&st.qd).chain(&st.tcp_pose).chain([
+        &st.speed_scaling,
+        &st.target_speed_fraction,
+        &st.controller_time_s,
+    ]);
     if !all.into_iter().all(|v| v.is_finite()) {
         return Err(Implausible::NonFinite);
     }
-    if !(0.0..=1.0).contains(&st.speed_scaling) || !(0.0..=1.0).contains(&st.target_speed_fraction) {
+    if !(0.0..=1.0).contains(&st.speed_scaling) || !(0.0..=1.0).contains(&st.target_speed_fraction)
+    {
         return Err(Implausible::ScalingOutOfRange);
     }
     let lim = model.joint_limits();
     for i in 0..6 {
-        if st.q[i] < lim.lower[i] - JOINT_LIMIT_TOLERANCE_RAD || st.q[i] > lim.upper[i] + JOINT_LIMIT_TOLERANCE_RAD {
+        if st.q[i] < lim.lower[i] - JOINT_LIMIT_TOLERANCE_RAD
+            || st.q[i] > lim.upper[i] + JOINT_LIMIT_TOLERANCE_RAD
+        {
             return Err(Implausible::JointOutOfLimits);
         }
         if st.qd[i].abs() > model.max_joint_speed()[i] * JOINT_SPEED_TOLERANCE {

@@ -1,0 +1,197 @@
+//! Unit tests of the controller's basic contract; the behaviour is covered by the scenario
+//! transcripts (`tests/scenarios/`) and the property tests (`src/core/props.rs`).
+
+use std::time::Duration;
+
+use super::Controller;
+use super::config::{self, CameraRequirement, CoreConfig, SafetyConfigRaw};
+use super::input::{Body, CameraObservation, Input, Joint, JointSet, RobotStatus};
+use super::output::{Output, RobotCommand};
+use super::time::Time;
+use crate::geometry::{HumanModel, RobotGeometry};
+use crate::kinematics::RobotModel;
+
+pub(crate) const SAFETY_TOML: &str = r#"
+law = "zones"
+resume_hysteresis_m = 0.1
+resume_delay_ms = 500
+speed_ramp_per_s = 0.5
+min_speed_fraction = 0.05
+stop_deceleration_rad_s2 = 3.0
+robot_state_timeout_ms = 100
+max_human_speed_mps = 5.0
+[zones]
+stop_distance_m = 1.0
+slow_distance_m = 2.0
+[pose_stop]
+enabled = true
+hand_above_head_margin_m = 0.1
+hold_time_ms = 300
+reset = "manual"
+"#;
+
+pub(crate) fn core_config(safety_toml: &str) -> CoreConfig {
+    let raw: SafetyConfigRaw = toml::from_str(safety_toml).unwrap_or_else(|e| panic!("{e}"));
+    let mut problems = Vec::new();
+    let safety = config::validate(&raw, "safety", &mut problems);
+    assert!(problems.is_empty(), "{problems:?}");
+    CoreConfig {
+        safety: safety.unwrap_or_else(|| panic!("no config")),
+        robot: RobotModel::by_name("ur10").unwrap_or_else(|| panic!("no ur10")),
+        geometry: RobotGeometry::example_ur10(),
+        human: HumanModel::example(),
+        cameras: vec![CameraRequirement {
+            id: "cam0".into(),
+            required: true,
+            timeout: Duration::from_millis(100),
+        }],
+    }
+}
+
+/// A standing person as a vertical column of joints at (x, y); hands at 1.0 m, head at 1.7 m.
+pub(crate) fn standing(id: u64, x: f64, y: f64, hand_raised: bool) -> Body {
+    let mut joints: Vec<Option<Joint>> = (0..25)
+        .map(|i| {
+            Some(Joint {
+                position: [x, y, 0.1 + 1.2 * (i as f64 / 24.0)],
+                confidence: 1.0,
+            })
+        })
+        .collect();
+    joints[3] = Some(Joint {
+        position: [x, y, 1.7],
+        confidence: 1.0,
+    });
+    for k in JointSet::KinectV2_25.hand_joints() {
+        let z = if hand_raised && *k == 23 { 2.0 } else { 1.0 };
+        joints[*k] = Some(Joint {
+            position: [x, y, z],
+            confidence: 1.0,
+        });
+    }
+    Body { id, joints }
+}
+
+pub(crate) fn frame(seq: u64, t: Time, bodies: Vec<Body>) -> Input {
+    Input::Camera(CameraObservation {
+        camera_id: "cam0".into(),
+        seq,
+        t_capture: t,
+        joint_set: JointSet::KinectV2_25,
+        bodies,
+    })
+}
+
+pub(crate) fn robot() -> Input {
+    Input::RobotStatus(RobotStatus {
+        q: [0.0, -1.57, 1.57, -1.57, -1.57, 0.0],
+        qd: [0.0; 6],
+        tcp_pose: [0.0; 6],
+        speed_scaling: 1.0,
+        target_speed_fraction: 1.0,
+        robot_mode: 7,
+        safety_mode: 1,
+        runtime_state: 2,
+        controller_time_s: 0.0,
+    })
+}
+
+fn drain(c: &mut Controller) -> Vec<Output> {
+    std::iter::from_fn(|| c.poll_output()).collect()
+}
+
+#[test]
+fn starts_stopped_and_moves_only_once_inputs_are_fresh() {
+    let mut c = Controller::new(core_config(SAFETY_TOML), Time::ZERO);
+    let first = drain(&mut c);
+    assert!(
+        matches!(first.as_slice(), [Output::Robot(RobotCommand::Stop { .. })]),
+        "{first:?}"
+    );
+    c.handle_input(Time::from_millis(10), robot());
+    assert_eq!(c.state().name(), "startup");
+    c.handle_input(
+        Time::from_millis(20),
+        frame(1, Time::from_millis(15), vec![]),
+    );
+    assert_eq!(c.state().name(), "normal");
+    let out = drain(&mut c);
+    assert!(
+        out.contains(&Output::Robot(RobotCommand::Resume)),
+        "{out:?}"
+    );
+}
+
+#[test]
+fn silent_camera_faults_at_its_deadline() {
+    let mut c = Controller::new(core_config(SAFETY_TOML), Time::ZERO);
+    c.handle_input(Time::from_millis(10), robot());
+    c.handle_input(
+        Time::from_millis(20),
+        frame(1, Time::from_millis(20), vec![]),
+    );
+    drain(&mut c);
+    c.handle_input(Time::from_millis(60), robot());
+    // Ramp ticks come first; the camera deadline is 20 ms capture + 100 ms timeout.
+    let mut last = Time::ZERO;
+    while let Some(t) = c.poll_timeout().filter(|t| *t <= Time::from_millis(120)) {
+        assert_eq!(
+            c.state().name(),
+            "normal",
+            "stale before its deadline at {t:?}"
+        );
+        c.handle_timeout(t);
+        last = t;
+    }
+    assert_eq!(last, Time::from_millis(120));
+    assert_eq!(c.state().name(), "fault");
+    let snap = c.snapshot();
+    assert_eq!(snap.cause.as_deref(), Some("camera_stale(cam0)"));
+}
+
+#[test]
+fn shutdown_ends_with_a_stop_and_silences_the_core() {
+    let mut c = Controller::new(core_config(SAFETY_TOML), Time::ZERO);
+    c.handle_input(Time::from_millis(10), robot());
+    c.handle_input(
+        Time::from_millis(20),
+        frame(1, Time::from_millis(20), vec![]),
+    );
+    c.handle_input(Time::from_millis(30), Input::ShutdownRequested);
+    c.handle_input(
+        Time::from_millis(40),
+        frame(2, Time::from_millis(40), vec![]),
+    );
+    let out = drain(&mut c);
+    assert!(
+        matches!(out.last(), Some(Output::Robot(RobotCommand::Stop { .. }))),
+        "{out:?}"
+    );
+    assert_eq!(c.poll_timeout(), None);
+}
+
+#[test]
+fn person_inside_stop_distance_stops() {
+    let mut c = Controller::new(core_config(SAFETY_TOML), Time::ZERO);
+    c.handle_input(Time::from_millis(10), robot());
+    c.handle_input(
+        Time::from_millis(20),
+        frame(1, Time::from_millis(20), vec![standing(1, 3.0, 0.0, false)]),
+    );
+    assert_eq!(c.state().name(), "normal");
+    c.handle_input(
+        Time::from_millis(50),
+        frame(2, Time::from_millis(50), vec![standing(1, 3.0, 0.0, false)]),
+    );
+    c.handle_input(Time::from_millis(80), robot());
+    c.handle_input(
+        Time::from_millis(90),
+        frame(3, Time::from_millis(90), vec![standing(2, 1.2, 0.0, false)]),
+    );
+    assert_eq!(
+        c.state().name(),
+        "monitored_stop",
+        "{:?}",
+        c.snapshot().min_separation_m
+    );
+}
