@@ -7,6 +7,10 @@ cd "$(dirname "$0")/.."
 
 need_apt=()
 command -v systemd-analyze >/dev/null 2>&1 || need_apt+=(systemd)
+# The dashboard's browser test: Debian's chromium, driven from node by playwright-core.
+[ -x /usr/bin/chromium ] || need_apt+=(chromium)
+command -v node >/dev/null 2>&1 || need_apt+=(nodejs)
+command -v npm >/dev/null 2>&1 || need_apt+=(npm)
 if [ "${#need_apt[@]}" -gt 0 ]; then
   if [ "$(id -u)" = 0 ]; then
     echo "installing Debian packages: ${need_apt[*]}"
@@ -16,4 +20,10 @@ if [ "${#need_apt[@]}" -gt 0 ]; then
     echo "missing Debian packages (run as root or install by hand): ${need_apt[*]}" >&2
     exit 1
   fi
+fi
+
+# playwright-core for the dashboard's browser test, at the version package-lock.json pins.
+if [ ! -d tests/browser/node_modules/playwright-core ]; then
+  echo "installing npm packages of tests/browser"
+  (cd tests/browser && npm ci --no-audit --no-fund --loglevel=error)
 fi
