@@ -150,9 +150,13 @@ async function partFake(context) {
     ok('fake: page loads and shows live data');
 
     await ctl('mode?m=nulls');
-    await waitFor(page, () => document.getElementById('min-sep').textContent === 'nobody seen', null, 5000, 'null separation shown as "nobody seen"');
-    const scaling = await text(page, 'speed-scaling');
-    if (scaling !== 'robot link down') fail('robot link down not shown, got ' + scaling);
+    // (The fake also has nobody in view at the start of its loop: wait for the null-mode
+    // snapshot itself, recognisable by its robot link being down.)
+    await waitFor(page, () => document.getElementById('speed-scaling').textContent === 'robot link down', null, 5000, 'robot link down shown for a null speed scaling');
+    const sep = await text(page, 'min-sep');
+    if (sep !== 'nobody seen') fail('null separation shown as ' + JSON.stringify(sep) + ', not "nobody seen"');
+    const prot = await text(page, 'prot-sep');
+    if (prot !== '–') fail('null protective separation shown as ' + JSON.stringify(prot));
     noPageErrors(page, 'null fields');
     ok('fake: null and missing fields: "nobody seen", no script errors');
 
