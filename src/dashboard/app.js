@@ -488,6 +488,14 @@
     return corners;
   }
 
+  // A colour per tracked person that stays with them while the tracker keeps the id.
+  function bodyColour(body, n) {
+    const key = String(body.camera ?? '') + ':' + String(isNum(body.id) ? body.id : n);
+    let h = 0;
+    for (let i = 0; i < key.length; i++) h = (h * 31 + key.charCodeAt(i)) >>> 0;
+    return BODY_COLOURS[h % BODY_COLOURS.length];
+  }
+
   function zoneRadii(s) {
     const z = obj(s.zones);
     const iso = z.law === 'iso15066';
@@ -637,7 +645,7 @@
 
     // Skeletons.
     bodies.forEach((body, n) => {
-      const colour = BODY_COLOURS[(isNum(body.id) ? body.id : n) % BODY_COLOURS.length];
+      const colour = bodyColour(body, n);
       const joints = body.joints.map(jointPos);
       const bones = BONES[body.joint_set] || [];
       ctx.strokeStyle = colour;

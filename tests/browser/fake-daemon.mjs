@@ -61,6 +61,21 @@ function person(x, y, handUp) {
   return j.map((p, i) => [p[0] + x, p[1] + y, p[2], i === 22 ? 0.3 : 0.9]);
 }
 
+// The same standing person in the Azure Kinect (k4abt) 32-joint order, facing -y.
+function personK4abt(x, y) {
+  const k = person(x, y, false).map((j) => j.slice(0, 3));
+  const mid = (a, b) => [(a[0] + b[0]) / 2, (a[1] + b[1]) / 2, (a[2] + b[2]) / 2];
+  const head = k[3];
+  const off = (dx, dy, dz) => [head[0] + dx, head[1] + dy, head[2] + dz];
+  const j = [
+    k[0], k[1], k[20], k[2], mid(k[20], k[4]), k[4], k[5], k[6], k[7], k[21], k[22],
+    mid(k[20], k[8]), k[8], k[9], k[10], k[11], k[23], k[24],
+    k[12], k[13], k[14], k[15], k[16], k[17], k[18], k[19],
+    head, off(0, -0.1, -0.02), off(-0.035, -0.08, 0.02), off(-0.08, 0, 0), off(0.035, -0.08, 0.02), off(0.08, 0, 0),
+  ];
+  return j.map((p) => [p[0], p[1], p[2], 0.8]);
+}
+
 function capsules(t) {
   const a1 = 0.6 * Math.sin(t * 0.8);
   const shoulder = [0, 0, 0.128];
@@ -105,6 +120,8 @@ function snapshot() {
   else if (ph >= 11 && ph < 15) { body = [0.3, 0.9]; handUp = ph >= 12 && ph < 13.5; }
   else if (ph >= 15 && ph < 22) body = [0.3, 0.9 + (3.1 * (ph - 15)) / 7];
   const bodies = body ? [{ camera: 'cam0', id: 1, joint_set: 'kinect_v2_25', joints: person(body[0], body[1], handUp) }] : [];
+  // A second person, seen by the second camera, standing off to the side the whole time.
+  bodies.push({ camera: 'cam1', id: 7, joint_set: 'k4abt_32', joints: personK4abt(-2.2, 1.6) });
   let closest = null;
   for (const b of bodies) {
     b.joints.forEach((jp, i) => {
@@ -132,7 +149,10 @@ function snapshot() {
     min_separation_m: sep,
     protective_separation_m: 0.9 + 0.6 * speed,
     closest,
-    cameras: [{ id: 'cam0', connected: true, fresh: true, age_ms: 20 + (nowMs % 17), bodies: bodies.length, fps: 30, rejects_total: 3 }],
+    cameras: [
+      { id: 'cam0', required: true, connected: true, fresh: true, age_ms: 20 + (nowMs % 17), bodies: body ? 1 : 0, fps: 30, rejects_total: 3 },
+      { id: 'cam1', required: false, connected: true, fresh: true, age_ms: 35 + (nowMs % 23), bodies: 1, fps: 15, rejects_total: 0 },
+    ],
     robot: {
       connected: true, q: [Math.sin(t * 0.8) * 0.6, -1.2, 1.1, -1.5, -1.57, 0], tcp_pose: [0.8, 0.2, 0.6, 0, 3.14, 0],
       speed_scaling: Math.max(0, speed - 0.02), target_speed_fraction: Math.max(0.01, speed), robot_mode: 7, safety_mode: 1, runtime_state: 2,
@@ -141,7 +161,10 @@ function snapshot() {
     geometry: {
       robot_capsules: caps,
       bodies,
-      cameras: [{ id: 'cam0', position: [0.3, 4.8, 1.9], forward: [0, -1, -0.35], fov_deg: [70.6, 60] }],
+      cameras: [
+        { id: 'cam0', position: [0.3, 4.8, 1.9], forward: [0, -0.944, -0.330], fov_deg: [70.6, 60] },
+        { id: 'cam1', position: [-3.5, -1.5, 2.2], forward: [0.8, 0.5, -0.33], fov_deg: [90, 59] },
+      ],
     },
     zones: { law: 'zones', stop_distance_m: STOP, slow_distance_m: SLOW, resume_hysteresis_m: 0.1 },
     events: events.slice(),
