@@ -195,6 +195,32 @@ async function partFake(context) {
     await clickReset(page);
     await waitFor(page, () => document.getElementById('reset-result').textContent.startsWith('reset accepted') && document.getElementById('token-form').hidden, null, 5000, 'second reset with the remembered token');
     ok('fake: reset asks for the token on 401, rejects a wrong one, remembers the right one');
+
+    // Readable on a 1366x768 panel PC (state, plot and both views above the fold, nothing
+    // wider than the screen) and on a phone (one column, state first, no sideways scrolling).
+    const layout = () => page.evaluate(() => {
+      const box = (id) => document.getElementById(id).getBoundingClientRect();
+      return {
+        scrollWidth: document.documentElement.scrollWidth,
+        width: window.innerWidth,
+        height: window.innerHeight,
+        state: box('state'), plot: box('plot'), top: box('top-view'), side: box('side-view'),
+      };
+    });
+    let l = await layout();
+    if (l.scrollWidth > l.width) fail('1366x768: page is ' + l.scrollWidth + ' px wide');
+    for (const k of ['state', 'plot', 'top', 'side']) {
+      if (l[k].bottom > l.height || l[k].height < 100) fail('1366x768: ' + k + ' not fully above the fold: ' + JSON.stringify(l[k]));
+    }
+    await page.setViewportSize({ width: 390, height: 844 });
+    await waitFor(page, () => document.documentElement.scrollWidth <= window.innerWidth, null, 3000, 'no sideways scrolling on a phone');
+    l = await layout();
+    if (l.state.top > 120 || l.state.width < 300) fail('phone: state block not first and full width: ' + JSON.stringify(l.state));
+    if (l.top.width < 300 || l.plot.width < 300) fail('phone: views or plot too narrow');
+    fs.mkdirSync(artifacts, { recursive: true });
+    await page.screenshot({ path: path.join(artifacts, 'dashboard-phone-fake.png'), fullPage: true });
+    await page.setViewportSize({ width: 1366, height: 768 });
+    ok('fake: layout fits 1366x768 (state, plot, views above the fold) and a 390 px phone');
     noPageErrors(page, 'fake daemon');
   } finally {
     await page.close();
