@@ -127,6 +127,7 @@
 
   // Plot history: x = wall-clock seconds at receipt.
   const hist = { t: [], sep: [], prot: [], stop: [], slow: [], speed: [], scaling: [] };
+  let gapOpen = false;
 
   // ---- receiving --------------------------------------------------------------------------------
 
@@ -167,6 +168,7 @@
   }
 
   function appendHistory(s, t) {
+    gapOpen = false;
     const z = obj(s.zones);
     const robot = obj(s.robot);
     hist.t.push(t);
@@ -176,6 +178,13 @@
     hist.slow.push(isNum(z.slow_distance_m) ? z.slow_distance_m : null);
     hist.speed.push(isNum(s.speed_fraction) ? s.speed_fraction : null);
     hist.scaling.push(isNum(robot.speed_scaling) ? robot.speed_scaling : null);
+  }
+
+  // A row of nulls: the plot's lines break across a time without data instead of bridging it.
+  function appendGap(t) {
+    if (!hist.t.length || gapOpen) return;
+    gapOpen = true;
+    for (const k of Object.keys(hist)) hist[k].push(k === 't' ? t : null);
   }
 
   function trimHistory(tNow) {
@@ -224,6 +233,7 @@
       connected = false;
       connect();
     }
+    if (isStale(now)) appendGap(wallMs() / 1000);
     dirty = true; // staleness and "ago" texts change with time alone
   }, 250);
 
@@ -296,6 +306,8 @@
 
   function renderState(stale, now) {
     const s = latest;
+    const title = 'cellguard · ' + (!s ? 'no data' : stale ? 'STALE' : stateLabel(s.state));
+    if (document.title !== title) document.title = title;
     el.state.dataset.stale = String(stale);
     el.stateCard.classList.toggle('stale-values', stale);
     if (!s) {
