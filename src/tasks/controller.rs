@@ -1,10 +1,35 @@
 //! Controller task: owns the pure core; select on inputs, the core's timer and cancellation; publishes snapshots.
+//!
+//! The loop is "wait for an input, a request, a config change, the core's deadline or
+//! cancellation → call the core → drain `poll_output` → dispatch" and holds no policy: what
+//! to command, when a timeout fires and when a new config applies are all the core's
+//! decisions. Invariants:
+//! - Deadlines come only from `Controller::poll_timeout`; there is no `tokio::time::timeout`
+//!   around safety logic here.
+//! - On cancellation the core gets `Input::ShutdownRequested` and its outputs (the final stop)
+//!   are sent before this task drops its command sender; the robot task exits only when that
+//!   channel closes, so the stop is written first.
+//! - The systemd watchdog is pinged only after a completed cycle, so a wedged loop stops the
+//!   pings.
+//! - Snapshots for HTTP are published through a `watch` (≥ 20 Hz and on every state change);
+//!   nobody else can make this loop wait.
 
+use std::collections::VecDeque;
+use std::sync::Arc;
 use std::time::Duration;
 
+use tokio::sync::{mpsc, watch};
 use tokio::time::Instant;
+use tokio_util::sync::CancellationToken;
 
-use crate::core::Time;
+use crate::core::{Controller, Input, Output, RobotCommand, Time};
+use crate::metrics::Metrics;
+use crate::tasks::http::{StateEvent, Status};
+use crate::tasks::reload::ConfigState;
+use crate::tasks::systemd::Watchdog;
+
+/// Interval of status publication and metric updates when nothing else wakes the loop.
+pub const PUBLISH_INTERVAL: Duration = Duration::from_millis(50);
 
 /// The shell's monotonic clock: `Time` is nanoseconds since `origin`. Every task that stamps an
 /// input (sensors, robot link, controller) shares one `Clock` so their times are comparable.
@@ -24,6 +49,11 @@ impl Clock {
     /// A clock whose origin is `origin` (tests use an origin in the past).
     pub fn with_origin(origin: Instant) -> Clock {
         Clock { origin }
+    }
+
+    /// The origin (`Time::ZERO`).
+    pub fn origin(&self) -> Instant {
+        self.origin
     }
 
     /// Now on the shell's time line.
@@ -52,4 +82,270 @@ pub enum Request {
     OperatorReset,
     /// Write the flight recorder to disk now.
     WriteRecording,
+}
+
+/// A data input with the time it was received on its socket.
+#[derive(Debug)]
+pub struct Stamped {
+    /// Receive time on the shell's time line.
+    pub received: Time,
+    /// The input.
+    pub input: Input,
+}
+
+/// A command for the robot task, with the receive time of the input that caused it (for
+/// `cellguard_decision_latency_seconds`, observed when the bytes are written).
+#[derive(Debug, Clone)]
+pub struct Command {
+    /// What to do.
+    pub command: RobotCommand,
+    /// Receive time of the input whose handling produced this command; `None` for commands
+    /// produced by a timer.
+    pub decided_from: Option<Time>,
+}
+
+/// Why the controller task ended abnormally.
+#[derive(Debug, thiserror::Error)]
+pub enum ControllerError {
+    /// Every input sender is gone (the sensors and robot tasks ended).
+    #[error("input channel closed")]
+    InputsClosed,
+    /// The robot task is not taking commands.
+    #[error("robot command channel closed or full")]
+    RobotChannel,
+}
+
+/// Extra, non-core facts the status document carries (filled by the app).
+pub trait StatusSource: Send + Sync + std::fmt::Debug {
+    /// Completes `status` (camera connection counts, fps, rejects) at `now`.
+    fn complete(&self, status: &mut Status, now: Time);
+}
+
+/// Everything the controller task owns.
+#[derive(Debug)]
+pub struct ControllerTask {
+    /// The pure core.
+    pub core: Controller,
+    /// The shared clock.
+    pub clock: Clock,
+    /// Data inputs from the sensors and the robot link.
+    pub inputs_rx: mpsc::Receiver<Stamped>,
+    /// Operator requests.
+    pub requests_rx: mpsc::Receiver<Request>,
+    /// The running config (a change is handed to the core).
+    pub config_rx: watch::Receiver<Arc<ConfigState>>,
+    /// Commands to the robot task.
+    pub commands_tx: mpsc::Sender<Command>,
+    /// Snapshots for HTTP.
+    pub status_tx: watch::Sender<Arc<Status>>,
+    /// Metrics.
+    pub metrics: Arc<Metrics>,
+    /// Non-core status facts.
+    pub extra: Option<Arc<dyn StatusSource>>,
+    /// The systemd watchdog.
+    pub watchdog: Watchdog,
+}
+
+impl ControllerTask {
+    /// Runs until `shutdown`, then makes the core stop the robot and returns (dropping the
+    /// command sender).
+    pub async fn run(mut self, shutdown: CancellationToken) -> Result<(), ControllerError> {
+        let mut robot_connected = false;
+        let mut events: VecDeque<StateEvent> = VecDeque::new();
+        let mut publish = tokio::time::interval(PUBLISH_INTERVAL);
+        publish.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let mut generation = self.config_rx.borrow().generation;
+        self.config_rx.mark_unchanged();
+        self.drain(None, &mut events)?;
+        self.publish(robot_connected, &events);
+        loop {
+            let deadline = self.core.poll_timeout().map(|t| self.clock.instant(t));
+            let timer = async {
+                match deadline {
+                    Some(at) => tokio::time::sleep_until(at).await,
+                    None => std::future::pending().await,
+                }
+            };
+            let started;
+            let mut state_changed = false;
+            tokio::select! {
+                biased;
+                () = shutdown.cancelled() => {
+                    let now = self.clock.now();
+                    tracing::info!("shutdown: stopping the robot");
+                    self.core.handle_input(now, Input::ShutdownRequested);
+                    self.drain(None, &mut events)?;
+                    self.publish(robot_connected, &events);
+                    return Ok(());
+                }
+                stamped = self.inputs_rx.recv() => {
+                    started = Instant::now();
+                    let Some(stamped) = stamped else {
+                        let now = self.clock.now();
+                        tracing::error!("every input source is gone; stopping the robot");
+                        self.core.handle_input(now, Input::ShutdownRequested);
+                        let _ = self.drain(None, &mut events);
+                        return Err(ControllerError::InputsClosed);
+                    };
+                    match &stamped.input {
+                        Input::RobotLinkUp | Input::RobotStatus(_) => robot_connected = true,
+                        Input::RobotLinkDown => robot_connected = false,
+                        _ => {}
+                    }
+                    let now = self.clock.now();
+                    self.core.handle_input(now, stamped.input);
+                    state_changed = self.drain(Some(stamped.received), &mut events)?;
+                }
+                request = self.requests_rx.recv() => {
+                    started = Instant::now();
+                    match request {
+                        Some(Request::OperatorReset) => {
+                            let now = self.clock.now();
+                            tracing::info!("operator reset");
+                            self.core.handle_input(now, Input::OperatorReset);
+                            state_changed = self.drain(None, &mut events)?;
+                        }
+                        Some(Request::WriteRecording) | None => {}
+                    }
+                }
+                changed = self.config_rx.changed() => {
+                    started = Instant::now();
+                    if changed.is_ok() {
+                        let state = Arc::clone(&self.config_rx.borrow_and_update());
+                        if state.generation != generation {
+                            generation = state.generation;
+                            let now = self.clock.now();
+                            tracing::info!(sha256 = %state.config.sha256, "handing the new config to the core");
+                            self.core.handle_input(now, Input::ConfigChanged(Box::new(state.config.core.clone())));
+                            state_changed = self.drain(None, &mut events)?;
+                        }
+                        // A rejected reload changes only the status document.
+                        state_changed = true;
+                    }
+                }
+                () = timer => {
+                    started = Instant::now();
+                    let now = self.clock.now();
+                    self.core.handle_timeout(now);
+                    state_changed = self.drain(None, &mut events)?;
+                }
+                _ = publish.tick() => {
+                    started = Instant::now();
+                    self.publish(robot_connected, &events);
+                }
+            }
+            if state_changed {
+                self.publish(robot_connected, &events);
+            }
+            self.metrics
+                .control_cycle_duration_seconds
+                .observe(started.elapsed().as_secs_f64());
+            self.watchdog.cycle_completed(Instant::now());
+        }
+    }
+
+    /// Dispatches every pending output. Returns whether the state changed.
+    fn drain(
+        &mut self,
+        decided_from: Option<Time>,
+        events: &mut VecDeque<StateEvent>,
+    ) -> Result<bool, ControllerError> {
+        let mut state_changed = false;
+        while let Some(output) = self.core.poll_output() {
+            match output {
+                Output::Robot(command) => {
+                    self.metrics.robot_commands.inc();
+                    let command = Command {
+                        command,
+                        decided_from,
+                    };
+                    if let Err(err) = self.commands_tx.try_send(command) {
+                        tracing::error!(error = %err, "robot task is not taking commands");
+                        return Err(ControllerError::RobotChannel);
+                    }
+                }
+                Output::StateChanged {
+                    at,
+                    from,
+                    to,
+                    cause,
+                } => {
+                    state_changed = true;
+                    let snapshot = self.core.snapshot();
+                    let cause_text = cause.as_ref().map(|c| c.to_string());
+                    tracing::info!(
+                        from = %from,
+                        to = %to,
+                        cause = cause_text.as_deref().unwrap_or("none"),
+                        separation_m = snapshot.min_separation_m.map(|d| format!("{d:.3}")).as_deref().unwrap_or("none"),
+                        "safety state changed"
+                    );
+                    self.metrics.set_state(&to);
+                    if let Some(cause) = &cause {
+                        if matches!(to.as_str(), "monitored_stop" | "pose_stop" | "fault") {
+                            self.metrics.stopped(cause.kind());
+                        }
+                    }
+                    events.push_back(StateEvent {
+                        t_ms: at.as_nanos() / 1_000_000,
+                        state: to,
+                        cause: cause_text,
+                    });
+                    while events.len() > crate::tasks::http::MAX_EVENTS {
+                        events.pop_front();
+                    }
+                }
+                Output::Alarm(alarm) => {
+                    tracing::warn!(alarm = ?alarm, "safety alarm");
+                }
+            }
+        }
+        Ok(state_changed)
+    }
+
+    fn publish(&mut self, robot_connected: bool, events: &VecDeque<StateEvent>) {
+        let now = self.clock.now();
+        let config = Arc::clone(&self.config_rx.borrow());
+        let mut status = build_status(&self.core, now, robot_connected, &config, events);
+        if let Some(extra) = &self.extra {
+            extra.complete(&mut status, now);
+        }
+        self.metrics.speed_fraction.set(status.speed_fraction);
+        self.metrics
+            .min_separation_meters
+            .set(status.min_separation_m.unwrap_or(f64::NAN));
+        self.metrics
+            .protective_separation_meters
+            .set(status.protective_separation_m.unwrap_or(f64::NAN));
+        self.metrics.robot_connected.set(i64::from(robot_connected));
+        self.metrics
+            .robot_state_age_seconds
+            .set(status.robot.age_ms.map_or(f64::NAN, |ms| ms / 1e3));
+        for camera in &status.cameras {
+            let labels = crate::metrics::CameraLabels {
+                camera: camera.id.clone(),
+            };
+            self.metrics
+                .camera_frame_age_seconds
+                .get_or_create(&labels)
+                .set(camera.age_ms.map_or(f64::NAN, |ms| ms / 1e3));
+            self.metrics
+                .camera_bodies
+                .get_or_create(&labels)
+                .set(i64::try_from(camera.bodies).unwrap_or(i64::MAX));
+        }
+        self.status_tx.send_replace(Arc::new(status));
+    }
+}
+
+/// The status document from the core's snapshot plus the shell's facts.
+pub fn build_status(
+    core: &Controller,
+    now: Time,
+    robot_connected: bool,
+    config: &ConfigState,
+    events: &VecDeque<StateEvent>,
+) -> Status {
+    let _ = (core, now, robot_connected, config, events);
+    todo!()
 }
