@@ -18,6 +18,8 @@ use serde::de::DeserializeOwned;
 use sha2::{Digest, Sha256};
 
 use crate::cli::{CheckConfigArgs, Outcome};
+use crate::geometry::{GeometryConfig, GeometryConfigRaw};
+use crate::tasks::sensors::{CameraConfig, CameraConfigRaw, SensorsConfig, SensorsConfigRaw};
 
 /// One problem found while validating a config, with the TOML key path it concerns.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -79,6 +81,12 @@ impl ConfigError {
 /// The validated config of the whole daemon.
 #[derive(Debug, Clone)]
 pub struct Config {
+    /// `[geometry]`.
+    pub geometry: GeometryConfig,
+    /// `[sensors]`.
+    pub sensors: SensorsConfig,
+    /// `[[cameras]]`.
+    pub cameras: Vec<CameraConfig>,
     /// `[http]`.
     pub http: HttpConfig,
     /// `[recording]`.
@@ -178,7 +186,14 @@ pub const DEFAULT_HTTP_LISTEN: &str = "127.0.0.1:9100";
 pub const DEFAULT_RECORDING_DIR: &str = "/var/lib/cellguard/recordings";
 
 /// Every top-level section a config may have, and whether it must be present.
-const SECTIONS: &[(&str, bool)] = &[("http", false), ("recording", false), ("logging", false)];
+const SECTIONS: &[(&str, bool)] = &[
+    ("geometry", true),
+    ("sensors", false),
+    ("cameras", true),
+    ("http", false),
+    ("recording", false),
+    ("logging", false),
+];
 
 impl Config {
     /// Parses and validates `text`; pure (no file, clock or environment access).
@@ -206,17 +221,37 @@ impl Config {
             }
         }
 
+        let geometry_raw: Option<GeometryConfigRaw> = present_section(&table, "geometry", &mut problems);
+        let sensors_raw: Option<SensorsConfigRaw> = section(&table, "sensors", &mut problems);
+        let cameras_raw: Option<Vec<CameraConfigRaw>> = present_section(&table, "cameras", &mut problems);
         let http_raw: Option<HttpRaw> = section(&table, "http", &mut problems);
         let recording_raw: Option<RecordingRaw> = section(&table, "recording", &mut problems);
         let logging_raw: Option<LoggingRaw> = section(&table, "logging", &mut problems);
 
+        let geometry = geometry_raw
+            .and_then(|raw| GeometryConfig::validate(&raw, "geometry", &mut problems));
+        let sensors = sensors_raw
+            .and_then(|raw| crate::tasks::sensors::validate(&raw, "sensors", &mut problems));
+        let cameras = cameras_raw.and_then(|raw| {
+            crate::tasks::sensors::validate_cameras(&raw, "cameras", &mut problems)
+        });
         let http = http_raw.and_then(|raw| validate_http(&raw, "http", &mut problems));
         let recording =
             recording_raw.and_then(|raw| validate_recording(&raw, "recording", &mut problems));
         let logging = logging_raw.and_then(|raw| validate_logging(&raw, "logging", &mut problems));
 
-        match (http, recording, logging) {
-            (Some(http), Some(recording), Some(logging)) if problems.is_empty() => Ok(Config {
+        match (geometry, sensors, cameras, http, recording, logging) {
+            (
+                Some(geometry),
+                Some(sensors),
+                Some(cameras),
+                Some(http),
+                Some(recording),
+                Some(logging),
+            ) if problems.is_empty() => Ok(Config {
+                geometry,
+                sensors,
+                cameras,
                 http,
                 recording,
                 logging,
@@ -249,11 +284,35 @@ impl Config {
         if self.http.listen != new.http.listen {
             changed.push("http.listen".to_owned());
         }
+        if self.sensors.skeleton_listen != new.sensors.skeleton_listen {
+            changed.push("sensors.skeleton_listen".to_owned());
+        }
+        if self.sensors.depth_listen != new.sensors.depth_listen {
+            changed.push("sensors.depth_listen".to_owned());
+        }
+        if self.sensors != new.sensors
+            && (self.sensors.token != new.sensors.token
+                || self.sensors.max_connections != new.sensors.max_connections
+                || self.sensors.max_depth_frame_bytes != new.sensors.max_depth_frame_bytes
+                || self.sensors.idle_timeout != new.sensors.idle_timeout)
+        {
+            changed.push("sensors".to_owned());
+        }
         if self.logging.format != new.logging.format {
             changed.push("logging.format".to_owned());
         }
         changed
     }
+}
+
+/// Deserializes `table[name]`, which must be present (its absence was already reported).
+fn present_section<T: DeserializeOwned>(
+    table: &toml::Table,
+    name: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<T> {
+    let value = table.get(name)?.clone();
+    deserialize_value(value, name, problems)
 }
 
 /// Deserializes `table[name]` (an absent optional section reads as an empty table, so that

@@ -423,6 +423,25 @@ impl Metrics {
     }
 }
 
+/// The sensors task reports accepted and rejected frames through this hook, as they happen.
+impl crate::tasks::sensors::SensorObserver for Metrics {
+    fn frame_accepted(
+        &self,
+        camera: &str,
+        capture_latency: Option<std::time::Duration>,
+        _seq_gap: u64,
+    ) {
+        Metrics::frame_accepted(self, camera);
+        if let Some(latency) = capture_latency {
+            self.capture_latency_seconds.observe(latency.as_secs_f64());
+        }
+    }
+
+    fn frame_rejected(&self, camera: &str, reason: crate::protocol::sensor::RejectReason) {
+        Metrics::frame_rejected(self, camera, reason.as_str());
+    }
+}
+
 impl Default for Metrics {
     fn default() -> Self {
         Metrics::new()
