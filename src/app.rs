@@ -15,3 +15,7 @@ pub fn run_demo(_args: &DemoArgs) -> anyhow::Result<Outcome> {
 fn not_built(what: &str) -> anyhow::Result<crate::cli::Outcome> {
     anyhow::bail!("{what} is not built yet")
 }
+
+/// How long the shutdown may take once requested (final stop written, recordings flushed);
+/// `TimeoutStopSec` in the unit is larger.
+pub const SHUTDOWN_GRACE: std::time::Duration = std::time::Duration::from_secs(5);

@@ -18,7 +18,9 @@ use serde::de::DeserializeOwned;
 use sha2::{Digest, Sha256};
 
 use crate::cli::{CheckConfigArgs, Outcome};
+use crate::core::{CameraRequirement, CoreConfig, SafetyConfig, SafetyConfigRaw};
 use crate::geometry::{GeometryConfig, GeometryConfigRaw};
+use crate::kinematics::RobotModel;
 use crate::tasks::sensors::{CameraConfig, CameraConfigRaw, SensorsConfig, SensorsConfigRaw};
 
 /// One problem found while validating a config, with the TOML key path it concerns.
@@ -81,6 +83,14 @@ impl ConfigError {
 /// The validated config of the whole daemon.
 #[derive(Debug, Clone)]
 pub struct Config {
+    /// `[safety]`.
+    pub safety: SafetyConfig,
+    /// The robot's kinematic model (`robot.model`).
+    pub robot_model: RobotModel,
+    /// `robot.model` as written.
+    pub robot_model_name: String,
+    /// What the core runs on, composed from `[safety]`, the model, `[geometry]` and the cameras.
+    pub core: CoreConfig,
     /// `[geometry]`.
     pub geometry: GeometryConfig,
     /// `[sensors]`.
@@ -187,6 +197,8 @@ pub const DEFAULT_RECORDING_DIR: &str = "/var/lib/cellguard/recordings";
 
 /// Every top-level section a config may have, and whether it must be present.
 const SECTIONS: &[(&str, bool)] = &[
+    ("robot", true),
+    ("safety", true),
     ("geometry", true),
     ("sensors", false),
     ("cameras", true),
@@ -221,15 +233,23 @@ impl Config {
             }
         }
 
-        let geometry_raw: Option<GeometryConfigRaw> = present_section(&table, "geometry", &mut problems);
+        let robot_model = table
+            .get("robot")
+            .and_then(|robot| validate_robot_model(robot, "robot", &mut problems));
+        let safety_raw: Option<SafetyConfigRaw> = present_section(&table, "safety", &mut problems);
+        let geometry_raw: Option<GeometryConfigRaw> =
+            present_section(&table, "geometry", &mut problems);
         let sensors_raw: Option<SensorsConfigRaw> = section(&table, "sensors", &mut problems);
-        let cameras_raw: Option<Vec<CameraConfigRaw>> = present_section(&table, "cameras", &mut problems);
+        let cameras_raw: Option<Vec<CameraConfigRaw>> =
+            present_section(&table, "cameras", &mut problems);
         let http_raw: Option<HttpRaw> = section(&table, "http", &mut problems);
         let recording_raw: Option<RecordingRaw> = section(&table, "recording", &mut problems);
         let logging_raw: Option<LoggingRaw> = section(&table, "logging", &mut problems);
 
-        let geometry = geometry_raw
-            .and_then(|raw| GeometryConfig::validate(&raw, "geometry", &mut problems));
+        let safety =
+            safety_raw.and_then(|raw| crate::core::config::validate(&raw, "safety", &mut problems));
+        let geometry =
+            geometry_raw.and_then(|raw| GeometryConfig::validate(&raw, "geometry", &mut problems));
         let sensors = sensors_raw
             .and_then(|raw| crate::tasks::sensors::validate(&raw, "sensors", &mut problems));
         let cameras = cameras_raw.and_then(|raw| {
@@ -240,8 +260,19 @@ impl Config {
             recording_raw.and_then(|raw| validate_recording(&raw, "recording", &mut problems));
         let logging = logging_raw.and_then(|raw| validate_logging(&raw, "logging", &mut problems));
 
-        match (geometry, sensors, cameras, http, recording, logging) {
+        match (
+            robot_model,
+            safety,
+            geometry,
+            sensors,
+            cameras,
+            http,
+            recording,
+            logging,
+        ) {
             (
+                Some((robot_model_name, robot_model)),
+                Some(safety),
                 Some(geometry),
                 Some(sensors),
                 Some(cameras),
@@ -249,6 +280,23 @@ impl Config {
                 Some(recording),
                 Some(logging),
             ) if problems.is_empty() => Ok(Config {
+                core: CoreConfig {
+                    safety: safety.clone(),
+                    robot: robot_model.clone(),
+                    geometry: geometry.robot.clone(),
+                    human: geometry.human,
+                    cameras: cameras
+                        .iter()
+                        .map(|c| CameraRequirement {
+                            id: c.id.clone(),
+                            required: c.required,
+                            timeout: c.timeout,
+                        })
+                        .collect(),
+                },
+                safety,
+                robot_model,
+                robot_model_name,
                 geometry,
                 sensors,
                 cameras,
@@ -381,6 +429,32 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
         out.push_str(&format!("{byte:02x}"));
     }
     out
+}
+
+/// `robot.model`: a UR model name. The rest of `[robot]` (host, ports, control style) belongs
+/// to the robot link's own section type.
+fn validate_robot_model(
+    robot: &toml::Value,
+    path: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<(String, RobotModel)> {
+    let Some(name) = robot.get("model").and_then(|m| m.as_str()) else {
+        problems.push(ConfigProblem::new(
+            format!("{path}.model"),
+            "missing (a UR model name: ur3, ur5, ur10, ur3e, ur5e, ur10e, ur16e)",
+        ));
+        return None;
+    };
+    match RobotModel::by_name(name) {
+        Some(model) => Some((name.to_owned(), model)),
+        None => {
+            problems.push(ConfigProblem::new(
+                format!("{path}.model"),
+                format!("unknown model {name:?} (ur3, ur5, ur10, ur3e, ur5e, ur10e, ur16e)"),
+            ));
+            None
+        }
+    }
 }
 
 fn validate_http(
@@ -533,6 +607,8 @@ pub fn run_check_cli(args: &CheckConfigArgs) -> anyhow::Result<Outcome> {
 mod tests {
     use super::*;
 
+    const EXAMPLE: &str = include_str!("../config/cellguard.toml");
+
     fn problems(text: &str) -> Vec<String> {
         match Config::from_toml_str(text) {
             Ok(_) => Vec::new(),
@@ -541,11 +617,24 @@ mod tests {
     }
 
     #[test]
+    fn the_example_validates_and_composes_the_core_config() {
+        let config =
+            Config::from_toml_str(EXAMPLE).unwrap_or_else(|e| panic!("{:?}", e.problem_lines()));
+        assert_eq!(config.sha256, sha256_hex(EXAMPLE.as_bytes()));
+        assert_eq!(config.core.cameras.len(), config.cameras.len());
+        assert_eq!(config.core.cameras[0].id, "cam0");
+    }
+
+    #[test]
     fn every_problem_is_reported_with_its_key_path() {
-        let lines = problems(
-            "[http]\nlisten = \"nonsense\"\nreset_token = \"short\"\n\
-             [recording]\nwindow_s = -1\nbogus = 1\n[extra]\n",
-        );
+        let text = EXAMPLE
+            .replace(
+                "listen = \"127.0.0.1:9100\"",
+                "listen = \"nonsense\"\nreset_token = \"short\"",
+            )
+            .replace("window_s = 30", "window_s = -1\nbogus = 1")
+            + "\n[extra]\n";
+        let lines = problems(&text);
         assert!(
             lines.iter().any(|l| l.starts_with("http.listen: ")),
             "{lines:?}"
@@ -570,11 +659,25 @@ mod tests {
 
     #[test]
     fn nested_type_errors_name_the_inner_key() {
-        let lines = problems("[recording]\nwindow_s = \"thirty\"\n");
+        let text = EXAMPLE.replace("window_s = 30", "window_s = \"thirty\"");
+        let lines = problems(&text);
         assert!(
             lines.iter().any(|l| l.starts_with("recording.window_s: ")),
             "{lines:?}"
         );
+    }
+
+    #[test]
+    fn missing_sections_are_named() {
+        let lines = problems("");
+        for section in ["robot", "safety", "geometry", "cameras"] {
+            assert!(
+                lines
+                    .iter()
+                    .any(|l| l == &format!("{section}: missing section")),
+                "{lines:?}"
+            );
+        }
     }
 
     #[test]
@@ -585,10 +688,17 @@ mod tests {
     }
 
     #[test]
-    fn sha256_is_of_the_text() {
-        let config =
-            Config::from_toml_str("").unwrap_or_else(|e| panic!("{:?}", e.problem_lines()));
-        assert_eq!(config.sha256, sha256_hex(b""));
-        assert_eq!(config.http.listen.to_string(), DEFAULT_HTTP_LISTEN);
+    fn restart_only_keys_are_reported() {
+        let old =
+            Config::from_toml_str(EXAMPLE).unwrap_or_else(|e| panic!("{:?}", e.problem_lines()));
+        let text = EXAMPLE
+            .replace("127.0.0.1:9100", "127.0.0.1:9200")
+            .replace("level = \"info\"", "level = \"debug\"");
+        let new =
+            Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{:?}", e.problem_lines()));
+        assert_eq!(
+            old.restart_only_changes(&new),
+            vec!["http.listen".to_owned()]
+        );
     }
 }

@@ -139,7 +139,10 @@ fn check_config_exits_64_and_prints_key_paths_for_an_invalid_file() {
         .expect("run cellguard");
     assert_eq!(output.status.code(), Some(64), "{output:?}");
     let stdout = String::from_utf8_lossy(&output.stdout);
-    assert!(stdout.contains("safety.zones.stop_distance_m: "), "{stdout}");
+    assert!(
+        stdout.contains("safety.zones.stop_distance_m: "),
+        "{stdout}"
+    );
 
     let good = root().join("config/cellguard.toml");
     let output = Command::new(env!("CARGO_BIN_EXE_cellguard"))
@@ -219,7 +222,10 @@ fn systemd_unit_exposure_is_at_most_2() {
     );
     let score = text
         .lines()
-        .find_map(|l| l.split("Overall exposure level for cellguard.service:").nth(1))
+        .find_map(|l| {
+            l.split("Overall exposure level for cellguard.service:")
+                .nth(1)
+        })
         .and_then(|rest| rest.split_whitespace().next())
         .and_then(|n| n.parse::<f64>().ok())
         .unwrap_or_else(|| panic!("no exposure score in systemd-analyze output:\n{text}"));

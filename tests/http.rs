@@ -46,6 +46,7 @@ fn ready_status(clock: &Clock) -> Status {
             path: "/etc/cellguard/cellguard.toml".to_owned(),
             last_reload_successful: true,
             last_reload_problems: Vec::new(),
+            restart_required: Vec::new(),
         },
         ZonesStatus {
             law: "zones".to_owned(),

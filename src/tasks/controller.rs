@@ -14,7 +14,6 @@
 //! - Snapshots for HTTP are published through a `watch` (≥ 20 Hz and on every state change);
 //!   nobody else can make this loop wait.
 
-use std::collections::VecDeque;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -22,9 +21,12 @@ use tokio::sync::{mpsc, watch};
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 
-use crate::core::{Controller, Input, Output, RobotCommand, Time};
+use crate::core::{Controller, CoreSnapshot, Input, Output, RobotCommand, Time};
 use crate::metrics::Metrics;
-use crate::tasks::http::{StateEvent, Status};
+use crate::tasks::http::{
+    BodyStatus, CameraPoseStatus, CameraStatus, CapsuleStatus, ClosestStatus, ConfigStatus,
+    GeometryStatus, RobotLinkStatus, StateEvent, Status, ZonesStatus,
+};
 use crate::tasks::reload::ConfigState;
 use crate::tasks::systemd::Watchdog;
 
@@ -150,14 +152,15 @@ impl ControllerTask {
     /// Runs until `shutdown`, then makes the core stop the robot and returns (dropping the
     /// command sender).
     pub async fn run(mut self, shutdown: CancellationToken) -> Result<(), ControllerError> {
-        let mut robot_connected = false;
-        let mut events: VecDeque<StateEvent> = VecDeque::new();
         let mut publish = tokio::time::interval(PUBLISH_INTERVAL);
         publish.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         let mut generation = self.config_rx.borrow().generation;
+        // Closed request or config channels (their tasks ended) must not spin the loop.
+        let mut requests_open = true;
+        let mut config_open = true;
         self.config_rx.mark_unchanged();
-        self.drain(None, &mut events)?;
-        self.publish(robot_connected, &events);
+        self.drain(None)?;
+        self.publish();
         loop {
             let deadline = self.core.poll_timeout().map(|t| self.clock.instant(t));
             let timer = async {
@@ -174,8 +177,8 @@ impl ControllerTask {
                     let now = self.clock.now();
                     tracing::info!("shutdown: stopping the robot");
                     self.core.handle_input(now, Input::ShutdownRequested);
-                    self.drain(None, &mut events)?;
-                    self.publish(robot_connected, &events);
+                    self.drain(None)?;
+                    self.publish();
                     return Ok(());
                 }
                 stamped = self.inputs_rx.recv() => {
@@ -184,31 +187,27 @@ impl ControllerTask {
                         let now = self.clock.now();
                         tracing::error!("every input source is gone; stopping the robot");
                         self.core.handle_input(now, Input::ShutdownRequested);
-                        let _ = self.drain(None, &mut events);
+                        let _ = self.drain(None);
                         return Err(ControllerError::InputsClosed);
                     };
-                    match &stamped.input {
-                        Input::RobotLinkUp | Input::RobotStatus(_) => robot_connected = true,
-                        Input::RobotLinkDown => robot_connected = false,
-                        _ => {}
-                    }
                     let now = self.clock.now();
                     self.core.handle_input(now, stamped.input);
-                    state_changed = self.drain(Some(stamped.received), &mut events)?;
+                    state_changed = self.drain(Some(stamped.received))?;
                 }
-                request = self.requests_rx.recv() => {
+                request = self.requests_rx.recv(), if requests_open => {
                     started = Instant::now();
                     match request {
                         Some(Request::OperatorReset) => {
                             let now = self.clock.now();
                             tracing::info!("operator reset");
                             self.core.handle_input(now, Input::OperatorReset);
-                            state_changed = self.drain(None, &mut events)?;
+                            state_changed = self.drain(None)?;
                         }
-                        Some(Request::WriteRecording) | None => {}
+                        Some(Request::WriteRecording) => {}
+                        None => requests_open = false,
                     }
                 }
-                changed = self.config_rx.changed() => {
+                changed = self.config_rx.changed(), if config_open => {
                     started = Instant::now();
                     if changed.is_ok() {
                         let state = Arc::clone(&self.config_rx.borrow_and_update());
@@ -217,25 +216,27 @@ impl ControllerTask {
                             let now = self.clock.now();
                             tracing::info!(sha256 = %state.config.sha256, "handing the new config to the core");
                             self.core.handle_input(now, Input::ConfigChanged(Box::new(state.config.core.clone())));
-                            state_changed = self.drain(None, &mut events)?;
+                            self.drain(None)?;
                         }
                         // A rejected reload changes only the status document.
                         state_changed = true;
+                    } else {
+                        config_open = false;
                     }
                 }
                 () = timer => {
                     started = Instant::now();
                     let now = self.clock.now();
                     self.core.handle_timeout(now);
-                    state_changed = self.drain(None, &mut events)?;
+                    state_changed = self.drain(None)?;
                 }
                 _ = publish.tick() => {
                     started = Instant::now();
-                    self.publish(robot_connected, &events);
+                    self.publish();
                 }
             }
             if state_changed {
-                self.publish(robot_connected, &events);
+                self.publish();
             }
             self.metrics
                 .control_cycle_duration_seconds
@@ -245,11 +246,7 @@ impl ControllerTask {
     }
 
     /// Dispatches every pending output. Returns whether the state changed.
-    fn drain(
-        &mut self,
-        decided_from: Option<Time>,
-        events: &mut VecDeque<StateEvent>,
-    ) -> Result<bool, ControllerError> {
+    fn drain(&mut self, decided_from: Option<Time>) -> Result<bool, ControllerError> {
         let mut state_changed = false;
         while let Some(output) = self.core.poll_output() {
             match output {
@@ -281,19 +278,12 @@ impl ControllerTask {
                         "safety state changed"
                     );
                     self.metrics.set_state(&to);
-                    if let Some(cause) = &cause {
-                        if matches!(to.as_str(), "monitored_stop" | "pose_stop" | "fault") {
-                            self.metrics.stopped(cause.kind());
-                        }
+                    if let Some(cause) = &cause
+                        && matches!(to.as_str(), "monitored_stop" | "pose_stop" | "fault")
+                    {
+                        self.metrics.stopped(cause.kind());
                     }
-                    events.push_back(StateEvent {
-                        t_ms: at.as_nanos() / 1_000_000,
-                        state: to,
-                        cause: cause_text,
-                    });
-                    while events.len() > crate::tasks::http::MAX_EVENTS {
-                        events.pop_front();
-                    }
+                    let _ = at;
                 }
                 Output::Alarm(alarm) => {
                     tracing::warn!(alarm = ?alarm, "safety alarm");
@@ -303,10 +293,10 @@ impl ControllerTask {
         Ok(state_changed)
     }
 
-    fn publish(&mut self, robot_connected: bool, events: &VecDeque<StateEvent>) {
+    fn publish(&mut self) {
         let now = self.clock.now();
         let config = Arc::clone(&self.config_rx.borrow());
-        let mut status = build_status(&self.core, now, robot_connected, &config, events);
+        let mut status = build_status(&self.core.snapshot(), now, &config);
         if let Some(extra) = &self.extra {
             extra.complete(&mut status, now);
         }
@@ -317,7 +307,9 @@ impl ControllerTask {
         self.metrics
             .protective_separation_meters
             .set(status.protective_separation_m.unwrap_or(f64::NAN));
-        self.metrics.robot_connected.set(i64::from(robot_connected));
+        self.metrics
+            .robot_connected
+            .set(i64::from(status.robot.connected));
         self.metrics
             .robot_state_age_seconds
             .set(status.robot.age_ms.map_or(f64::NAN, |ms| ms / 1e3));
@@ -339,13 +331,112 @@ impl ControllerTask {
 }
 
 /// The status document from the core's snapshot plus the shell's facts.
-pub fn build_status(
-    core: &Controller,
-    now: Time,
-    robot_connected: bool,
-    config: &ConfigState,
-    events: &VecDeque<StateEvent>,
-) -> Status {
-    let _ = (core, now, robot_connected, config, events);
-    todo!()
+pub fn build_status(snapshot: &CoreSnapshot, now: Time, config: &ConfigState) -> Status {
+    let robot = &snapshot.robot;
+    let latest = robot.status.as_ref();
+    Status {
+        state: snapshot.state.clone(),
+        cause: snapshot.cause.clone(),
+        since_ms: snapshot.since_ms,
+        now_ms: now.as_nanos() / 1_000_000,
+        speed_fraction: snapshot.speed_fraction,
+        min_separation_m: snapshot.min_separation_m,
+        protective_separation_m: snapshot.protective_separation_m,
+        closest: snapshot.closest.as_ref().map(|c| ClosestStatus {
+            link: c.link.clone(),
+            body_id: c.body_id,
+            part: c.part.clone(),
+            robot_point: c.robot_point,
+            human_point: c.human_point,
+            distance_m: c.distance_m,
+        }),
+        cameras: snapshot
+            .cameras
+            .iter()
+            .map(|c| CameraStatus {
+                id: c.id.clone(),
+                required: c.required,
+                // Refined by the sensors' connection count when available.
+                connected: c.fresh,
+                fresh: c.fresh,
+                age_ms: c.age_ms.map(|ms| ms as f64),
+                bodies: c.bodies,
+                fps: 0.0,
+                rejects_total: 0,
+            })
+            .collect(),
+        robot: RobotLinkStatus {
+            connected: robot.connected,
+            age_ms: robot.age_ms.map(|ms| ms as f64),
+            q: latest.map(|s| s.q),
+            tcp_pose: latest.map(|s| s.tcp_pose),
+            speed_scaling: latest.map(|s| s.speed_scaling),
+            target_speed_fraction: latest.map(|s| s.target_speed_fraction),
+            robot_mode: latest.map(|s| s.robot_mode),
+            safety_mode: latest.map(|s| s.safety_mode),
+            runtime_state: latest.map(|s| s.runtime_state),
+        },
+        config: ConfigStatus {
+            sha256: config.config.sha256.clone(),
+            loaded_at: config.loaded_at.clone(),
+            path: config.path.display().to_string(),
+            last_reload_successful: config.last_reload_successful,
+            last_reload_problems: config.last_problems.clone(),
+            restart_required: config.restart_required.clone(),
+        },
+        geometry: GeometryStatus {
+            robot_capsules: snapshot
+                .robot_capsules
+                .iter()
+                .map(|c| CapsuleStatus {
+                    link: c.link.clone(),
+                    a: c.a,
+                    b: c.b,
+                    radius: c.radius,
+                })
+                .collect(),
+            bodies: snapshot
+                .bodies
+                .iter()
+                .map(|b| BodyStatus {
+                    camera: b.camera.clone(),
+                    id: b.id,
+                    joint_set: b.joint_set.clone(),
+                    joints: b.joints.clone(),
+                })
+                .collect(),
+            cameras: config
+                .config
+                .cameras
+                .iter()
+                .map(|c| {
+                    let pose = c.spec.extrinsics.camera_to_world;
+                    let t = pose.translation.vector;
+                    // Depth cameras look along their optical z axis.
+                    let forward = pose.rotation * nalgebra::Vector3::z();
+                    CameraPoseStatus {
+                        id: c.id.clone(),
+                        position: [t.x, t.y, t.z],
+                        forward: [forward.x, forward.y, forward.z],
+                        fov_deg: c.fov_deg,
+                    }
+                })
+                .collect(),
+        },
+        zones: ZonesStatus {
+            law: snapshot.zones.law.clone(),
+            stop_distance_m: snapshot.zones.stop_distance_m,
+            slow_distance_m: snapshot.zones.slow_distance_m,
+            resume_hysteresis_m: Some(snapshot.zones.resume_hysteresis_m),
+        },
+        events: snapshot
+            .events
+            .iter()
+            .map(|e| StateEvent {
+                t_ms: e.t_ms,
+                state: e.state.clone(),
+                cause: e.cause.clone(),
+            })
+            .collect(),
+    }
 }

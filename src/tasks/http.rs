@@ -150,6 +150,8 @@ pub struct ConfigStatus {
     pub last_reload_successful: bool,
     /// Problems of the last rejected reload, each `key.path: message`.
     pub last_reload_problems: Vec<String>,
+    /// Keys changed by the last reload that only take effect after a restart.
+    pub restart_required: Vec<String>,
 }
 
 /// Shapes for the dashboard's 3D view.

@@ -136,7 +136,7 @@ impl Reloader {
             }
         }
         systemd::reloading();
-        let outcome = match Config::load(&self.path) {
+        match Config::load(&self.path) {
             Ok(new) => {
                 let restart_required = running.config.restart_only_changes(&new);
                 let sha256 = new.sha256.clone();
@@ -199,8 +199,7 @@ impl Reloader {
                 ));
                 ReloadOutcome::Rejected { problems }
             }
-        };
-        outcome
+        }
     }
 
     /// The path this reloader reads.
@@ -240,7 +239,10 @@ impl ReloadTriggers {
     }
 }
 
-fn watch_parent(path: &Path, events_tx: mpsc::Sender<()>) -> notify::Result<notify::RecommendedWatcher> {
+fn watch_parent(
+    path: &Path,
+    events_tx: mpsc::Sender<()>,
+) -> notify::Result<notify::RecommendedWatcher> {
     use notify::Watcher;
     let file_name = path.file_name().map(|n| n.to_owned());
     let parent = match path.parent() {
@@ -255,10 +257,10 @@ fn watch_parent(path: &Path, events_tx: mpsc::Sender<()>) -> notify::Result<noti
             return;
         }
         // A rename event can carry both the old and the new name: check every path.
-        let ours = event
-            .paths
-            .iter()
-            .any(|p| p.file_name().is_some_and(|n| Some(n) == file_name.as_deref()));
+        let ours = event.paths.iter().any(|p| {
+            p.file_name()
+                .is_some_and(|n| Some(n) == file_name.as_deref())
+        });
         if ours {
             // Full channel: a reload is already pending, which will read the newest file.
             let _ = events_tx.try_send(());
