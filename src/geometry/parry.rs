@@ -4,7 +4,7 @@
 //! here, so precision loss (about 1e-7 relative) is confined to callers that choose parry.
 
 use parry3d::math::{Pose, Vector};
-use parry3d::shape::Capsule;
+use parry3d::shape::{Capsule, Segment};
 
 use super::human::BodyPart;
 use super::robot::LinkCapsule;
@@ -22,6 +22,17 @@ pub fn link_capsule(c: &LinkCapsule) -> Capsule {
 /// A body part as a parry capsule in world coordinates (use with [`identity`]).
 pub fn body_part(p: &BodyPart) -> Capsule {
     Capsule::new(v(p.a), v(p.b), p.radius as f32)
+}
+
+/// The axis of a robot capsule as a parry segment (parry's closed-form segment-segment
+/// distance; its capsule-capsule distance goes through f32 GJK, which in our property tests was off by up to 1 % (2.6 mm at 0.19 m)).
+pub fn link_segment(c: &LinkCapsule) -> Segment {
+    Segment::new(v(c.a), v(c.b))
+}
+
+/// The axis of a body part as a parry segment.
+pub fn part_segment(p: &BodyPart) -> Segment {
+    Segment::new(v(p.a), v(p.b))
 }
 
 /// The identity pose: every shape from this module is already in world coordinates.

@@ -83,10 +83,14 @@ impl RobotModel {
         let n1 = if phi.abs() < 1e-12 { 1 } else { 2 };
         for th1 in theta1s.into_iter().take(n1) {
             let (s1, c1) = th1.sin_cos();
-            // theta5 (eq. 3.7).
-            let Some(th5) = acos_branch((px * s1 - py * c1 - d4) / d6) else {
-                continue;
-            };
+            // theta5. Eq. 3.7 gives cos theta5 = (p6x s1 - p6y c1 - d4) / d6, which equals
+            // z6 . (s1, -c1, 0) because theta1 puts the wrist centre at d4 from the arm plane.
+            // acos of that loses half the digits near theta5 = 0 or pi (the wrist singularity,
+            // 1e-16 in cos is 1e-8 rad); atan2 with |sin theta5| from the other two components
+            // of z6 keeps them all.
+            let c5 = ax * s1 - ay * c1;
+            let s5_abs = (ax * c1 + ay * s1).hypot(t[(2, 2)]);
+            let th5 = s5_abs.atan2(c5);
             let n5 = if th5.abs() < 1e-12 { 1 } else { 2 };
             for th5 in [th5, -th5].into_iter().take(n5) {
                 let s5 = th5.sin();
