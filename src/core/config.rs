@@ -139,7 +139,8 @@ impl Law {
 pub struct Zones {
     /// Stop at or below this separation, metres.
     pub stop_distance_m: f64,
-    /// Full speed at or beyond this separation, metres (> stop distance).
+    /// Full speed at or beyond this separation, metres (>= stop distance; equal means a pure
+    /// safety-rated monitored stop with no slow zone, thesis §6.4).
     pub slow_distance_m: f64,
 }
 
@@ -478,10 +479,10 @@ fn validate_zones(raw: &ZonesRaw, path: &str, problems: &mut Vec<ConfigProblem>)
     );
     let (stop, slow) = (stop?, slow?);
     check(
-        slow > stop,
+        slow >= stop,
         path,
         "slow_distance_m",
-        "must be greater than stop_distance_m",
+        "must be >= stop_distance_m (equal: stop/go only, no slow zone)",
         problems,
     )
     .then_some(Zones {

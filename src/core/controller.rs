@@ -17,11 +17,15 @@ use super::time::Time;
 use super::track::{CameraTrack, FrameVerdict, RobotTrack};
 
 /// How often the speed ramp advances while speeding up, when no input arrives in between.
-pub const RAMP_TICK: Duration = Duration::from_millis(20);
+pub const RAMP_TICK: Duration = Duration::from_millis(100);
 
-/// Speed increases smaller than this are accumulated, not sent (keeps the slider traffic sane);
-/// decreases are always sent.
-const SEND_DEADBAND: f64 = 0.01;
+/// Speed increases smaller than this are accumulated, not sent (keeps the slider traffic and
+/// the transcripts readable); decreases are always sent. The slack absorbs float rounding of
+/// `ramp · tick`.
+const SEND_DEADBAND: f64 = 0.05 - 1e-9;
+
+/// Decreases smaller than this are accumulated (see `update_speed`).
+const DECREASE_DEADBAND: f64 = 1e-3;
 
 /// How many state changes the snapshot keeps.
 pub const EVENT_HISTORY: usize = 50;
@@ -437,6 +441,10 @@ impl Controller {
         let next = self.decide(now);
         self.transition(now, next);
         self.update_speed(now);
+        let sent = self.sent;
+        if let Some(e) = &mut self.eval {
+            e.refresh_protective(&self.cfg.safety.law, sent);
+        }
     }
 
     /// The first active fault condition, in priority order.
@@ -665,7 +673,10 @@ impl Controller {
             self.ramp = (self.ramp + self.cfg.safety.speed_ramp_per_s * dt).min(target);
         }
         let send = if self.ramp < self.sent {
-            true
+            // Sub-permille decreases (float noise of the ISO law's finite differences) are
+            // accumulated rather than sent each cycle; the commanded speed never exceeds the
+            // allowed one by more than that.
+            self.sent - self.ramp >= DECREASE_DEADBAND
         } else {
             self.ramp - self.sent >= SEND_DEADBAND || (self.ramp == target && self.ramp > self.sent)
         };

@@ -7,7 +7,7 @@ use super::config::{Iso15066, Law, MIN_SPEED_FLOOR, SafetyConfig};
 use super::input::RobotStatus;
 use super::law;
 use super::time::Time;
-use super::track::{CameraTrack, FD_STEP_S};
+use super::track::{CameraTrack, LinkVelocity};
 
 /// The closest robot-human pair, as the dashboard shows it.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -42,15 +42,50 @@ pub struct Evaluation {
     pub stop: bool,
     /// The separation is clear of the stop condition by the hysteresis margin.
     pub clear: bool,
-    /// ISO law: S_p at the currently commanded speed for the most critical link.
+    /// ISO law: S_p at the currently commanded speed for the most critical link (the one with
+    /// the least margin, which need not be the closest link).
     pub protective_m: Option<f64>,
+    /// ISO law: that link's separation minus its S_p (negative: violated).
+    pub protective_margin_m: Option<f64>,
+    /// ISO law: the per-link pairs the law used.
+    pub pairs: Vec<LinkPair>,
+}
+
+impl Evaluation {
+    /// Recomputes the exported S_p and margin for the speed actually commanded this cycle.
+    pub fn refresh_protective(&mut self, law: &Law, commanded: f64) {
+        let Law::Iso15066(iso) = law else { return };
+        let (sp, margin) = protective(iso, &self.pairs, commanded);
+        self.protective_m = sp;
+        self.protective_margin_m = margin;
+    }
+}
+
+/// S_p at `commanded` for the link with the least margin, and that margin.
+fn protective(iso: &Iso15066, pairs: &[LinkPair], commanded: f64) -> (Option<f64>, Option<f64>) {
+    let critical = pairs
+        .iter()
+        .filter_map(|p| {
+            let sp = law::protective_distance(iso, commanded * p.v_full)?;
+            Some((p.separation_m - sp, sp))
+        })
+        .min_by(|a, b| a.0.total_cmp(&b.0));
+    (
+        critical
+            .map(|(_, sp)| sp)
+            .or_else(|| law::protective_distance(iso, 0.0)),
+        critical.map(|(m, _)| m),
+    )
 }
 
 /// One candidate pair for the ISO law: a link, its separation and its speed toward the person
 /// at full slider.
-struct LinkPair {
-    separation_m: f64,
-    v_full: f64,
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinkPair {
+    /// Separation of this link from the nearest person, metres.
+    pub separation_m: f64,
+    /// This link's speed toward that person at full slider, m/s.
+    pub v_full: f64,
 }
 
 fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
@@ -61,24 +96,22 @@ fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
-/// Velocity (m/s) of the point of `link` nearest to `p`, from the capsule at `q` and at
-/// `q + qd·h`: a rigid link's velocity field is affine, so along its axis it interpolates the
-/// two end velocities exactly.
-fn point_velocity(now: &LinkCapsule, next: &LinkCapsule, p: [f64; 3]) -> [f64; 3] {
-    let ab = sub(now.b, now.a);
+/// Velocity (m/s) of the point of `link` nearest to `p`: a rigid link's velocity field is
+/// affine, so along its axis it interpolates the two end velocities exactly. (The witness point
+/// is on the surface, off the axis by the radius; the difference, at most ω·radius, is inside
+/// the robot uncertainty Z_r.)
+fn point_velocity(link: &LinkCapsule, v: &LinkVelocity, p: [f64; 3]) -> [f64; 3] {
+    let ab = sub(link.b, link.a);
     let len2 = dot(ab, ab);
     let t = if len2 > 0.0 {
-        (dot(sub(p, now.a), ab) / len2).clamp(0.0, 1.0)
+        (dot(sub(p, link.a), ab) / len2).clamp(0.0, 1.0)
     } else {
         0.0
     };
-    let va = sub(next.a, now.a);
-    let vb = sub(next.b, now.b);
-    let inv = 1.0 / FD_STEP_S;
     [
-        ((1.0 - t) * va[0] + t * vb[0]) * inv,
-        ((1.0 - t) * va[1] + t * vb[1]) * inv,
-        ((1.0 - t) * va[2] + t * vb[2]) * inv,
+        (1.0 - t) * v.a[0] + t * v.b[0],
+        (1.0 - t) * v.a[1] + t * v.b[1],
+        (1.0 - t) * v.a[2] + t * v.b[2],
     ]
 }
 
@@ -87,11 +120,11 @@ pub fn evaluate(
     now: Time,
     cfg: &SafetyConfig,
     cameras: &[CameraTrack],
-    robot: &(RobotCapsules, RobotCapsules),
+    robot: &(RobotCapsules, Vec<LinkVelocity>),
     status: &RobotStatus,
     commanded: f64,
 ) -> Evaluation {
-    let (caps, caps_next) = robot;
+    let (caps, vel) = robot;
     let mut closest: Option<ClosestPair> = None;
     let mut consider = |c: ClosestPair| {
         if closest.as_ref().is_none_or(|b| c.distance_m < b.distance_m) {
@@ -140,6 +173,8 @@ pub fn evaluate(
                     stop: false,
                     clear: true,
                     protective_m: None,
+                    protective_margin_m: None,
+                    pairs: Vec::new(),
                 };
             };
             let raw = law::zones_fraction(z, d);
@@ -151,11 +186,13 @@ pub fn evaluate(
                 // Hazard: chattering stop/go at the boundary (sensor noise of a few cm).
                 clear: d > z.stop_distance_m + cfg.resume_hysteresis_m,
                 protective_m: None,
+                protective_margin_m: None,
+                pairs: Vec::new(),
             }
         }
         Law::Iso15066(iso) => {
-            let pairs = link_pairs(now, cameras, caps, caps_next, status, iso);
-            iso_evaluation(iso, cfg, &pairs, separation_m, closest, commanded, floor)
+            let pairs = link_pairs(now, cameras, caps, vel, status, iso);
+            iso_evaluation(iso, cfg, pairs, separation_m, closest, commanded, floor)
         }
     }
 }
@@ -166,13 +203,13 @@ fn link_pairs(
     now: Time,
     cameras: &[CameraTrack],
     caps: &RobotCapsules,
-    caps_next: &RobotCapsules,
+    vel: &[LinkVelocity],
     status: &RobotStatus,
     iso: &Iso15066,
 ) -> Vec<LinkPair> {
     let effective = (status.target_speed_fraction * status.speed_scaling).max(MIN_SPEED_FLOOR);
     let mut out = Vec::with_capacity(caps.links.len());
-    for (link, next) in caps.links.iter().zip(&caps_next.links) {
+    for (link, lv) in caps.links.iter().zip(vel) {
         let single = RobotCapsules { links: vec![*link] };
         let mut best: Option<(f64, [f64; 3], [f64; 3])> = None;
         let mut keep = |d: f64, r: [f64; 3], h: [f64; 3]| {
@@ -193,7 +230,7 @@ fn link_pairs(
             }
         }
         let Some((d, rp, hp)) = best else { continue };
-        let v = point_velocity(link, next, rp);
+        let v = point_velocity(link, lv, rp);
         let n = sub(hp, rp);
         let len = dot(n, n).sqrt();
         // Hazard: the robot's own motion toward the person. Only the component toward the
@@ -216,7 +253,7 @@ fn link_pairs(
 fn iso_evaluation(
     iso: &Iso15066,
     cfg: &SafetyConfig,
-    pairs: &[LinkPair],
+    pairs: Vec<LinkPair>,
     separation_m: Option<f64>,
     closest: Option<ClosestPair>,
     commanded: f64,
@@ -225,7 +262,7 @@ fn iso_evaluation(
     // The fraction each link allows: v_r(f) = f · v_full must keep S_p(v_r) <= d.
     let allowed_at = |margin: f64| -> Option<f64> {
         let mut f: f64 = 1.0;
-        for p in pairs {
+        for p in &pairs {
             let v_max = law::max_robot_speed(iso, p.separation_m - margin)?;
             if p.v_full > 0.0 {
                 f = f.min(v_max / p.v_full);
@@ -239,15 +276,7 @@ fn iso_evaluation(
     let stop = allowed.is_none_or(|f| f < floor);
     let clear = allowed_at(cfg.resume_hysteresis_m).is_some_and(|f| f >= floor);
     // S_p exported for the most critical link at the commanded speed.
-    let protective_m = pairs
-        .iter()
-        .filter_map(|p| {
-            let sp = law::protective_distance(iso, commanded * p.v_full)?;
-            Some((p.separation_m - sp, sp))
-        })
-        .min_by(|a, b| a.0.total_cmp(&b.0))
-        .map(|(_, sp)| sp)
-        .or_else(|| law::protective_distance(iso, 0.0));
+    let (protective_m, protective_margin_m) = protective(iso, &pairs, commanded);
     Evaluation {
         separation_m,
         closest,
@@ -255,5 +284,7 @@ fn iso_evaluation(
         stop,
         clear,
         protective_m,
+        protective_margin_m,
+        pairs,
     }
 }

@@ -13,6 +13,10 @@ pub fn zones_fraction(zones: &Zones, separation_m: f64) -> Option<f64> {
         return None;
     }
     let span = zones.slow_distance_m - zones.stop_distance_m;
+    if span <= 0.0 {
+        // Pure SRMS (thesis §6.4): stop or go.
+        return Some(1.0);
+    }
     Some(((separation_m - zones.stop_distance_m) / span).min(1.0))
 }
 

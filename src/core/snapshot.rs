@@ -119,8 +119,11 @@ pub struct CoreSnapshot {
     pub allowed_fraction: f64,
     /// Minimum separation, null when nobody is seen (or nothing is known).
     pub min_separation_m: Option<f64>,
-    /// ISO law protective separation distance; null under the zones law.
+    /// ISO law protective separation distance S_p at the commanded speed, for the most critical
+    /// link (least margin; not necessarily the closest link); null under the zones law.
     pub protective_separation_m: Option<f64>,
+    /// ISO law: that link's separation minus S_p (negative: violated); null otherwise.
+    pub protective_margin_m: Option<f64>,
     /// Closest pair.
     pub closest: Option<ClosestPair>,
     /// Per camera, in config order.
@@ -227,6 +230,7 @@ pub(super) fn build(v: View<'_>) -> CoreSnapshot {
         allowed_fraction: allowed,
         min_separation_m: v.eval.and_then(|e| e.separation_m),
         protective_separation_m: v.eval.and_then(|e| e.protective_m),
+        protective_margin_m: v.eval.and_then(|e| e.protective_margin_m),
         closest: v.eval.and_then(|e| e.closest.clone()),
         cameras,
         robot: RobotSnapshot {

@@ -297,14 +297,52 @@ pub struct RobotTrack {
     pub ever_connected: bool,
     /// Latest plausible status and its receive time.
     pub status: Option<(RobotStatus, Time)>,
-    /// Capsules at the latest status, and at `q + qd·h` (for link velocities).
-    pub capsules: Option<(RobotCapsules, RobotCapsules)>,
+    /// Capsules at the latest status, and the velocities of each capsule's end points.
+    pub capsules: Option<(RobotCapsules, Vec<LinkVelocity>)>,
     /// Set by an implausible status, cleared by the next plausible one.
     pub implausible: Option<Implausible>,
 }
 
-/// Time step of the forward-kinematics finite difference for link velocities (s).
+/// Time step of the forward-kinematics central difference for link velocities (s).
 pub const FD_STEP_S: f64 = 1e-3;
+
+/// Velocities (m/s) of a link capsule's two end points. A rigid link's velocity field is affine,
+/// so along the axis it interpolates these exactly.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinkVelocity {
+    /// Velocity of end `a`.
+    pub a: [f64; 3],
+    /// Velocity of end `b`.
+    pub b: [f64; 3],
+}
+
+fn link_velocities(
+    model: &RobotModel,
+    geom: &RobotGeometry,
+    q: &[f64; 6],
+    qd: &[f64; 6],
+) -> Vec<LinkVelocity> {
+    // Central difference of forward kinematics: second-order accurate, no Jacobian needed.
+    let step = |sign: f64| {
+        let mut q2 = *q;
+        for (x, v) in q2.iter_mut().zip(qd) {
+            *x += sign * v * FD_STEP_S;
+        }
+        geometry::robot_capsules(model, geom, &q2)
+    };
+    let (minus, plus) = (step(-1.0), step(1.0));
+    let k = 0.5 / FD_STEP_S;
+    let diff = |p: [f64; 3], m: [f64; 3]| [(p[0] - m[0]) * k, (p[1] - m[1]) * k, (p[2] - m[2]) * k];
+    minus
+        .links
+        .iter()
+        .zip(&plus.links)
+        .map(|(m, p)| LinkVelocity {
+            a: diff(p.a, m.a),
+            b: diff(p.b, m.b),
+        })
+        .collect()
+}
 
 /// Checks a robot status against the model.
 pub fn check_robot(st: &RobotStatus, model: &RobotModel) -> Result<(), Implausible> {
@@ -335,7 +373,7 @@ pub fn check_robot(st: &RobotStatus, model: &RobotModel) -> Result<(), Implausib
 }
 
 impl RobotTrack {
-    /// Offers a status; on success caches the capsules at `q` and `q + qd·h`.
+    /// Offers a status; on success caches the capsules and link velocities.
     pub fn offer(
         &mut self,
         st: RobotStatus,
@@ -352,12 +390,8 @@ impl RobotTrack {
             return Err(why);
         }
         let caps = geometry::robot_capsules(model, geom, &st.q);
-        let mut q2 = st.q;
-        for (q, qd) in q2.iter_mut().zip(&st.qd) {
-            *q += qd * FD_STEP_S;
-        }
-        let caps2 = geometry::robot_capsules(model, geom, &q2);
-        self.capsules = Some((caps, caps2));
+        let vel = link_velocities(model, geom, &st.q, &st.qd);
+        self.capsules = Some((caps, vel));
         self.status = Some((st, now));
         self.implausible = None;
         Ok(())
