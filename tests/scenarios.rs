@@ -319,7 +319,11 @@ fn fmt_time(t: Time) -> String {
 
 /// Three decimals, with values that round to zero printed as `0.000` (never `-0.000`).
 fn f3(x: f64) -> String {
-    if x.abs() < 0.0005 { "0.000".to_string() } else { format!("{x:.3}") }
+    if x.abs() < 0.0005 {
+        "0.000".to_string()
+    } else {
+        format!("{x:.3}")
+    }
 }
 
 fn fmt_sep(c: &Controller) -> String {
