@@ -1,0 +1,437 @@
+//! Sensor ingestion over real loopback sockets: the simulated camera end to end, and the
+//! bad-input matrix of product spec §4 (one test per row: the reject reason is counted and
+//! the camera's freshness is not renewed, i.e. nothing reaches the controller).
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
+
+use cellguard::core::{Input, JointSet, Time};
+use cellguard::protocol::sensor::RejectReason;
+use cellguard::sim::camera::{Scenario, SimCamera, SimCameraOptions};
+use cellguard::tasks::sensors::{
+    CameraConfigRaw, PoseRaw, Sensors, SensorsConfigRaw, SensorsOptions, validate, validate_cameras,
+};
+use tokio::io::AsyncWriteExt;
+use tokio::net::TcpStream;
+use tokio::sync::mpsc;
+use tokio_util::sync::CancellationToken;
+
+/// The demo scenario's camera pose (config/scenarios/*.toml).
+fn demo_pose() -> PoseRaw {
+    PoseRaw {
+        x_m: Some(2.5),
+        y_m: Some(1.0),
+        z_m: Some(2.2),
+        alpha_deg: Some(113.429),
+        beta_deg: Some(-37.403),
+        gamma_deg: Some(-165.254),
+        quaternion_wxyz: None,
+    }
+}
+
+fn camera(id: &str, joint_set: &str) -> CameraConfigRaw {
+    CameraConfigRaw {
+        id: Some(id.into()),
+        joint_set: Some(joint_set.into()),
+        timeout_ms: Some(500),
+        pose: Some(demo_pose()),
+        ..Default::default()
+    }
+}
+
+struct Harness {
+    skeleton: SocketAddr,
+    depth: SocketAddr,
+    stats: Arc<cellguard::tasks::sensors::SensorStats>,
+    rx: mpsc::Receiver<(Time, Input)>,
+    cancel: CancellationToken,
+}
+
+async fn start(sensors: SensorsConfigRaw, cameras: Vec<CameraConfigRaw>) -> Harness {
+    let mut problems = Vec::new();
+    let sensors_raw = SensorsConfigRaw {
+        skeleton_listen: Some("127.0.0.1:0".into()),
+        depth_listen: Some("127.0.0.1:0".into()),
+        ..sensors
+    };
+    let sensors = validate(&sensors_raw, "sensors", &mut problems).unwrap();
+    let cameras = validate_cameras(&cameras, "cameras", &mut problems).unwrap();
+    assert!(problems.is_empty(), "{problems:?}");
+    let task = Sensors::bind(SensorsOptions {
+        sensors,
+        cameras,
+        origin: tokio::time::Instant::now(),
+        observer: None,
+        depth: None,
+    })
+    .await
+    .unwrap();
+    let (tx, rx) = mpsc::channel(8);
+    let cancel = CancellationToken::new();
+    let harness = Harness {
+        skeleton: task.skeleton_addr(),
+        depth: task.depth_addr(),
+        stats: task.stats(),
+        rx,
+        cancel: cancel.clone(),
+    };
+    tokio::spawn(task.run(tx, |t, i| (t, i), cancel));
+    harness
+}
+
+impl Harness {
+    async fn next_input(&mut self) -> (Time, Input) {
+        tokio::time::timeout(Duration::from_secs(10), self.rx.recv())
+            .await
+            .expect("an input within 10 s")
+            .expect("channel open")
+    }
+
+    /// Waits until `camera` has counted `reason` at least `n` times.
+    async fn wait_rejects(&self, camera: &str, reason: RejectReason, n: u64) {
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+        while self.stats.rejected_count(camera, reason) < n {
+            assert!(
+                tokio::time::Instant::now() < deadline,
+                "{camera}/{reason} never reached {n}: {:?}",
+                self.stats.snapshot(Time::ZERO)
+            );
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    }
+}
+
+#[tokio::test]
+async fn sim_camera_frames_arrive_in_the_world_frame() {
+    let mut h = start(
+        SensorsConfigRaw::default(),
+        vec![camera("cam0", "kinect_v2_25")],
+    )
+    .await;
+    let scenario = Scenario::builtin("hand_raise").unwrap();
+    let sim = SimCamera::start(SimCameraOptions {
+        scenario,
+        connect: h.skeleton,
+        depth: None,
+        camera_id: None,
+        token: None,
+    })
+    .unwrap();
+    let (t, input) = h.next_input().await;
+    let Input::Camera(obs) = input else {
+        panic!("expected a camera observation, got {input:?}");
+    };
+    assert_eq!(obs.camera_id, "cam0");
+    assert_eq!(obs.joint_set, JointSet::KinectV2_25);
+    assert!(obs.t_capture <= t, "capture time after receipt");
+    let body = &obs.bodies[0];
+    assert_eq!(body.joints.len(), 25);
+    // The person stands at (0, -2.5) and is 1.75 m tall: spine base at 0.53 * 1.75 m.
+    let pelvis = body.joints[0].unwrap().position;
+    assert!((pelvis[0] - 0.0).abs() < 1e-3, "{pelvis:?}");
+    assert!((pelvis[1] + 2.5).abs() < 1e-3, "{pelvis:?}");
+    assert!((pelvis[2] - 0.9275).abs() < 1e-3, "{pelvis:?}");
+    let snap = h.stats.camera("cam0", t).unwrap();
+    assert!(snap.frames_total >= 1);
+    assert_eq!(snap.rejects_total, 0);
+    sim.stop().await;
+    h.cancel.cancel();
+}
+
+fn wall_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64
+}
+
+fn joints(n: usize) -> String {
+    let j: Vec<String> = (0..n).map(|i| format!("[0.{i},0.5,2.0,0.9]")).collect();
+    format!("[{}]", j.join(","))
+}
+
+/// A valid skeleton line for a `kinect_v2_25` camera.
+fn good(camera: &str, seq: u64) -> String {
+    skeleton(
+        camera,
+        seq,
+        wall_ns(),
+        "m",
+        "camera",
+        "kinect_v2_25",
+        &joints(25),
+    )
+}
+
+fn skeleton(
+    camera: &str,
+    seq: u64,
+    t: u64,
+    units: &str,
+    frame: &str,
+    set: &str,
+    joints: &str,
+) -> String {
+    format!(
+        r#"{{"v":1,"type":"skeleton","camera_id":"{camera}","seq":{seq},"t_capture_ns":{t},"frame_id":"{frame}","units":"{units}","joint_set":"{set}","bodies":[{{"id":1,"joints":{joints}}}]}}"#
+    ) + "\n"
+}
+
+/// One row of the bad-input matrix: on one connection, a good frame, the bad input, and a
+/// good frame again. The reject must be counted under `(label, reason)`, the good frames must
+/// both be accepted, and the bad one must not have been (frames_total stays 2).
+async fn row(bad: &[u8], label: &str, reason: RejectReason) {
+    row_with(SensorsConfigRaw::default(), bad, label, reason).await;
+}
+
+async fn row_with(sensors: SensorsConfigRaw, bad: &[u8], label: &str, reason: RejectReason) {
+    let mut h = start(
+        sensors,
+        vec![camera("cam0", "kinect_v2_25"), {
+            let mut c = camera("remote", "kinect_v2_25");
+            c.allowed_sources = Some(vec!["10.9.9.9".into()]);
+            c
+        }],
+    )
+    .await;
+    let mut s = TcpStream::connect(h.skeleton).await.unwrap();
+    s.write_all(good("cam0", 1).as_bytes()).await.unwrap();
+    let (_, first) = h.next_input().await;
+    assert!(
+        matches!(&first, Input::Camera(o) if o.seq == 1),
+        "{first:?}"
+    );
+    s.write_all(bad).await.unwrap();
+    h.wait_rejects(label, reason, 1).await;
+    s.write_all(good("cam0", 1000).as_bytes()).await.unwrap();
+    let (_, next) = h.next_input().await;
+    assert!(
+        matches!(&next, Input::Camera(o) if o.seq == 1000),
+        "{next:?}"
+    );
+    let snap = h.stats.camera("cam0", Time::ZERO).unwrap();
+    assert_eq!(snap.frames_total, 2, "the bad input was accepted: {snap:?}");
+    h.cancel.cancel();
+}
+
+#[tokio::test]
+async fn rejects_malformed_json() {
+    row(
+        b"{\"v\":1,\"type\":\"skeleton\",\"camera_id\":\"cam0\",\n",
+        "cam0",
+        RejectReason::MalformedJson,
+    )
+    .await;
+}
+
+#[tokio::test]
+async fn rejects_non_finite_coordinates() {
+    // JSON has no NaN or infinity: such numbers can only arrive as invalid JSON.
+    let line = good("cam0", 2).replace("[0.1,0.5,2.0,0.9]", "[NaN,0.5,2.0,0.9]");
+    row(line.as_bytes(), "cam0", RejectReason::MalformedJson).await;
+    let line = good("cam0", 2).replace("[0.1,0.5,2.0,0.9]", "[1e999,0.5,2.0,0.9]");
+    row(line.as_bytes(), "cam0", RejectReason::MalformedJson).await;
+}
+
+#[tokio::test]
+async fn rejects_absurd_coordinates() {
+    let line = good("cam0", 2).replace("[0.1,0.5,2.0,0.9]", "[0.1,0.5,2000.0,0.9]");
+    row(
+        line.as_bytes(),
+        "cam0",
+        RejectReason::ImplausibleCoordinates,
+    )
+    .await;
+}
+
+#[tokio::test]
+async fn rejects_unknown_camera() {
+    // Labelled with the camera the connection speaks for (cam0), so the label set stays
+    // bounded by the config whatever ids the network invents.
+    row(
+        good("cam7", 2).as_bytes(),
+        "cam0",
+        RejectReason::UnknownCamera,
+    )
+    .await;
+}
+
+#[tokio::test]
+async fn rejects_wrong_joint_count() {
+    let line = skeleton(
+        "cam0",
+        2,
+        wall_ns(),
+        "m",
+        "camera",
+        "kinect_v2_25",
+        &joints(24),
+    );
+    row(line.as_bytes(), "cam0", RejectReason::WrongJointCount).await;
+}
+
+#[tokio::test]
+async fn rejects_joint_set_mismatch() {
+    let line = skeleton("cam0", 2, wall_ns(), "m", "camera", "k4abt_32", &joints(32));
+    row(line.as_bytes(), "cam0", RejectReason::JointSetMismatch).await;
+}
+
+#[tokio::test]
+async fn rejects_bad_units_and_frame() {
+    let line = skeleton(
+        "cam0",
+        2,
+        wall_ns(),
+        "cm",
+        "camera",
+        "kinect_v2_25",
+        &joints(25),
+    );
+    row(line.as_bytes(), "cam0", RejectReason::BadUnits).await;
+    let line = skeleton(
+        "cam0",
+        2,
+        wall_ns(),
+        "m",
+        "base",
+        "kinect_v2_25",
+        &joints(25),
+    );
+    row(line.as_bytes(), "cam0", RejectReason::BadFrameId).await;
+}
+
+#[tokio::test]
+async fn rejects_bad_confidence() {
+    let line = good("cam0", 2).replace("[0.1,0.5,2.0,0.9]", "[0.1,0.5,2.0,1.9]");
+    row(line.as_bytes(), "cam0", RejectReason::BadConfidence).await;
+}
+
+#[tokio::test]
+async fn rejects_unsupported_version_and_type() {
+    let line = good("cam0", 2).replace("\"v\":1", "\"v\":2");
+    row(line.as_bytes(), "cam0", RejectReason::UnsupportedVersion).await;
+    let line = good("cam0", 2).replace("skeleton", "pointcloud");
+    row(line.as_bytes(), "cam0", RejectReason::UnknownType).await;
+}
+
+#[tokio::test]
+async fn rejects_over_long_line() {
+    let mut line = vec![b'x'; 70 * 1024];
+    line.push(b'\n');
+    row(&line, "cam0", RejectReason::LineTooLong).await;
+}
+
+#[tokio::test]
+async fn rejects_replayed_sequence_numbers() {
+    row(
+        good("cam0", 1).as_bytes(),
+        "cam0",
+        RejectReason::SeqNotIncreasing,
+    )
+    .await;
+}
+
+#[tokio::test]
+async fn rejects_frames_captured_longer_ago_than_the_timeout() {
+    let old = wall_ns() - 5_000_000_000;
+    let line = skeleton("cam0", 2, old, "m", "camera", "kinect_v2_25", &joints(25));
+    row(line.as_bytes(), "cam0", RejectReason::TooOld).await;
+}
+
+#[tokio::test]
+async fn rejects_a_camera_switch_on_one_connection() {
+    // "remote" is configured but not allowed from loopback; the connection speaks for cam0.
+    row(
+        good("remote", 2).as_bytes(),
+        "remote",
+        RejectReason::SourceNotAllowed,
+    )
+    .await;
+}
+
+fn depth_frame(camera: &str, seq: u64, width: u32, height: u32, payload: &[u8]) -> Vec<u8> {
+    use cellguard::protocol::sensor::{DepthEncoding, DepthHeader, Intrinsics, encode_depth_frame};
+    let header = DepthHeader {
+        v: 1,
+        kind: "depth".into(),
+        camera_id: camera.into(),
+        seq,
+        t_capture_ns: wall_ns(),
+        width,
+        height,
+        encoding: Some(DepthEncoding::U16leMm),
+        intrinsics: Some(Intrinsics {
+            fx: 365.0,
+            fy: 365.0,
+            cx: 2.0,
+            cy: 2.0,
+        }),
+        token: None,
+    };
+    let mut out = Vec::new();
+    encode_depth_frame(&header, payload, &mut out);
+    out
+}
+
+async fn depth_count(h: &Harness, n: u64) {
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+    while h
+        .stats
+        .camera("cam0", Time::ZERO)
+        .unwrap()
+        .depth_frames_total
+        < n
+    {
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "depth frames not counted"
+        );
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+}
+
+#[tokio::test]
+async fn rejects_bad_depth_payload_and_keeps_reading() {
+    let h = start(
+        SensorsConfigRaw::default(),
+        vec![camera("cam0", "kinect_v2_25")],
+    )
+    .await;
+    let mut s = TcpStream::connect(h.depth).await.unwrap();
+    s.write_all(&depth_frame("cam0", 1, 4, 4, &[0; 32]))
+        .await
+        .unwrap();
+    depth_count(&h, 1).await;
+    s.write_all(&depth_frame("cam0", 2, 4, 4, &[0; 30]))
+        .await
+        .unwrap();
+    h.wait_rejects("cam0", RejectReason::BadDepthPayload, 1)
+        .await;
+    s.write_all(&depth_frame("cam0", 3, 4, 4, &[0; 32]))
+        .await
+        .unwrap();
+    depth_count(&h, 2).await;
+    h.cancel.cancel();
+}
+
+#[tokio::test]
+async fn rejects_oversized_depth_frame_and_closes() {
+    let h = start(
+        SensorsConfigRaw {
+            max_depth_frame_bytes: Some(64 * 1024),
+            ..Default::default()
+        },
+        vec![camera("cam0", "kinect_v2_25")],
+    )
+    .await;
+    let mut s = TcpStream::connect(h.depth).await.unwrap();
+    // 256 x 256 x 2 bytes is over the 64 KiB limit: refused from the length prefix alone.
+    let big = depth_frame("cam0", 1, 256, 256, &vec![0; 256 * 256 * 2]);
+    let _ = s.write_all(&big[..1024]).await;
+    h.wait_rejects("unknown", RejectReason::FrameTooLarge, 1)
+        .await;
+    let snap = h.stats.camera("cam0", Time::ZERO).unwrap();
+    assert_eq!(snap.depth_frames_total, 0);
+    h.cancel.cancel();
+}
