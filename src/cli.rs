@@ -82,7 +82,7 @@ pub struct SimRobotArgs {
     #[arg(long)]
     pub port_base: Option<u16>,
     /// Initial joint angles in radians, q1,..,q6.
-    #[arg(long, value_delimiter = ',', num_args = 6, allow_hyphen_values = true)]
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
     pub q0: Option<Vec<f64>>,
 }
 

@@ -27,3 +27,9 @@ if [ ! -d tests/browser/node_modules/playwright-core ]; then
   echo "installing npm packages of tests/browser"
   (cd tests/browser && npm ci --no-audit --no-fund --loglevel=error)
 fi
+
+# The interop test drives sim-robot with the real ur-rtde client (PyPI `ur-rtde`, wheels bundle Boost).
+if ! python3 -c 'import rtde_receive, rtde_io' >/dev/null 2>&1; then
+  echo "installing PyPI ur-rtde"
+  python3 -m pip install --quiet ur-rtde
+fi

@@ -563,7 +563,7 @@ mod tests {
                 }; 6],
             ),
             SubPackage::Cartesian(CartesianInfo {
-                tcp: [0.1, 0.2, 0.3, 0.0, 3.14, 0.0],
+                tcp: [0.1, 0.2, 0.3, 0.0, 3.0, 0.0],
                 tcp_offset: [0.0; 6],
             }),
             SubPackage::Unknown {

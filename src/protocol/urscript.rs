@@ -651,11 +651,14 @@ fn parse_line(text: &str, line: u32) -> Result<Option<Line>, ParseError> {
     Ok(Some(parsed))
 }
 
+/// An open block while parsing: its loop condition and line (none for the program), and its statements.
+type Block = (Option<(Expr, u32)>, Vec<Stmt>);
+
 /// Parses one program text (a `def`/`sec` block or a one-line program).
 pub fn parse_program(text: &str) -> Result<Program, ParseError> {
     let mut header: Option<(String, ProgramKind)> = None;
     // Stack of open blocks: (loop condition and line, statements); the bottom is the program.
-    let mut stack: Vec<(Option<(Expr, u32)>, Vec<Stmt>)> = vec![(None, Vec::new())];
+    let mut stack: Vec<Block> = vec![(None, Vec::new())];
     let mut closed = false;
     let mut last_line = 0;
     for (i, raw) in text.lines().enumerate() {
@@ -817,7 +820,7 @@ mod tests {
 
     #[test]
     fn written_numbers_parse_back_exactly() {
-        let q = [0.1, -1.5707963267948966, 1e-9, 3.0, -0.0, 2.5e10];
+        let q = [0.1, -1.2345678901234567, 1e-9, 3.0, -0.0, 2.5e10];
         let p = parse_program(&format!("movej({})", format_joints(&q))).unwrap();
         let Stmt::Call { call, .. } = &p.body[0] else {
             panic!()

@@ -13,6 +13,7 @@ pub mod model;
 pub mod motion;
 mod net;
 
+use std::f64::consts::FRAC_PI_2;
 use std::io::Write as _;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::sync::Arc;
@@ -29,7 +30,7 @@ use crate::protocol::dashboard::Command;
 use crate::protocol::rtde::ControllerVersion;
 
 /// The default initial pose: the arm upright-ish, clear of singularities.
-pub const DEFAULT_Q0: [f64; 6] = [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0];
+pub const DEFAULT_Q0: [f64; 6] = [0.0, -FRAC_PI_2, FRAC_PI_2, -FRAC_PI_2, -FRAC_PI_2, 0.0];
 
 /// Standard port numbers: dashboard, primary, secondary, realtime, RTDE.
 pub const STANDARD_PORTS: [u16; 5] = [29999, 30001, 30002, 30003, 30004];

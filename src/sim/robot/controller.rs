@@ -768,7 +768,7 @@ impl Controller {
                         "rtde_set_watchdog: min_frequency must be a non-negative number".into(),
                     );
                 }
-                self.watchdog = (min_frequency > 0.0).then(|| Watchdog {
+                self.watchdog = (min_frequency > 0.0).then_some(Watchdog {
                     input,
                     min_frequency,
                     action,

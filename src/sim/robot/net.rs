@@ -437,7 +437,7 @@ async fn rtde_session(stream: TcpStream, shared: &Shared, client: u64) -> std::i
                 }
                 let state = state_rx.borrow_and_update().clone();
                 if let Some(recipe) = &output
-                    && state.tick % recipe.divisor == 0
+                    && state.tick.is_multiple_of(recipe.divisor)
                 {
                     let values: Vec<Value> = recipe.names.iter().map(|n| output_value(&state, n)).collect();
                     if let Err(e) = rtde::encode_output_data(version, recipe.id, &values, &mut out) {
