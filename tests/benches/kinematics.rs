@@ -35,7 +35,9 @@ fn bench(c: &mut Criterion) {
     let target = model.fk(&q).flange;
 
     c.bench_function("fk_all_frames_ur10", |b| b.iter(|| model.fk(black_box(&q))));
-    c.bench_function("ik_ur10_8_solutions", |b| b.iter(|| model.ik(black_box(&target))));
+    c.bench_function("ik_ur10_8_solutions", |b| {
+        b.iter(|| model.ik(black_box(&target)))
+    });
     c.bench_function("robot_capsules_ur10", |b| {
         b.iter(|| robot_capsules(&model, &geometry, black_box(&q)))
     });
