@@ -34,4 +34,6 @@ pub use state::{Cause, Implausible, SafetyState};
 pub use time::Time;
 
 #[cfg(test)]
+mod props;
+#[cfg(test)]
 mod tests;
