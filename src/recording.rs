@@ -1,12 +1,554 @@
-//! Flight recorder format (product spec §8) and replay of a recording through the pure core.
+//! The flight recorder (product spec §8): a bounded ring of the core's inputs with their
+//! receive times, written as an NDJSON recording on every stop or fault and on request, and
+//! `cellguard replay`, which feeds a recording through the pure core and prints a transcript.
+//!
+//! Format (one JSON object per line):
+//! - header: `{"type":"recording_header","v":1,"created":..,"daemon_version":..,
+//!   "reason":..,"config_sha256":..,"config":"<the TOML text>"}`
+//! - input: `{"type":"input","t_ns":<receive time, monotonic ns>,"input":<core::Input>}`
+//! - config change: `{"type":"config","t_ns":..,"config":"<TOML text>"}`
+//!
+//! Invariants: the recorder never reads a clock (times are arguments), its memory is bounded
+//! by a time window, an event count and a point budget; replay uses no clock, socket or
+//! thread, so the same file (and config) gives a byte-identical transcript on every run and
+//! machine. The replay starts the core in `startup` at the first event: decisions that depend
+//! on state older than the window (a latched pose stop, a ramp in progress) converge only
+//! once the recorded inputs have made every required input fresh.
+
+pub mod k4abt;
+
+use std::collections::VecDeque;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
 
 use crate::cli::{Outcome, ReplayArgs};
+use crate::config::Config;
+use crate::core::{Controller, CoreConfig, Input, Output, Time};
 
-/// `cellguard replay`.
-pub fn run_cli(_args: &ReplayArgs) -> anyhow::Result<Outcome> {
-    not_built("cellguard replay")
+/// Recording format version.
+pub const RECORDING_VERSION: u32 = 1;
+/// Default cap on events kept in memory.
+pub const DEFAULT_MAX_EVENTS: usize = 200_000;
+/// Default cap on point-cloud points kept in memory (about 24 MB of points).
+pub const DEFAULT_MAX_POINTS: usize = 2_000_000;
+
+/// The header line.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RecordingHeader {
+    /// Always `recording_header`.
+    #[serde(rename = "type")]
+    pub kind: String,
+    /// Format version.
+    pub v: u32,
+    /// Wall-clock label (RFC 3339), informational only.
+    #[serde(default)]
+    pub created: String,
+    /// cellguard version that wrote it.
+    #[serde(default)]
+    pub daemon_version: String,
+    /// Why it was written: `stop`, `fault`, `request`, `shutdown`, `import`.
+    #[serde(default)]
+    pub reason: String,
+    /// sha256 of `config`.
+    pub config_sha256: String,
+    /// The config text in force at the first event.
+    pub config: String,
 }
 
-fn not_built(what: &str) -> anyhow::Result<crate::cli::Outcome> {
-    anyhow::bail!("{what} is not built yet")
+/// One event line.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum RecordedEvent {
+    /// A core input and its receive time.
+    Input {
+        /// Receive time, monotonic ns.
+        t_ns: u64,
+        /// The input.
+        input: Input,
+    },
+    /// A config change (the core gets `Input::ConfigChanged` built from this text).
+    Config {
+        /// Time of the change, monotonic ns.
+        t_ns: u64,
+        /// The new config text.
+        config: String,
+    },
+}
+
+impl RecordedEvent {
+    /// The event's time.
+    pub fn time(&self) -> Time {
+        match self {
+            RecordedEvent::Input { t_ns, .. } | RecordedEvent::Config { t_ns, .. } => {
+                Time::from_nanos(*t_ns)
+            }
+        }
+    }
+
+    fn points(&self) -> usize {
+        match self {
+            RecordedEvent::Input {
+                input: Input::PointCloud(pc),
+                ..
+            } => pc.points.len(),
+            _ => 0,
+        }
+    }
+}
+
+/// A whole recording.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recording {
+    /// The header.
+    pub header: RecordingHeader,
+    /// The events in time order.
+    pub events: Vec<RecordedEvent>,
+}
+
+/// Failures reading or replaying a recording.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordingError {
+    /// A line is not valid JSON of the format.
+    #[error("line {line}: not a recording line")]
+    Line {
+        /// 1-based line number.
+        line: usize,
+        /// The cause.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// The first line is not a header.
+    #[error("the first line is not a recording_header")]
+    NoHeader,
+    /// Unsupported version.
+    #[error("recording version {0} is not supported (expected {RECORDING_VERSION})")]
+    Version(u32),
+    /// The embedded (or given) config does not validate.
+    #[error("the recording's config is invalid: {0}")]
+    Config(String),
+    /// The k4abt export could not be converted.
+    #[error("k4abt export: {0}")]
+    K4abt(String),
+}
+
+/// The in-memory ring of recent inputs.
+#[derive(Debug, Clone)]
+pub struct Recorder {
+    window: Duration,
+    max_events: usize,
+    max_points: usize,
+    points: usize,
+    /// Config text in force before the first kept event, and its hash.
+    base_config: (String, String),
+    events: VecDeque<RecordedEvent>,
+}
+
+impl Recorder {
+    /// A recorder keeping `window` of inputs, starting under this config.
+    pub fn new(window: Duration, config_text: &str) -> Self {
+        Recorder {
+            window,
+            max_events: DEFAULT_MAX_EVENTS,
+            max_points: DEFAULT_MAX_POINTS,
+            points: 0,
+            base_config: (
+                config_text.to_owned(),
+                crate::config::sha256_hex(config_text.as_bytes()),
+            ),
+            events: VecDeque::new(),
+        }
+    }
+
+    /// Overrides the memory caps.
+    pub fn with_limits(mut self, max_events: usize, max_points: usize) -> Self {
+        self.max_events = max_events.max(1);
+        self.max_points = max_points;
+        self
+    }
+
+    /// Records an input received at `now`. `ConfigChanged` is not recorded here (it carries
+    /// no text); call [`Recorder::push_config`] with the new config text instead.
+    pub fn push(&mut self, now: Time, input: &Input) {
+        if matches!(input, Input::ConfigChanged(_)) {
+            return;
+        }
+        self.push_event(
+            now,
+            RecordedEvent::Input {
+                t_ns: now.as_nanos(),
+                input: input.clone(),
+            },
+        );
+    }
+
+    /// Records a config change at `now`.
+    pub fn push_config(&mut self, now: Time, config_text: &str) {
+        self.push_event(
+            now,
+            RecordedEvent::Config {
+                t_ns: now.as_nanos(),
+                config: config_text.to_owned(),
+            },
+        );
+    }
+
+    fn push_event(&mut self, now: Time, event: RecordedEvent) {
+        self.points += event.points();
+        self.events.push_back(event);
+        let horizon = Time::from_nanos(
+            now.as_nanos()
+                .saturating_sub(u64::try_from(self.window.as_nanos()).unwrap_or(u64::MAX)),
+        );
+        while let Some(front) = self.events.front() {
+            let over = self.events.len() > self.max_events || self.points > self.max_points;
+            if front.time() >= horizon && !over {
+                break;
+            }
+            if let Some(old) = self.events.pop_front() {
+                self.points -= old.points();
+                if let RecordedEvent::Config { config, .. } = old {
+                    // The evicted change is now the config in force at the start.
+                    let sha = crate::config::sha256_hex(config.as_bytes());
+                    self.base_config = (config, sha);
+                }
+            }
+        }
+    }
+
+    /// Events currently held.
+    pub fn len(&self) -> usize {
+        self.events.len()
+    }
+
+    /// Whether nothing is held.
+    pub fn is_empty(&self) -> bool {
+        self.events.is_empty()
+    }
+
+    /// A recording of everything held. `created` is a wall-clock label from the shell.
+    pub fn snapshot(&self, reason: &str, created: &str) -> Recording {
+        Recording {
+            header: RecordingHeader {
+                kind: "recording_header".into(),
+                v: RECORDING_VERSION,
+                created: created.to_owned(),
+                daemon_version: env!("CARGO_PKG_VERSION").to_owned(),
+                reason: reason.to_owned(),
+                config_sha256: self.base_config.1.clone(),
+                config: self.base_config.0.clone(),
+            },
+            events: self.events.iter().cloned().collect(),
+        }
+    }
+}
+
+impl Recording {
+    /// The NDJSON bytes.
+    pub fn to_ndjson(&self) -> Vec<u8> {
+        let mut out = Vec::new();
+        // Serializing these types cannot fail: no maps with non-string keys, and
+        // `ConfigChanged` (the one skipped variant) is never stored.
+        if let Ok(line) = serde_json::to_vec(&self.header) {
+            out.extend_from_slice(&line);
+            out.push(b'\n');
+        }
+        for e in &self.events {
+            if let Ok(line) = serde_json::to_vec(e) {
+                out.extend_from_slice(&line);
+                out.push(b'\n');
+            }
+        }
+        out
+    }
+
+    /// Parses NDJSON text.
+    pub fn parse(text: &str) -> Result<Recording, RecordingError> {
+        let mut lines = text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty());
+        let Some((_, first)) = lines.next() else {
+            return Err(RecordingError::NoHeader);
+        };
+        let header: RecordingHeader =
+            serde_json::from_str(first).map_err(|_| RecordingError::NoHeader)?;
+        if header.kind != "recording_header" {
+            return Err(RecordingError::NoHeader);
+        }
+        if header.v != RECORDING_VERSION {
+            return Err(RecordingError::Version(header.v));
+        }
+        let mut events = Vec::new();
+        for (i, line) in lines {
+            let e: RecordedEvent =
+                serde_json::from_str(line).map_err(|source| RecordingError::Line {
+                    line: i + 1,
+                    source,
+                })?;
+            events.push(e);
+        }
+        // Receive times are monotonic in a live recording; a hand-edited file is put in order
+        // (stable, so equal times keep their file order).
+        events.sort_by_key(RecordedEvent::time);
+        Ok(Recording { header, events })
+    }
+
+    /// Writes the recording atomically (temporary file, then rename).
+    pub fn write(&self, path: &Path) -> std::io::Result<()> {
+        let tmp = path.with_extension("ndjson.tmp");
+        {
+            let mut f = std::fs::File::create(&tmp)?;
+            f.write_all(&self.to_ndjson())?;
+            f.sync_all()?;
+        }
+        std::fs::rename(&tmp, path)
+    }
+
+    /// Writes into `dir` as `cellguard-<label>-<reason>.ndjson` and returns the path.
+    pub fn write_to_dir(&self, dir: &Path, label: &str) -> std::io::Result<PathBuf> {
+        std::fs::create_dir_all(dir)?;
+        let safe: String = format!("cellguard-{label}-{}", self.header.reason)
+            .chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                    c
+                } else {
+                    '-'
+                }
+            })
+            .collect();
+        let path = dir.join(format!("{safe}.ndjson"));
+        self.write(&path)?;
+        Ok(path)
+    }
+}
+
+/// Builds the core config from a config text.
+pub fn core_config_from_text(text: &str) -> Result<CoreConfig, RecordingError> {
+    Config::from_toml_str(text)
+        .map(|c| c.core)
+        .map_err(|e| RecordingError::Config(e.problem_lines().join("; ")))
+}
+
+/// Feeds a recording through the core and returns the transcript (one JSON line per output,
+/// then a summary line). With `config_override`, that text is used instead of the embedded
+/// config (and config-change events are still applied).
+pub fn replay(
+    recording: &Recording,
+    config_override: Option<&str>,
+) -> Result<String, RecordingError> {
+    let config_text = config_override.unwrap_or(&recording.header.config);
+    let cfg = core_config_from_text(config_text)?;
+    let start = recording
+        .events
+        .first()
+        .map_or(Time::ZERO, RecordedEvent::time);
+    let mut core = Controller::new(cfg, start);
+    let mut tr = Transcript {
+        start,
+        out: String::new(),
+        n_outputs: 0,
+    };
+    tr.drain(&mut core, start);
+    let mut last = start;
+    let mut n_inputs = 0u64;
+    for event in &recording.events {
+        let t = event.time();
+        tr.run_timers_until(&mut core, t);
+        match event {
+            RecordedEvent::Input { input, .. } => core.handle_input(t, input.clone()),
+            RecordedEvent::Config { config, .. } => {
+                let cfg = core_config_from_text(config)?;
+                core.handle_input(t, Input::ConfigChanged(Box::new(cfg)));
+            }
+        }
+        n_inputs += 1;
+        tr.drain(&mut core, t);
+        last = t;
+    }
+    // Let the timers the last inputs armed play out (staleness, resume delays).
+    tr.run_timers_until(&mut core, last.saturating_add(Duration::from_secs(2)));
+    let n_outputs = tr.n_outputs;
+    let mut out = tr.out;
+    let snap = core.snapshot();
+    let summary = serde_json::json!({
+        "summary": {
+            "inputs": n_inputs,
+            "outputs": n_outputs,
+            "duration_ms": last.saturating_duration_since(start).as_nanos() as f64 / 1e6,
+            "final_state": core.state().name(),
+            "speed_fraction": snap.speed_fraction,
+        }
+    });
+    out.push_str(&summary.to_string());
+    out.push('\n');
+    Ok(out)
+}
+
+struct Transcript {
+    start: Time,
+    out: String,
+    n_outputs: u64,
+}
+
+impl Transcript {
+    fn emit(&mut self, t: Time, output: &Output) {
+        #[derive(Serialize)]
+        struct Line<'a> {
+            t_ms: f64,
+            output: &'a Output,
+        }
+        let line = Line {
+            t_ms: t.saturating_duration_since(self.start).as_nanos() as f64 / 1e6,
+            output,
+        };
+        if let Ok(s) = serde_json::to_string(&line) {
+            self.out.push_str(&s);
+            self.out.push('\n');
+        }
+        self.n_outputs += 1;
+    }
+
+    fn drain(&mut self, core: &mut Controller, t: Time) {
+        while let Some(o) = core.poll_output() {
+            self.emit(t, &o);
+        }
+    }
+
+    fn run_timers_until(&mut self, core: &mut Controller, until: Time) {
+        // Each timeout is strictly later than the core's `now` (core contract) and we stop at
+        // `until`; the cap guards against a core bug turning a replay into a hang.
+        for _ in 0..10_000_000u32 {
+            match core.poll_timeout() {
+                Some(t) if t <= until => {
+                    core.handle_timeout(t);
+                    self.drain(core, t);
+                }
+                _ => break,
+            }
+        }
+    }
+}
+
+/// `cellguard replay FILE [--config PATH]`. A file that is an Azure Kinect
+/// `offline_processor` JSON export (detected by its `k4abt_sdk_version`/`frames` keys) is
+/// converted first (see [`k4abt`]); it needs `--config`.
+pub fn run_cli(args: &ReplayArgs) -> anyhow::Result<Outcome> {
+    let text = match std::fs::read_to_string(&args.file) {
+        Ok(t) => t,
+        Err(e) => {
+            return Ok(Outcome::Usage(format!(
+                "cannot read {}: {e}",
+                args.file.display()
+            )));
+        }
+    };
+    let override_text = match &args.config {
+        Some(p) => match std::fs::read_to_string(p) {
+            Ok(t) => Some(t),
+            Err(e) => return Ok(Outcome::Usage(format!("cannot read {}: {e}", p.display()))),
+        },
+        None => None,
+    };
+    let recording = if k4abt::looks_like_export(&text) {
+        let Some(config) = &override_text else {
+            return Ok(Outcome::Usage(
+                "an Azure Kinect offline_processor export needs --config (camera pose and safety)"
+                    .into(),
+            ));
+        };
+        match k4abt::convert(&text, config, &k4abt::ConvertOptions::default()) {
+            Ok(r) => r,
+            Err(e) => return Ok(Outcome::Usage(e.to_string())),
+        }
+    } else {
+        match Recording::parse(&text) {
+            Ok(r) => r,
+            Err(e) => return Ok(Outcome::Usage(format!("{}: {e}", args.file.display()))),
+        }
+    };
+    match replay(&recording, override_text.as_deref()) {
+        Ok(transcript) => {
+            let mut stdout = std::io::stdout().lock();
+            stdout.write_all(transcript.as_bytes())?;
+            stdout.flush()?;
+            Ok(Outcome::Ok)
+        }
+        Err(e) => Ok(Outcome::Usage(e.to_string())),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::{CameraObservation, JointSet};
+
+    fn obs(seq: u64) -> Input {
+        Input::Camera(CameraObservation {
+            camera_id: "cam0".into(),
+            seq,
+            t_capture: Time::from_millis(seq),
+            joint_set: JointSet::KinectV2_25,
+            bodies: Vec::new(),
+        })
+    }
+
+    #[test]
+    fn the_ring_keeps_the_window_and_the_config_in_force() {
+        let mut r = Recorder::new(Duration::from_secs(1), "a = 1");
+        r.push(Time::from_millis(0), &obs(0));
+        r.push_config(Time::from_millis(100), "a = 2");
+        r.push(Time::from_millis(500), &obs(1));
+        assert_eq!(r.len(), 3);
+        r.push(Time::from_millis(1200), &obs(2));
+        // 0 and the config change at 100 ms fell out; the change is now the base config.
+        let rec = r.snapshot("request", "label");
+        assert_eq!(rec.events.len(), 2);
+        assert_eq!(rec.header.config, "a = 2");
+        assert_eq!(
+            rec.header.config_sha256,
+            crate::config::sha256_hex(b"a = 2")
+        );
+        let text = String::from_utf8(rec.to_ndjson()).unwrap();
+        assert_eq!(Recording::parse(&text).unwrap(), rec);
+    }
+
+    #[test]
+    fn the_ring_is_bounded_by_count_and_points() {
+        let mut r = Recorder::new(Duration::from_secs(3600), "").with_limits(10, 100);
+        for i in 0..50 {
+            r.push(Time::from_millis(i), &obs(i));
+        }
+        assert_eq!(r.len(), 10);
+        let cloud = Input::PointCloud(crate::core::PointCloudObservation {
+            camera_id: "cam0".into(),
+            seq: 1,
+            t_capture: Time::ZERO,
+            points: vec![[0.0; 3]; 60],
+        });
+        r.push(Time::from_millis(60), &cloud);
+        r.push(Time::from_millis(61), &cloud);
+        // 120 points > 100: everything up to and including the first cloud is dropped.
+        assert_eq!(r.len(), 1);
+    }
+
+    #[test]
+    fn parse_rejects_what_is_not_a_recording() {
+        assert!(matches!(
+            Recording::parse(""),
+            Err(RecordingError::NoHeader)
+        ));
+        assert!(matches!(
+            Recording::parse("{\"type\":\"input\"}"),
+            Err(RecordingError::NoHeader)
+        ));
+        let header = r#"{"type":"recording_header","v":1,"config_sha256":"x","config":""}"#;
+        assert!(matches!(
+            Recording::parse(&format!("{header}\n{{\"type\":\"input\",\"t_ns\":\"x\"}}")),
+            Err(RecordingError::Line { line: 2, .. })
+        ));
+    }
 }

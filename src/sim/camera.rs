@@ -484,3 +484,141 @@ pub fn run_cli(args: &SimCameraArgs) -> anyhow::Result<Outcome> {
         Ok(Outcome::Ok)
     })
 }
+
+/// Options of [`scenario_recording`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScenarioRecordingOptions {
+    /// Seconds of scenario to render (one pass by default).
+    pub duration_s: Option<f64>,
+    /// Joint angles of a stationary robot whose status is added at `robot_rate_hz`.
+    pub robot_q: [f64; 6],
+    /// Robot status rate, Hz.
+    pub robot_rate_hz: f64,
+}
+
+impl Default for ScenarioRecordingOptions {
+    fn default() -> Self {
+        ScenarioRecordingOptions {
+            duration_s: None,
+            robot_q: [
+                0.0,
+                -std::f64::consts::FRAC_PI_2,
+                0.0,
+                -std::f64::consts::FRAC_PI_2,
+                0.0,
+                0.0,
+            ],
+            robot_rate_hz: 125.0,
+        }
+    }
+}
+
+/// Renders a scenario into a recording without any clock or socket: every camera's frames at
+/// its rate (faults applied: drops, freezes, silences and disconnects skip or repeat frames;
+/// bad frames are left out, as ingestion would refuse them), plus a stationary robot. The
+/// result replays deterministically, which makes scenarios usable as core regression tests.
+pub fn scenario_recording(
+    scenario: &Scenario,
+    config_text: &str,
+    options: &ScenarioRecordingOptions,
+) -> Result<crate::recording::Recording, crate::recording::RecordingError> {
+    use crate::core::{CameraObservation, Input, RobotStatus, Time};
+    use crate::perception::extrinsics::Extrinsics;
+    use crate::perception::skeleton::{SkeletonSpec, validate_skeleton};
+    use crate::recording::{RecordedEvent, Recording, RecordingHeader};
+
+    let config = crate::config::Config::from_toml_str(config_text)
+        .map_err(|e| crate::recording::RecordingError::Config(e.problem_lines().join("; ")))?;
+    let duration = options.duration_s.unwrap_or(scenario.duration_s);
+    let t0: u64 = 1_000_000_000;
+    let at = |s: f64| t0 + (s * 1e9).round() as u64;
+    let mut events = Vec::new();
+    for camera in &scenario.cameras {
+        let spec = SkeletonSpec {
+            joint_set: camera.joint_set,
+            units: None,
+            extrinsics: Extrinsics::identity(),
+        };
+        let n = (duration * camera.rate_hz).floor() as u64;
+        for k in 0..=n {
+            let elapsed = k as f64 / camera.rate_hz;
+            let t = scenario.scenario_time(elapsed);
+            let active = |kind: fn(EventKind) -> bool| {
+                camera
+                    .events
+                    .iter()
+                    .find(|e| kind(e.kind) && t >= e.from_s && t < e.to_s)
+                    .copied()
+            };
+            let seq = k + 1;
+            if active(|k| {
+                matches!(
+                    k,
+                    EventKind::Disconnect | EventKind::Silence | EventKind::BadFrames(_)
+                )
+            })
+            .is_some()
+                || active(|k| k == EventKind::Drop)
+                    .is_some_and(|e| seq.is_multiple_of(u64::from(e.every_n)))
+            {
+                continue;
+            }
+            let scene_t = active(|k| k == EventKind::Freeze).map_or(t, |e| e.from_s);
+            let mut world_camera = camera.clone();
+            world_camera.camera_frame = false;
+            world_camera.millimetres = false;
+            let frame = skeleton_frame(scenario, &world_camera, scene_t, seq, 0);
+            let bodies = validate_skeleton(&frame, &spec).map_err(|e| {
+                crate::recording::RecordingError::Config(format!("scenario frame: {e}"))
+            })?;
+            let t_ns = at(elapsed);
+            events.push(RecordedEvent::Input {
+                t_ns,
+                input: Input::Camera(CameraObservation {
+                    camera_id: camera.id.clone(),
+                    seq,
+                    t_capture: Time::from_nanos(t_ns),
+                    joint_set: camera.joint_set,
+                    bodies,
+                }),
+            });
+        }
+    }
+    let q = options.robot_q;
+    let tcp_pose = crate::kinematics::pose_to_ur(&config.core.robot.fk_flange(&q));
+    events.push(RecordedEvent::Input {
+        t_ns: t0 - 1,
+        input: Input::RobotLinkUp,
+    });
+    let n = (duration * options.robot_rate_hz).floor() as u64;
+    for k in 0..=n {
+        let s = k as f64 / options.robot_rate_hz;
+        events.push(RecordedEvent::Input {
+            t_ns: at(s),
+            input: Input::RobotStatus(RobotStatus {
+                q,
+                qd: [0.0; 6],
+                tcp_pose,
+                speed_scaling: 1.0,
+                target_speed_fraction: 1.0,
+                robot_mode: 7,
+                safety_mode: 1,
+                runtime_state: 2,
+                controller_time_s: s,
+            }),
+        });
+    }
+    events.sort_by_key(RecordedEvent::time);
+    Ok(Recording {
+        header: RecordingHeader {
+            kind: "recording_header".into(),
+            v: crate::recording::RECORDING_VERSION,
+            created: String::new(),
+            daemon_version: env!("CARGO_PKG_VERSION").to_owned(),
+            reason: format!("scenario:{}", scenario.name),
+            config_sha256: crate::config::sha256_hex(config_text.as_bytes()),
+            config: config_text.to_owned(),
+        },
+        events,
+    })
+}
