@@ -939,3 +939,22 @@ fn kin_bad_arguments_exit_64_with_a_message() {
         assert!(!err.trim().is_empty(), "{args:?}: no message");
     }
 }
+
+proptest! {
+    #[test]
+    fn wrap_angle_lands_in_minus_pi_to_pi_and_keeps_the_direction(a in -50.0f64..50.0) {
+        let w = wrap_angle(a);
+        prop_assert!(w > -PI && w <= PI, "{} -> {}", a, w);
+        let turns = (a - w) / (2.0 * PI);
+        prop_assert!((turns - turns.round()).abs() < 1e-9, "{} -> {}", a, w);
+    }
+}
+
+#[test]
+fn wrap_angle_edges() {
+    assert_eq!(wrap_angle(PI), PI);
+    assert_eq!(wrap_angle(-PI), PI);
+    assert_eq!(wrap_angle(3.0 * PI), PI);
+    assert_eq!(wrap_angle(0.0), 0.0);
+    assert!((wrap_angle(-3.0 * PI) - PI).abs() < 1e-12);
+}

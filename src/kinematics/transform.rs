@@ -133,6 +133,22 @@ pub fn pose_error(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
 /// An angle wrapped to `(-pi, pi]`.
 pub fn wrap_angle(a: f64) -> f64 {
     use std::f64::consts::PI;
+    // Fast path: most angles (atan2 results and their small sums) need at most one turn.
+    if a > -PI && a <= PI {
+        return a;
+    }
+    if a > PI && a <= 3.0 * PI {
+        let w = a - 2.0 * PI;
+        if w > -PI {
+            return w;
+        }
+    }
+    if a <= -PI && a > -3.0 * PI {
+        let w = a + 2.0 * PI;
+        if w <= PI {
+            return w;
+        }
+    }
     let mut w = a.rem_euclid(2.0 * PI);
     if w > PI {
         w -= 2.0 * PI;
