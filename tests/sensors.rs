@@ -435,3 +435,205 @@ async fn rejects_oversized_depth_frame_and_closes() {
     assert_eq!(snap.depth_frames_total, 0);
     h.cancel.cancel();
 }
+
+#[tokio::test]
+async fn sim_camera_depth_becomes_a_point_cloud_of_the_person() {
+    use cellguard::tasks::sensors::config::PointCloudRaw;
+    let sensors = SensorsConfigRaw {
+        pointcloud: Some(PointCloudRaw {
+            crop_min_m: Some([-3.0, -3.0, 0.05]),
+            crop_max_m: Some([3.0, 3.0, 2.5]),
+            voxel_m: Some(0.03),
+            min_neighbors: Some(8),
+            self_filter_margin_m: Some(0.05),
+            ..Default::default()
+        }),
+        ..Default::default()
+    };
+    let mut h = start(sensors, vec![camera("cam0", "kinect_v2_25")]).await;
+    let sim = SimCamera::start(SimCameraOptions {
+        scenario: Scenario::builtin("hand_raise").unwrap(),
+        connect: h.skeleton,
+        depth: Some(h.depth),
+        camera_id: None,
+        token: None,
+    })
+    .unwrap();
+    let cloud = loop {
+        if let (_, Input::PointCloud(pc)) = h.next_input().await {
+            break pc;
+        }
+    };
+    assert_eq!(cloud.camera_id, "cam0");
+    assert!(cloud.points.len() > 50, "{} points", cloud.points.len());
+    // The floor is cropped away; what remains is the person standing at (0, -2.5).
+    for p in &cloud.points {
+        assert!(p[0].abs() < 0.6 && (p[1] + 2.5).abs() < 0.6, "{p:?}");
+        assert!(p[2] > 0.04 && p[2] < 2.3, "{p:?}");
+    }
+    sim.stop().await;
+    h.cancel.cancel();
+}
+
+fn hello(camera: &str, token: &str) -> String {
+    format!(r#"{{"v":1,"type":"hello","camera_id":"{camera}","token":"{token}"}}"#) + "\n"
+}
+
+#[tokio::test]
+async fn with_a_token_frames_need_a_hello_and_a_wrong_token_closes_the_connection() {
+    let sensors = SensorsConfigRaw {
+        token: Some("s3cret".into()),
+        ..Default::default()
+    };
+    let mut h = start(sensors, vec![camera("cam0", "kinect_v2_25")]).await;
+    let mut s = TcpStream::connect(h.skeleton).await.unwrap();
+    s.write_all(good("cam0", 1).as_bytes()).await.unwrap();
+    h.wait_rejects("cam0", RejectReason::Unauthenticated, 1)
+        .await;
+    s.write_all(hello("cam0", "s3cret").as_bytes())
+        .await
+        .unwrap();
+    s.write_all(good("cam0", 2).as_bytes()).await.unwrap();
+    let (_, input) = h.next_input().await;
+    assert!(
+        matches!(&input, Input::Camera(o) if o.seq == 2),
+        "{input:?}"
+    );
+
+    let mut bad = TcpStream::connect(h.skeleton).await.unwrap();
+    bad.write_all(hello("cam0", "guess").as_bytes())
+        .await
+        .unwrap();
+    h.wait_rejects("cam0", RejectReason::BadToken, 1).await;
+    // The server closed the connection: reading reaches end of stream.
+    let mut buf = [0u8; 16];
+    let n = tokio::time::timeout(
+        Duration::from_secs(10),
+        tokio::io::AsyncReadExt::read(&mut bad, &mut buf),
+    )
+    .await
+    .unwrap()
+    .unwrap_or(0);
+    assert_eq!(n, 0);
+    let snap = h.stats.camera("cam0", Time::ZERO).unwrap();
+    assert_eq!(snap.frames_total, 1);
+    h.cancel.cancel();
+}
+
+#[tokio::test]
+async fn connections_from_sources_no_camera_allows_are_refused() {
+    let mut remote = camera("remote", "kinect_v2_25");
+    remote.allowed_sources = Some(vec!["10.9.9.0/24".into()]);
+    let h = start(SensorsConfigRaw::default(), vec![remote]).await;
+    let mut s = TcpStream::connect(h.skeleton).await.unwrap();
+    let _ = s.write_all(good("remote", 1).as_bytes()).await;
+    h.wait_rejects("unknown", RejectReason::SourceNotAllowed, 1)
+        .await;
+    assert_eq!(
+        h.stats.camera("remote", Time::ZERO).unwrap().frames_total,
+        0
+    );
+    h.cancel.cancel();
+}
+
+#[tokio::test]
+async fn connections_over_the_limit_are_refused() {
+    let sensors = SensorsConfigRaw {
+        max_connections: Some(1),
+        ..Default::default()
+    };
+    let mut h = start(sensors, vec![camera("cam0", "kinect_v2_25")]).await;
+    let mut first = TcpStream::connect(h.skeleton).await.unwrap();
+    first.write_all(good("cam0", 1).as_bytes()).await.unwrap();
+    let _ = h.next_input().await;
+    let _second = TcpStream::connect(h.skeleton).await.unwrap();
+    h.wait_rejects("unknown", RejectReason::TooManyConnections, 1)
+        .await;
+    first.write_all(good("cam0", 2).as_bytes()).await.unwrap();
+    let (_, input) = h.next_input().await;
+    assert!(
+        matches!(&input, Input::Camera(o) if o.seq == 2),
+        "{input:?}"
+    );
+    h.cancel.cancel();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_flood_of_bad_input_does_not_starve_the_good_stream() {
+    let h = start(
+        SensorsConfigRaw::default(),
+        vec![camera("cam0", "kinect_v2_25")],
+    )
+    .await;
+    let Harness {
+        skeleton,
+        stats,
+        mut rx,
+        cancel,
+        ..
+    } = h;
+    // The controller side keeps draining, as the real one does.
+    tokio::spawn(async move { while rx.recv().await.is_some() {} });
+    let sim = SimCamera::start(SimCameraOptions {
+        scenario: Scenario::builtin("hand_raise").unwrap(),
+        connect: skeleton,
+        depth: None,
+        camera_id: None,
+        token: None,
+    })
+    .unwrap();
+    let frames = |stats: &cellguard::tasks::sensors::SensorStats| {
+        stats.camera("cam0", Time::ZERO).unwrap().frames_total
+    };
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+    while frames(&stats) == 0 {
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "no good frame at all"
+        );
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    let stop = CancellationToken::new();
+    let mut flooders = Vec::new();
+    for i in 0..4 {
+        let stop = stop.clone();
+        flooders.push(tokio::spawn(async move {
+            let mut s = TcpStream::connect(skeleton).await.unwrap();
+            let junk = if i % 2 == 0 {
+                b"{\"v\":1,\"type\":\"skeleton\",\"camera_id\":\"cam0\",\"seq\":[\n".repeat(200)
+            } else {
+                let mut long = vec![b'x'; 100 * 1024];
+                long.push(b'\n');
+                long
+            };
+            while !stop.is_cancelled() {
+                if s.write_all(&junk).await.is_err() {
+                    break;
+                }
+            }
+        }));
+    }
+    let before = frames(&stats);
+    // While the flood runs, at least 10 more good frames get through and the flood is
+    // counted; a starved stream would hit the deadline instead.
+    loop {
+        let rejected = stats.rejected_count("unknown", RejectReason::MalformedJson)
+            + stats.rejected_count("cam0", RejectReason::MalformedJson);
+        if frames(&stats) >= before + 10 && rejected >= 10_000 {
+            break;
+        }
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "good frames {} -> {}, rejects {rejected}",
+            before,
+            frames(&stats)
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    stop.cancel();
+    for f in flooders {
+        let _ = f.await;
+    }
+    sim.stop().await;
+    cancel.cancel();
+}

@@ -18,6 +18,7 @@
 //!   of ours can therefore never make data look fresher than its receipt. With
 //!   `unsynchronized`, `t_capture` is the receive time.
 
+pub mod cloud;
 pub mod config;
 pub mod stats;
 
@@ -72,7 +73,8 @@ pub struct SensorsOptions {
     pub origin: tokio::time::Instant,
     /// Optional metrics hook.
     pub observer: Option<Arc<dyn SensorObserver>>,
-    /// Optional depth pipeline.
+    /// Depth pipeline override; `None` builds the default one from `[sensors.pointcloud]`
+    /// (when configured).
     pub depth: Option<Arc<dyn DepthProcessor>>,
 }
 
@@ -87,6 +89,14 @@ pub enum SensorsError {
         /// The cause.
         #[source]
         source: std::io::Error,
+    },
+    /// A background calibration file could not be used.
+    #[error("background calibration {path}: {detail}")]
+    Background {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong.
+        detail: String,
     },
     /// Accepting connections failed for good.
     #[error("accept failed")]
@@ -143,6 +153,14 @@ impl Sensors {
                 .await
                 .map_err(|source| SensorsError::Bind { addr, source })
         };
+        let depth_processor = match (&options.depth, &options.sensors.pointcloud) {
+            (Some(d), _) => Some(d.clone()),
+            (None, Some(settings)) => Some(Arc::new(cloud::CloudProcessor::new(
+                settings.clone(),
+                &options.cameras,
+            )?) as Arc<dyn DepthProcessor>),
+            (None, None) => None,
+        };
         let skeleton = bind(options.sensors.skeleton_listen).await?;
         let depth = bind(options.sensors.depth_listen).await?;
         let stats = Arc::new(SensorStats::new(
@@ -155,7 +173,7 @@ impl Sensors {
             cameras: RwLock::new(Arc::new(options.cameras)),
             stats,
             origin: options.origin,
-            depth: options.depth,
+            depth: depth_processor,
             slots: Mutex::new(BTreeMap::new()),
             notify: Notify::new(),
             log_limit: Mutex::new(BTreeMap::new()),

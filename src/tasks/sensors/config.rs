@@ -12,8 +12,10 @@ use serde::Deserialize;
 
 use crate::config::ConfigProblem;
 use crate::core::JointSet;
+use crate::perception::depth::PixelCentre;
 use crate::perception::extrinsics::Extrinsics;
 use crate::perception::joints::parse_joint_set;
+use crate::perception::pointcloud::{Aabb, CloudSettings};
 use crate::perception::skeleton::{SkeletonSpec, Units};
 use crate::protocol::sensor::DEFAULT_MAX_DEPTH_FRAME_BYTES;
 
@@ -43,6 +45,59 @@ pub struct SensorsConfigRaw {
     pub max_depth_frame_bytes: Option<usize>,
     /// Close a connection idle for this long; default 10000.
     pub idle_timeout_ms: Option<u64>,
+    /// `[sensors.pointcloud]`: depth frames become point clouds only when present.
+    pub pointcloud: Option<PointCloudRaw>,
+}
+
+/// `[sensors.pointcloud]` as written.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PointCloudRaw {
+    /// Cell volume minimum corner, world frame, metres. Required.
+    pub crop_min_m: Option<[f64; 3]>,
+    /// Cell volume maximum corner. Required.
+    pub crop_max_m: Option<[f64; 3]>,
+    /// Static fixtures removed from the cloud (their inside only); default none.
+    pub static_boxes: Option<Vec<BoxRaw>>,
+    /// Margin around the static boxes, metres; default 0.02.
+    pub box_margin_m: Option<f64>,
+    /// Voxel edge, metres. Required (it bounds the position error).
+    pub voxel_m: Option<f64>,
+    /// Outlier guard: points needed in a voxel's 3x3x3 neighbourhood. Required.
+    pub min_neighbors: Option<u32>,
+    /// Robot self-filter margin, metres. Required.
+    pub self_filter_margin_m: Option<f64>,
+}
+
+/// A static box as written.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoxRaw {
+    /// Minimum corner, metres.
+    pub min_m: [f64; 3],
+    /// Maximum corner, metres.
+    pub max_m: [f64; 3],
+}
+
+/// `[cameras.depth]` as written.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraDepthRaw {
+    /// Depth frames of the empty cell (depth-port framing) to learn the background from.
+    pub background_file: Option<std::path::PathBuf>,
+    /// A pixel within this of the background depth is background; required with a file.
+    pub background_tolerance_mm: Option<u16>,
+    /// `half` (Kinect v2, default) or `integer` (RealSense, OpenCV).
+    pub pixel_centre: Option<String>,
+}
+
+/// `[cameras.depth]`, validated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraDepth {
+    /// Background calibration file and tolerance.
+    pub background: Option<(std::path::PathBuf, u16)>,
+    /// Pixel-centre convention.
+    pub centre: PixelCentre,
 }
 
 /// `[sensors]`, validated.
@@ -60,6 +115,8 @@ pub struct SensorsConfig {
     pub max_depth_frame_bytes: usize,
     /// Idle connection timeout.
     pub idle_timeout: Duration,
+    /// Point-cloud settings; `None`: depth frames are validated and counted only.
+    pub pointcloud: Option<CloudSettings>,
 }
 
 /// `[cameras.pose]` as written: position plus either Euler angles or a quaternion.
@@ -105,6 +162,8 @@ pub struct CameraConfigRaw {
     pub pose: Option<PoseRaw>,
     /// Horizontal and vertical field of view, degrees, for the dashboard; default Kinect v2.
     pub fov_deg: Option<[f64; 2]>,
+    /// Depth settings of this camera.
+    pub depth: Option<CameraDepthRaw>,
 }
 
 /// How capture timestamps are treated.
@@ -179,6 +238,8 @@ pub struct CameraConfig {
     pub clock: CaptureClock,
     /// Field of view (h, v) in degrees, for display.
     pub fov_deg: [f64; 2],
+    /// Depth settings.
+    pub depth: CameraDepth,
 }
 
 impl CameraConfig {
@@ -255,10 +316,15 @@ pub fn validate(
             "must be at least 100".into(),
         );
     }
+    let pointcloud = raw
+        .pointcloud
+        .as_ref()
+        .and_then(|pc| validate_pointcloud(pc, &format!("{path}.pointcloud"), problems));
     if problems.len() != n_before {
         return None;
     }
     Some(SensorsConfig {
+        pointcloud,
         skeleton_listen: skeleton_listen?,
         depth_listen: depth_listen?,
         token: raw.token.clone(),
@@ -426,10 +492,44 @@ fn validate_camera(
             "each angle must be in (0, 180)".into(),
         );
     }
+    let depth_raw = raw.depth.clone().unwrap_or_default();
+    let centre = match depth_raw.pixel_centre.as_deref() {
+        None | Some("half") => PixelCentre::HalfPixel,
+        Some("integer") => PixelCentre::Integer,
+        Some(other) => {
+            problem(
+                problems,
+                format!("{key}.depth.pixel_centre"),
+                format!("{other:?}: expected \"half\" or \"integer\""),
+            );
+            PixelCentre::HalfPixel
+        }
+    };
+    let background = match (depth_raw.background_file, depth_raw.background_tolerance_mm) {
+        (None, None) => None,
+        (Some(file), Some(tol)) if tol > 0 => Some((file, tol)),
+        (Some(_), _) => {
+            problem(
+                problems,
+                format!("{key}.depth.background_tolerance_mm"),
+                "required (and positive) with background_file".into(),
+            );
+            None
+        }
+        (None, Some(_)) => {
+            problem(
+                problems,
+                format!("{key}.depth.background_file"),
+                "background_tolerance_mm without a background_file".into(),
+            );
+            None
+        }
+    };
     if problems.len() != n_before {
         return None;
     }
     Some(CameraConfig {
+        depth: CameraDepth { background, centre },
         id: id?,
         spec: SkeletonSpec {
             joint_set: joint_set?,
@@ -491,6 +591,107 @@ pub fn validate_pose(
             None
         }
     }
+}
+
+fn validate_pointcloud(
+    raw: &PointCloudRaw,
+    key: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<CloudSettings> {
+    let n_before = problems.len();
+    let mut required = |v: Option<f64>, name: &str, lo: f64, hi: f64| -> f64 {
+        match v {
+            None => {
+                problem(problems, format!("{key}.{name}"), "missing".into());
+                0.0
+            }
+            Some(x) if !(x.is_finite() && x >= lo && x <= hi) => {
+                problem(
+                    problems,
+                    format!("{key}.{name}"),
+                    format!("{x}: must be in [{lo}, {hi}]"),
+                );
+                0.0
+            }
+            Some(x) => x,
+        }
+    };
+    let voxel_m = required(raw.voxel_m, "voxel_m", 0.005, 0.2);
+    let self_filter_margin_m = required(raw.self_filter_margin_m, "self_filter_margin_m", 0.0, 0.5);
+    let box_margin_m = required(
+        Some(raw.box_margin_m.unwrap_or(0.02)),
+        "box_margin_m",
+        0.0,
+        0.5,
+    );
+    let mut corner = |v: Option<[f64; 3]>, name: &str| -> [f32; 3] {
+        match v {
+            Some(c) if c.iter().all(|x| x.is_finite() && x.abs() < 100.0) => c.map(|x| x as f32),
+            Some(_) => {
+                problem(
+                    problems,
+                    format!("{key}.{name}"),
+                    "must be finite, within 100 m".into(),
+                );
+                [0.0; 3]
+            }
+            None => {
+                problem(problems, format!("{key}.{name}"), "missing".into());
+                [0.0; 3]
+            }
+        }
+    };
+    let crop = Aabb {
+        min: corner(raw.crop_min_m, "crop_min_m"),
+        max: corner(raw.crop_max_m, "crop_max_m"),
+    };
+    if (0..3).any(|k| crop.min[k] >= crop.max[k]) && problems.len() == n_before {
+        problem(
+            problems,
+            format!("{key}.crop_max_m"),
+            "must be greater than crop_min_m on every axis".into(),
+        );
+    }
+    let min_neighbors = match raw.min_neighbors {
+        None => {
+            problem(problems, format!("{key}.min_neighbors"), "missing".into());
+            1
+        }
+        Some(n) if !(1..=1000).contains(&n) => {
+            problem(
+                problems,
+                format!("{key}.min_neighbors"),
+                "must be 1..=1000".into(),
+            );
+            1
+        }
+        Some(n) => n,
+    };
+    let mut static_boxes = Vec::new();
+    for (i, b) in raw.static_boxes.iter().flatten().enumerate() {
+        let ok = (0..3)
+            .all(|k| b.min_m[k].is_finite() && b.max_m[k].is_finite() && b.min_m[k] < b.max_m[k]);
+        if ok {
+            static_boxes.push(Aabb {
+                min: b.min_m.map(|x| x as f32),
+                max: b.max_m.map(|x| x as f32),
+            });
+        } else {
+            problem(
+                problems,
+                format!("{key}.static_boxes[{i}]"),
+                "min_m must be below max_m on every axis".into(),
+            );
+        }
+    }
+    (problems.len() == n_before).then_some(CloudSettings {
+        crop,
+        static_boxes,
+        box_margin_m: box_margin_m as f32,
+        voxel_m: voxel_m as f32,
+        min_neighbors,
+        self_filter_margin_m,
+    })
 }
 
 fn is_valid_id(id: &str) -> bool {
