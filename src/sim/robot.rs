@@ -44,6 +44,9 @@ pub enum PortSpec {
     Base(u16),
     /// Five ports chosen by the OS (tests).
     Ephemeral,
+    /// These five ports: dashboard, primary, secondary, realtime, RTDE (a restart on the
+    /// ports of an earlier run).
+    Fixed([u16; 5]),
 }
 
 /// Options of the simulator.
@@ -129,6 +132,7 @@ impl SimRobot {
                 [p(0)?, p(1)?, p(2)?, p(3)?, p(4)?]
             }
             PortSpec::Ephemeral => [0; 5],
+            PortSpec::Fixed(ports) => ports,
         };
         let mut listeners = Vec::new();
         for port in ports {
@@ -209,6 +213,12 @@ impl SimRobotHandle {
     /// The bound addresses.
     pub fn ports(&self) -> SimPorts {
         self.ports
+    }
+
+    /// The bound port numbers in `PortSpec::Fixed` order.
+    pub fn port_numbers(&self) -> [u16; 5] {
+        let p = self.ports;
+        [p.dashboard, p.primary, p.secondary, p.realtime, p.rtde].map(|a| a.port())
     }
 
     /// The controller tick rate (125 Hz for 3.x, 500 Hz for 5.x): the highest RTDE frequency.

@@ -1,1 +1,820 @@
 //! Robot link task: RTDE client, URScript and dashboard commands, reconnect with backoff.
+//!
+//! One tokio task drives the link (mini-redis `Connection` shape over the pure codecs):
+//! - RTDE: negotiates protocol v2 (falls back to v1), reads the controller version, runs the
+//!   output recipe at the configured rate or the controller's maximum (125 Hz CB3, 500 Hz
+//!   e-Series), and writes one input recipe (speed slider mask + fraction, the heartbeat
+//!   register, the stop-signal digital output).
+//! - Every state sample becomes `Input::RobotStatus`, delivered latest-wins: a full channel never
+//!   blocks the socket, the newest sample replaces the one waiting. `RobotLinkUp`/`RobotLinkDown`
+//!   mark the link's life; controller timestamp gaps count as missed packets.
+//! - Commands (`tasks::controller::Command`) map onto URScript programs on the script port,
+//!   dashboard calls and slider writes (`control.rs`). This task holds no safety policy.
+//! - Shutdown: the task exits only when its command channel closes, after writing a final stop.
+//! - The heartbeat is written from the receive loop, so a hung task stops it and the
+//!   controller's `rtde_set_watchdog` stops cellguard's program by itself.
+
+pub mod config;
+pub mod control;
+pub mod dashboard;
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::TcpStream;
+use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
+use tokio::sync::mpsc;
+use tokio::time::Instant;
+
+pub use config::{
+    ControlStyle, RobotLinkConfig, RobotLinkConfigRaw, SuperviseStop, TaskConfig, TaskConfigRaw,
+    WatchdogAction, validate,
+};
+pub use control::{Action, Control, Sample};
+pub use dashboard::DashboardClient;
+
+use crate::core::{Input, RobotStatus};
+use crate::metrics::Metrics;
+use crate::protocol::dashboard::Command as DashboardCommand;
+use crate::protocol::rtde::{
+    self, ClientMessage, ControllerVersion, RtdeType, ServerMessage, Value,
+};
+use crate::tasks::controller::{Clock, Command, Stamped};
+
+/// The output recipe cellguard asks for, in order.
+pub const OUTPUT_RECIPE: &[&str] = &[
+    "timestamp",
+    "actual_q",
+    "actual_qd",
+    "actual_TCP_pose",
+    "actual_TCP_speed",
+    "speed_scaling",
+    "target_speed_fraction",
+    "robot_mode",
+    "safety_mode",
+    "runtime_state",
+    "robot_status_bits",
+    "safety_status_bits",
+];
+
+/// Shortest spacing of heartbeat writes (the heartbeat rides on received samples).
+pub const HEARTBEAT_SPACING: Duration = Duration::from_millis(8);
+/// First reconnect delay; doubles up to the configured maximum.
+pub const RECONNECT_BACKOFF_MIN: Duration = Duration::from_millis(100);
+
+/// Why a link session ended.
+#[derive(Debug, thiserror::Error)]
+pub enum RobotLinkError {
+    /// TCP connect failed.
+    #[error("connecting to the {what} port at {addr}")]
+    Connect {
+        /// Which port.
+        what: &'static str,
+        /// Address.
+        addr: String,
+        /// Cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// TCP connect timed out.
+    #[error("timed out connecting to the {what} port at {addr}")]
+    ConnectTimeout {
+        /// Which port.
+        what: &'static str,
+        /// Address.
+        addr: String,
+    },
+    /// Socket error.
+    #[error("robot link i/o")]
+    Io(#[from] std::io::Error),
+    /// Bad RTDE bytes from the controller.
+    #[error("bad RTDE package from the controller")]
+    Decode(#[from] rtde::DecodeError),
+    /// Neither protocol version was accepted.
+    #[error("the controller refused RTDE protocol versions 2 and 1")]
+    ProtocolRefused,
+    /// A setup reply was not what the request needs.
+    #[error("unexpected RTDE reply during setup: {0}")]
+    Unexpected(String),
+    /// The output recipe was refused.
+    #[error("output recipe refused: {0}")]
+    OutputsRefused(String),
+    /// The input recipe was refused.
+    #[error("input recipe refused: {0} (IN_USE: another RTDE client or a fieldbus owns it)")]
+    InputsRefused(String),
+    /// START refused.
+    #[error("the controller refused to start RTDE output")]
+    StartRefused,
+    /// No data for the link timeout.
+    #[error("no RTDE data for {0:?}")]
+    LinkTimeout(Duration),
+    /// The controller closed a connection.
+    #[error("the controller closed the {0} connection")]
+    Closed(&'static str),
+    /// Dashboard problem.
+    #[error("dashboard: {0}")]
+    Dashboard(String),
+}
+
+/// Counters of the link, shared with metrics, tests and the soak benchmark.
+#[derive(Debug, Default)]
+pub struct RobotLinkStats {
+    /// Data packages received.
+    pub packets: AtomicU64,
+    /// Packages the controller timestamps say were skipped.
+    pub missed: AtomicU64,
+    /// Packages that arrived more than two periods after the previous one.
+    pub late: AtomicU64,
+    /// Largest receive gap seen, µs.
+    pub max_gap_us: AtomicU64,
+    /// Successful connects.
+    pub connects: AtomicU64,
+    /// Samples replaced in the channel before the controller took them (latest wins).
+    pub superseded: AtomicU64,
+    /// Output frequency of the current session, Hz (as f64 bits).
+    pub frequency_hz_bits: AtomicU64,
+}
+
+impl RobotLinkStats {
+    /// Output frequency of the current session, Hz.
+    pub fn frequency_hz(&self) -> f64 {
+        f64::from_bits(self.frequency_hz_bits.load(Ordering::Relaxed))
+    }
+}
+
+/// Everything the robot task owns.
+#[derive(Debug)]
+pub struct RobotTask {
+    /// The `[robot]` section.
+    pub config: RobotLinkConfig,
+    /// The shell's clock (stamps inputs).
+    pub clock: Clock,
+    /// Commands from the controller; closing it ends the task after a final stop.
+    pub commands_rx: mpsc::Receiver<Command>,
+    /// Inputs to the controller.
+    pub inputs_tx: mpsc::Sender<Stamped>,
+    /// Metrics (decision latency).
+    pub metrics: Arc<Metrics>,
+    /// Link counters.
+    pub stats: Arc<RobotLinkStats>,
+}
+
+async fn connect(
+    what: &'static str,
+    addr: &str,
+    timeout: Duration,
+) -> Result<TcpStream, RobotLinkError> {
+    let stream = tokio::time::timeout(timeout, TcpStream::connect(addr))
+        .await
+        .map_err(|_| RobotLinkError::ConnectTimeout {
+            what,
+            addr: addr.to_owned(),
+        })?
+        .map_err(|source| RobotLinkError::Connect {
+            what,
+            addr: addr.to_owned(),
+            source,
+        })?;
+    let _ = stream.set_nodelay(true);
+    Ok(stream)
+}
+
+/// An RTDE session after setup.
+#[derive(Debug)]
+pub struct RtdeSession {
+    reader: OwnedReadHalf,
+    writer: OwnedWriteHalf,
+    buf: Vec<u8>,
+    /// Negotiated protocol version (2, or 1 as fallback).
+    pub protocol: u16,
+    /// Controller software version.
+    pub controller: ControllerVersion,
+    /// Output frequency, Hz.
+    pub frequency_hz: f64,
+    output_types: Vec<RtdeType>,
+    input_recipe: u8,
+    input_types: Vec<RtdeType>,
+}
+
+/// The values cellguard writes with each input package.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InputValues {
+    /// Slider fraction; `None` writes mask 0 (leave the slider).
+    pub slider: Option<f64>,
+    /// Heartbeat counter.
+    pub heartbeat: i32,
+    /// Standard digital output mask.
+    pub digital_mask: u8,
+    /// Standard digital output values.
+    pub digital_value: u8,
+}
+
+impl InputValues {
+    /// The package values in the input recipe's order.
+    pub fn values(&self) -> [Value; 5] {
+        [
+            Value::Uint32(u32::from(self.slider.is_some())),
+            Value::Double(self.slider.unwrap_or(0.0)),
+            Value::Int32(self.heartbeat),
+            Value::Uint8(self.digital_mask),
+            Value::Uint8(self.digital_value),
+        ]
+    }
+}
+
+/// The input recipe's field names for a heartbeat register.
+pub fn input_recipe(heartbeat_input: &str) -> Vec<String> {
+    vec![
+        "speed_slider_mask".to_owned(),
+        "speed_slider_fraction".to_owned(),
+        heartbeat_input.to_owned(),
+        "standard_digital_output_mask".to_owned(),
+        "standard_digital_output".to_owned(),
+    ]
+}
+
+impl RtdeSession {
+    /// Connects and runs the setup: V (2, then 1), v, O, I, S.
+    pub async fn connect(
+        addr: &str,
+        timeout: Duration,
+        frequency: Option<f64>,
+        heartbeat_input: &str,
+    ) -> Result<RtdeSession, RobotLinkError> {
+        let stream = connect("RTDE", addr, timeout).await?;
+        let (reader, writer) = stream.into_split();
+        let mut s = RtdeSession {
+            reader,
+            writer,
+            buf: Vec::new(),
+            protocol: 1,
+            controller: ControllerVersion {
+                major: 0,
+                minor: 0,
+                bugfix: 0,
+                build: 0,
+            },
+            frequency_hz: 0.0,
+            output_types: Vec::new(),
+            input_recipe: 0,
+            input_types: Vec::new(),
+        };
+        let setup = async {
+            for version in [2u16, 1] {
+                if let ServerMessage::ProtocolVersionAccepted(true) = s
+                    .request(ClientMessage::RequestProtocolVersion(version))
+                    .await?
+                {
+                    s.protocol = version;
+                    break;
+                }
+                if version == 1 {
+                    return Err(RobotLinkError::ProtocolRefused);
+                }
+            }
+            match s.request(ClientMessage::GetUrcontrolVersion).await? {
+                ServerMessage::UrcontrolVersion(v) => s.controller = v,
+                other => return Err(RobotLinkError::Unexpected(format!("{other:?}"))),
+            }
+            let max = s.controller.max_frequency_hz();
+            // Protocol v1 cannot choose a rate: the controller sends at its maximum.
+            s.frequency_hz = if s.protocol >= 2 {
+                frequency.map_or(max, |f| f.min(max))
+            } else {
+                max
+            };
+            let names: Vec<String> = OUTPUT_RECIPE.iter().map(|n| (*n).to_owned()).collect();
+            let setup = ClientMessage::SetupOutputs {
+                frequency: Some(s.frequency_hz),
+                names: names.clone(),
+            };
+            match s.request(setup).await? {
+                ServerMessage::SetupOutputs { types, .. } => {
+                    let expected: Vec<RtdeType> = OUTPUT_RECIPE
+                        .iter()
+                        .filter_map(|n| rtde::output_type(n))
+                        .collect();
+                    if types != expected {
+                        return Err(RobotLinkError::OutputsRefused(describe(&names, &types)));
+                    }
+                    s.output_types = types;
+                }
+                other => return Err(RobotLinkError::Unexpected(format!("{other:?}"))),
+            }
+            let names = input_recipe(heartbeat_input);
+            match s
+                .request(ClientMessage::SetupInputs {
+                    names: names.clone(),
+                })
+                .await?
+            {
+                ServerMessage::SetupInputs { recipe_id, types } => {
+                    if recipe_id == 0
+                        || types.iter().any(|t| !t.is_data())
+                        || types.len() != names.len()
+                    {
+                        return Err(RobotLinkError::InputsRefused(describe(&names, &types)));
+                    }
+                    s.input_recipe = recipe_id;
+                    s.input_types = types;
+                }
+                other => return Err(RobotLinkError::Unexpected(format!("{other:?}"))),
+            }
+            match s.request(ClientMessage::Start).await? {
+                ServerMessage::StartAccepted(true) => Ok(()),
+                _ => Err(RobotLinkError::StartRefused),
+            }
+        };
+        tokio::time::timeout(timeout, setup)
+            .await
+            .map_err(|_| RobotLinkError::Unexpected("setup timed out".to_owned()))??;
+        Ok(s)
+    }
+
+    async fn request(&mut self, msg: ClientMessage) -> Result<ServerMessage, RobotLinkError> {
+        let mut out = Vec::new();
+        msg.encode(self.protocol, &mut out)
+            .map_err(|e| RobotLinkError::Unexpected(e.to_string()))?;
+        self.writer.write_all(&out).await?;
+        loop {
+            match self.next_message().await? {
+                ServerMessage::Text(t) => {
+                    tracing::info!(message = %t.message, source = %t.source, "controller RTDE message")
+                }
+                ServerMessage::Data { .. } => {}
+                reply => return Ok(reply),
+            }
+        }
+    }
+
+    async fn next_message(&mut self) -> Result<ServerMessage, RobotLinkError> {
+        loop {
+            if let Some((frame, used)) = rtde::decode_frame(&self.buf)? {
+                let msg = ServerMessage::decode(frame, self.protocol);
+                self.buf.drain(..used);
+                match msg {
+                    Ok(m) => return Ok(m),
+                    Err(e) => {
+                        tracing::warn!(error = %e, "ignoring a bad RTDE package from the controller");
+                        continue;
+                    }
+                }
+            }
+            self.read_more().await?;
+        }
+    }
+
+    async fn read_more(&mut self) -> Result<(), RobotLinkError> {
+        self.buf.reserve(16 * 1024);
+        let n = self.reader.read_buf(&mut self.buf).await?;
+        if n == 0 {
+            return Err(RobotLinkError::Closed("RTDE"));
+        }
+        Ok(())
+    }
+
+    /// Decodes every complete package in the buffer into samples (texts are logged).
+    fn drain_samples(&mut self, out: &mut Vec<Sample>) -> Result<(), RobotLinkError> {
+        let mut used_total = 0;
+        while let Some((frame, used)) = rtde::decode_frame(&self.buf[used_total..])? {
+            used_total += used;
+            match ServerMessage::decode(frame, self.protocol) {
+                Ok(ServerMessage::Data { payload, .. }) => {
+                    match rtde::decode_values(&self.output_types, &payload) {
+                        Ok(values) => {
+                            if let Some(s) = sample_from(&values) {
+                                out.push(s);
+                            }
+                        }
+                        Err(e) => {
+                            tracing::warn!(error = %e, "data package does not match the output recipe")
+                        }
+                    }
+                }
+                Ok(ServerMessage::Text(t)) => {
+                    tracing::info!(message = %t.message, "controller RTDE message")
+                }
+                Ok(other) => tracing::debug!(?other, "unexpected RTDE package after START"),
+                Err(e) => {
+                    tracing::warn!(error = %e, "ignoring a bad RTDE package from the controller")
+                }
+            }
+        }
+        self.buf.drain(..used_total);
+        Ok(())
+    }
+
+    /// Writes one input package.
+    pub async fn write_inputs(&mut self, inputs: &InputValues) -> Result<(), RobotLinkError> {
+        let mut out = Vec::with_capacity(32);
+        rtde::encode_input_data(self.input_recipe, &inputs.values(), &mut out)
+            .map_err(|e| RobotLinkError::Unexpected(e.to_string()))?;
+        self.writer.write_all(&out).await?;
+        Ok(())
+    }
+}
+
+fn describe(names: &[String], types: &[RtdeType]) -> String {
+    names
+        .iter()
+        .zip(
+            types
+                .iter()
+                .map(|t| t.as_str())
+                .chain(std::iter::repeat("missing")),
+        )
+        .filter(|(n, t)| rtde::output_type(n).is_none_or(|x| x.as_str() != *t))
+        .map(|(n, t)| format!("{n}={t}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+fn sample_from(values: &[Value]) -> Option<Sample> {
+    let d = |i: usize| match values.get(i) {
+        Some(Value::Double(x)) => Some(*x),
+        _ => None,
+    };
+    let v6 = |i: usize| match values.get(i) {
+        Some(Value::Vector6d(x)) => Some(*x),
+        _ => None,
+    };
+    let i32_ = |i: usize| match values.get(i) {
+        Some(Value::Int32(x)) => Some(*x),
+        _ => None,
+    };
+    let u32_ = |i: usize| match values.get(i) {
+        Some(Value::Uint32(x)) => Some(*x),
+        _ => None,
+    };
+    Some(Sample {
+        timestamp: d(0)?,
+        q: v6(1)?,
+        qd: v6(2)?,
+        tcp_pose: v6(3)?,
+        tcp_speed: v6(4)?,
+        speed_scaling: d(5)?,
+        target_speed_fraction: d(6)?,
+        robot_mode: i32_(7)?,
+        safety_mode: i32_(8)?,
+        runtime_state: u32_(9)?,
+        robot_status_bits: u32_(10)?,
+        safety_status_bits: u32_(11)?,
+    })
+}
+
+impl Sample {
+    /// The core's view of a sample.
+    pub fn to_status(&self) -> RobotStatus {
+        RobotStatus {
+            q: self.q,
+            qd: self.qd,
+            tcp_pose: self.tcp_pose,
+            speed_scaling: self.speed_scaling,
+            target_speed_fraction: self.target_speed_fraction,
+            robot_mode: self.robot_mode,
+            safety_mode: self.safety_mode,
+            runtime_state: self.runtime_state,
+            controller_time_s: self.timestamp,
+        }
+    }
+}
+
+enum SessionEnd {
+    CommandsClosed,
+    Failed(RobotLinkError),
+}
+
+struct Link {
+    rtde: RtdeSession,
+    script: TcpStream,
+    dashboard: Option<DashboardClient>,
+}
+
+impl RobotTask {
+    fn addr(&self, port: u16) -> String {
+        format!("{}:{port}", self.config.host)
+    }
+
+    /// Runs until the command channel closes (after a final stop is written).
+    pub async fn run(mut self) -> Result<(), RobotLinkError> {
+        let mut control = Control::new(&self.config);
+        let mut backoff = RECONNECT_BACKOFF_MIN;
+        let mut heartbeat: i32 = 0;
+        loop {
+            let (end, was_up) = self
+                .session(&mut control, &mut heartbeat, &mut backoff)
+                .await;
+            let err = match end {
+                SessionEnd::CommandsClosed => return Ok(()),
+                SessionEnd::Failed(err) => err,
+            };
+            if was_up {
+                self.deliver_event(Input::RobotLinkDown).await;
+            }
+            tracing::warn!(error = %err, retry_in = ?backoff, "robot link down");
+            let deadline = Instant::now() + backoff;
+            loop {
+                tokio::select! {
+                    cmd = self.commands_rx.recv() => match cmd {
+                        // Remember what was asked (slider, stopped) for the next session.
+                        Some(cmd) => { control.on_command(&cmd.command, None); }
+                        None => {
+                            self.best_effort_final_stop(&mut control).await;
+                            return Ok(());
+                        }
+                    },
+                    _ = tokio::time::sleep_until(deadline) => break,
+                }
+            }
+            backoff = (backoff * 2).min(self.config.reconnect_backoff_max);
+        }
+    }
+
+    async fn deliver_event(&self, input: Input) {
+        let stamped = Stamped {
+            received: self.clock.now(),
+            input,
+        };
+        // Link events are rare and must not be lost: wait for room, but never forever (a
+        // wedged controller must not wedge the link, which keeps the heartbeat honest).
+        match tokio::time::timeout(self.config.link_timeout, self.inputs_tx.send(stamped)).await {
+            Ok(Ok(())) => {}
+            Ok(Err(_)) => tracing::debug!("controller gone; link event dropped"),
+            Err(_) => tracing::error!("controller not taking inputs; link event dropped"),
+        }
+    }
+
+    async fn best_effort_final_stop(&self, control: &mut Control) {
+        // The link is down: try the script port once, briefly; the controller's watchdog stops
+        // our program anyway when the heartbeat is gone.
+        let actions = control.final_stop();
+        let Ok(mut script) = connect(
+            "script",
+            &self.addr(self.config.script_port),
+            Duration::from_millis(500),
+        )
+        .await
+        else {
+            return;
+        };
+        for action in actions {
+            if let Action::Program(p) = action {
+                let _ = script.write_all(p.as_bytes()).await;
+            }
+        }
+        let _ = script.flush().await;
+        let _ = script.shutdown().await;
+    }
+
+    async fn open(&self) -> Result<Link, RobotLinkError> {
+        let timeout = self.config.connect_timeout;
+        let rtde = RtdeSession::connect(
+            &self.addr(self.config.rtde_port),
+            timeout,
+            self.config.rtde_frequency_hz,
+            &self.config.heartbeat_input(),
+        )
+        .await?;
+        let script = connect("script", &self.addr(self.config.script_port), timeout).await?;
+        let dashboard = match self.config.control {
+            ControlStyle::Supervise { .. } => Some(
+                DashboardClient::connect(&self.addr(self.config.dashboard_port), timeout).await?,
+            ),
+            ControlStyle::Task(_) => None,
+        };
+        Ok(Link {
+            rtde,
+            script,
+            dashboard,
+        })
+    }
+
+    async fn session(
+        &mut self,
+        control: &mut Control,
+        heartbeat: &mut i32,
+        backoff: &mut Duration,
+    ) -> (SessionEnd, bool) {
+        let mut link = match self.open().await {
+            Ok(link) => link,
+            Err(e) => return (SessionEnd::Failed(e), false),
+        };
+        *backoff = RECONNECT_BACKOFF_MIN;
+        self.stats.connects.fetch_add(1, Ordering::Relaxed);
+        self.stats
+            .frequency_hz_bits
+            .store(link.rtde.frequency_hz.to_bits(), Ordering::Relaxed);
+        tracing::info!(
+            controller = %link.rtde.controller,
+            protocol = link.rtde.protocol,
+            frequency_hz = link.rtde.frequency_hz,
+            "robot link up"
+        );
+        self.deliver_event(Input::RobotLinkUp).await;
+        let result = self.drive(&mut link, control, heartbeat).await;
+        (result, true)
+    }
+
+    fn inputs(&self, control: &Control, heartbeat: i32) -> InputValues {
+        let (digital_mask, digital_value) = match self.config.stop_signal_output {
+            Some(n) => (1u8 << n, if control.stopped { 1u8 << n } else { 0 }),
+            None => (0, 0),
+        };
+        InputValues {
+            slider: control.slider,
+            heartbeat,
+            digital_mask,
+            digital_value,
+        }
+    }
+
+    async fn drive(
+        &mut self,
+        link: &mut Link,
+        control: &mut Control,
+        heartbeat: &mut i32,
+    ) -> SessionEnd {
+        let period = Duration::from_secs_f64(1.0 / link.rtde.frequency_hz.max(1.0));
+        let mut latest: Option<Sample> = None;
+        let mut pending: Option<Stamped> = None;
+        let mut last_data = Instant::now();
+        let mut last_heartbeat = Instant::now() - HEARTBEAT_SPACING;
+        let mut last_timestamp: Option<f64> = None;
+        let mut samples = Vec::new();
+        let mut script_chunk = vec![0u8; 4096];
+        let mut rtde_chunk = vec![0u8; 64 * 1024];
+        // Re-assert what the core last asked for (slider, stop signal) at once.
+        *heartbeat = heartbeat.wrapping_add(1);
+        if let Err(e) = link
+            .rtde
+            .write_inputs(&self.inputs(control, *heartbeat))
+            .await
+        {
+            return SessionEnd::Failed(e);
+        }
+        loop {
+            let timeout_at = last_data + self.config.link_timeout;
+            let mut actions = Vec::new();
+            let mut decided_from = None;
+            tokio::select! {
+                biased;
+                cmd = self.commands_rx.recv() => match cmd {
+                    Some(cmd) => {
+                        decided_from = cmd.decided_from;
+                        actions = control.on_command(&cmd.command, latest.as_ref());
+                    }
+                    None => {
+                        let actions = control.final_stop();
+                        if let Err(e) = self.execute(link, control, heartbeat, actions, None).await {
+                            tracing::error!(error = %e, "final stop could not be written");
+                        }
+                        let _ = link.script.flush().await;
+                        let _ = link.script.shutdown().await;
+                        return SessionEnd::CommandsClosed;
+                    }
+                },
+                n = link.rtde.reader.read(&mut rtde_chunk) => {
+                    let n = match n {
+                        Ok(0) => return SessionEnd::Failed(RobotLinkError::Closed("RTDE")),
+                        Ok(n) => n,
+                        Err(e) => return SessionEnd::Failed(e.into()),
+                    };
+                    let now = Instant::now();
+                    link.rtde.buf.extend_from_slice(&rtde_chunk[..n]);
+                    samples.clear();
+                    if let Err(e) = link.rtde.drain_samples(&mut samples) {
+                        return SessionEnd::Failed(e);
+                    }
+                    if samples.is_empty() {
+                        continue;
+                    }
+                    let gap = now.saturating_duration_since(last_data);
+                    last_data = now;
+                    self.count(&samples, gap, period, &mut last_timestamp);
+                    for s in &samples {
+                        actions.extend(control.on_sample(s));
+                    }
+                    let Some(newest) = samples.pop() else { continue };
+                    let stamped = Stamped { received: self.clock.at(now), input: Input::RobotStatus(newest.to_status()) };
+                    latest = Some(newest);
+                    if pending.replace(stamped).is_some() {
+                        self.stats.superseded.fetch_add(1, Ordering::Relaxed);
+                    }
+                    if now.saturating_duration_since(last_heartbeat) >= HEARTBEAT_SPACING {
+                        last_heartbeat = now;
+                        actions.push(Action::WriteInputs);
+                    }
+                }
+                n = link.script.read(&mut script_chunk) => match n {
+                    // The secondary port streams robot state at 10 Hz; cellguard reads RTDE instead.
+                    Ok(0) => return SessionEnd::Failed(RobotLinkError::Closed("script")),
+                    Ok(_) => {}
+                    Err(e) => return SessionEnd::Failed(e.into()),
+                },
+                _ = tokio::time::sleep_until(timeout_at) => {
+                    return SessionEnd::Failed(RobotLinkError::LinkTimeout(self.config.link_timeout));
+                }
+            }
+            if let Some(stamped) = pending.take() {
+                match self.inputs_tx.try_send(stamped) {
+                    Ok(()) => {}
+                    Err(mpsc::error::TrySendError::Full(s)) => pending = Some(s),
+                    // The controller is gone; keep holding the robot until our commands end.
+                    Err(mpsc::error::TrySendError::Closed(_)) => {}
+                }
+            }
+            if let Err(e) = self
+                .execute(link, control, heartbeat, actions, decided_from)
+                .await
+            {
+                return SessionEnd::Failed(e);
+            }
+        }
+    }
+
+    fn count(
+        &self,
+        samples: &[Sample],
+        gap: Duration,
+        period: Duration,
+        last_timestamp: &mut Option<f64>,
+    ) {
+        let first_batch = last_timestamp.is_none();
+        self.stats
+            .packets
+            .fetch_add(samples.len() as u64, Ordering::Relaxed);
+        // Controller timestamps advance one period per package: a larger step means skipped packages.
+        let p = period.as_secs_f64();
+        for s in samples {
+            if let Some(prev) = *last_timestamp {
+                let steps = ((s.timestamp - prev) / p).round();
+                if steps.is_finite() && steps > 1.0 {
+                    self.stats
+                        .missed
+                        .fetch_add(steps as u64 - 1, Ordering::Relaxed);
+                }
+            }
+            *last_timestamp = Some(s.timestamp);
+        }
+        if first_batch {
+            return;
+        }
+        if gap > period * 2 {
+            self.stats.late.fetch_add(1, Ordering::Relaxed);
+        }
+        let gap_us = u64::try_from(gap.as_micros()).unwrap_or(u64::MAX);
+        self.stats.max_gap_us.fetch_max(gap_us, Ordering::Relaxed);
+    }
+
+    async fn execute(
+        &self,
+        link: &mut Link,
+        control: &Control,
+        heartbeat: &mut i32,
+        actions: Vec<Action>,
+        decided_from: Option<crate::core::Time>,
+    ) -> Result<(), RobotLinkError> {
+        if actions.is_empty() {
+            return Ok(());
+        }
+        for action in actions {
+            match action {
+                Action::Program(program) => {
+                    link.script.write_all(program.as_bytes()).await?;
+                    link.script.flush().await?;
+                }
+                Action::WriteInputs => {
+                    *heartbeat = heartbeat.wrapping_add(1);
+                    link.rtde
+                        .write_inputs(&self.inputs(control, *heartbeat))
+                        .await?;
+                }
+                Action::DashboardPause | Action::DashboardPlay => {
+                    let cmd = if action == Action::DashboardPause {
+                        DashboardCommand::Pause
+                    } else {
+                        DashboardCommand::Play
+                    };
+                    match link.dashboard.as_mut() {
+                        Some(d) => {
+                            if let Err(e) = d.expect_success(&cmd).await {
+                                // `pause` with nothing running is refused; that is not a link failure.
+                                tracing::warn!(error = %e, "dashboard command not executed");
+                            }
+                        }
+                        None => tracing::error!("dashboard action without a dashboard connection"),
+                    }
+                }
+            }
+        }
+        if let Some(t) = decided_from {
+            let latency = self.clock.now().as_secs_f64() - t.as_secs_f64();
+            self.metrics
+                .decision_latency_seconds
+                .observe(latency.max(0.0));
+        }
+        Ok(())
+    }
+}

@@ -43,20 +43,27 @@ impl Shared {
     }
 }
 
-/// Steps the controller at the controller's rate and publishes each state.
+/// Steps the controller at the controller's rate and publishes each state. Controller time
+/// advances by exactly one period per tick, as on a real controller; when the scheduler wakes
+/// late, the due ticks are stepped at once and only the newest state is published (clients see
+/// a skipped package, which is what happened).
 pub(super) async fn tick_loop(shared: Arc<Shared>) {
     let period = Duration::from_secs_f64(1.0 / shared.tick_hz);
     let mut interval = tokio::time::interval(period);
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let mut last = tokio::time::Instant::now();
+    let start = tokio::time::Instant::now();
+    let mut done: u64 = 0;
     loop {
         interval.tick().await;
-        let now = tokio::time::Instant::now();
-        let dt = now.saturating_duration_since(last).as_secs_f64();
-        last = now;
+        let due = (start.elapsed().as_secs_f64() * shared.tick_hz) as u64;
         let (state, messages) = {
             let mut c = shared.lock();
-            c.step(dt);
+            // At most one second of catch-up, so a stalled process does not spin afterwards.
+            let steps = due.saturating_sub(done).clamp(1, shared.tick_hz as u64);
+            for _ in 0..steps {
+                c.step(1.0 / shared.tick_hz);
+            }
+            done = due.max(done + steps);
             (c.snapshot(), c.drain_messages())
         };
         for m in messages {
@@ -309,6 +316,7 @@ struct OutputRecipe {
     id: u8,
     names: Vec<String>,
     divisor: u64,
+    next_tick: u64,
 }
 
 struct InputRecipe {
@@ -379,7 +387,7 @@ async fn rtde_session(stream: TcpStream, shared: &Shared, client: u64) -> std::i
                                 let max = shared.tick_hz;
                                 let f = frequency.filter(|f| f.is_finite() && *f > 0.0).map_or(max, |f| f.min(max));
                                 let divisor = ((max / f).round() as u64).max(1);
-                                output = Some(OutputRecipe { id, names, divisor });
+                                output = Some(OutputRecipe { id, names, divisor, next_tick: 0 });
                                 id
                             } else {
                                 0
@@ -436,9 +444,10 @@ async fn rtde_session(stream: TcpStream, shared: &Shared, client: u64) -> std::i
                     return Ok(());
                 }
                 let state = state_rx.borrow_and_update().clone();
-                if let Some(recipe) = &output
-                    && state.tick.is_multiple_of(recipe.divisor)
+                if let Some(recipe) = &mut output
+                    && state.tick >= recipe.next_tick
                 {
+                    recipe.next_tick = state.tick - state.tick % recipe.divisor + recipe.divisor;
                     let values: Vec<Value> = recipe.names.iter().map(|n| output_value(&state, n)).collect();
                     if let Err(e) = rtde::encode_output_data(version, recipe.id, &values, &mut out) {
                         tracing::warn!(error = %e, "sim-robot: output recipe too large");

@@ -1,0 +1,529 @@
+//! The `[robot]` config section: `RobotLinkConfigRaw` as written, validated into
+//! `RobotLinkConfig` with every problem reported at its key path. Safety-relevant values
+//! (watchdog frequency, heartbeat register, task speeds) have no defaults; operational knobs do.
+
+use std::time::Duration;
+
+use serde::Deserialize;
+
+use crate::config::ConfigProblem;
+use crate::kinematics::RobotModel;
+
+/// Standard dashboard port.
+pub const DEFAULT_DASHBOARD_PORT: u16 = 29999;
+/// Standard secondary port, where cellguard sends its URScript programs.
+pub const DEFAULT_SCRIPT_PORT: u16 = 30002;
+/// Standard RTDE port.
+pub const DEFAULT_RTDE_PORT: u16 = 30004;
+
+/// `[robot]` as written.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotLinkConfigRaw {
+    /// `host`: controller address.
+    pub host: Option<String>,
+    /// `model`: UR model name.
+    pub model: Option<String>,
+    /// `port_base`: N dashboard, N+2 script (secondary), N+4 RTDE (sim-robot's `--port-base`).
+    pub port_base: Option<u16>,
+    /// `rtde_port` (default 30004 or port_base+4).
+    pub rtde_port: Option<u16>,
+    /// `dashboard_port` (default 29999 or port_base).
+    pub dashboard_port: Option<u16>,
+    /// `script_port` (default 30002 or port_base+2).
+    pub script_port: Option<u16>,
+    /// `control_style`: `"task"` or `"supervise"`.
+    pub control_style: Option<String>,
+    /// `rtde_frequency_hz`: default 125 for a CB3, 500 for an e-Series.
+    pub rtde_frequency_hz: Option<f64>,
+    /// `heartbeat_register`: N of `input_int_register_N` (24..47).
+    pub heartbeat_register: Option<i64>,
+    /// `watchdog_min_frequency_hz`: the controller stops cellguard's program below this heartbeat rate.
+    pub watchdog_min_frequency_hz: Option<f64>,
+    /// `watchdog_action`: `"stop"` (default) or `"pause"`.
+    pub watchdog_action: Option<String>,
+    /// `supervise_stop`: how supervise style stops: `"pause"` (dashboard, default) or `"stopj"`.
+    pub supervise_stop: Option<String>,
+    /// `stop_signal_output`: a standard digital output held high while cellguard stops the robot.
+    pub stop_signal_output: Option<i64>,
+    /// `connect_timeout_ms` (default 2000).
+    pub connect_timeout_ms: Option<u64>,
+    /// `link_timeout_ms`: no RTDE data for this long drops the link (default 500).
+    pub link_timeout_ms: Option<u64>,
+    /// `reconnect_backoff_max_ms` (default 2000; the backoff starts at 100 ms and doubles).
+    pub reconnect_backoff_max_ms: Option<u64>,
+    /// `[robot.task]`: the waypoint cycle of the task style.
+    pub task: Option<TaskConfigRaw>,
+}
+
+/// `[robot.task]` as written.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskConfigRaw {
+    /// `waypoints_deg`: joint-space waypoints, degrees, six per waypoint; the cycle loops.
+    pub waypoints_deg: Option<Vec<Vec<f64>>>,
+    /// `joint_speed_deg_s`: leading-axis speed of every `movej`.
+    pub joint_speed_deg_s: Option<f64>,
+    /// `joint_acceleration_deg_s2`: leading-axis acceleration of every `movej`.
+    pub joint_acceleration_deg_s2: Option<f64>,
+}
+
+/// The validated `[robot]` section.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RobotLinkConfig {
+    /// Controller host name or address.
+    pub host: String,
+    /// Model name (validated against the kinematics table).
+    pub model: String,
+    /// RTDE port.
+    pub rtde_port: u16,
+    /// Dashboard port.
+    pub dashboard_port: u16,
+    /// Script port (URScript programs).
+    pub script_port: u16,
+    /// Task or supervise.
+    pub control: ControlStyle,
+    /// Requested RTDE output frequency; `None` = the controller's maximum.
+    pub rtde_frequency_hz: Option<f64>,
+    /// `input_int_register_N` used as heartbeat.
+    pub heartbeat_register: u8,
+    /// Watchdog minimum frequency.
+    pub watchdog_min_frequency_hz: f64,
+    /// What the controller does when the heartbeat stops.
+    pub watchdog_action: WatchdogAction,
+    /// Standard digital output held high while stopped.
+    pub stop_signal_output: Option<u8>,
+    /// TCP connect timeout.
+    pub connect_timeout: Duration,
+    /// No data for this long drops the link.
+    pub link_timeout: Duration,
+    /// Upper bound of the reconnect backoff.
+    pub reconnect_backoff_max: Duration,
+}
+
+impl RobotLinkConfig {
+    /// The heartbeat register's RTDE name.
+    pub fn heartbeat_input(&self) -> String {
+        format!("input_int_register_{}", self.heartbeat_register)
+    }
+
+    /// A config for a controller at `host` with the ports of `sim-robot --port-base N`
+    /// (tests and the demo).
+    pub fn for_sim(host: &str, port_base: u16, control: ControlStyle) -> RobotLinkConfig {
+        RobotLinkConfig {
+            host: host.to_owned(),
+            model: "ur10".to_owned(),
+            rtde_port: port_base.saturating_add(4),
+            dashboard_port: port_base,
+            script_port: port_base.saturating_add(2),
+            control,
+            rtde_frequency_hz: None,
+            heartbeat_register: 24,
+            watchdog_min_frequency_hz: 10.0,
+            watchdog_action: WatchdogAction::Stop,
+            stop_signal_output: None,
+            connect_timeout: Duration::from_secs(2),
+            link_timeout: Duration::from_millis(500),
+            reconnect_backoff_max: Duration::from_secs(2),
+        }
+    }
+}
+
+/// The two control styles (`docs/robot-link.md`).
+#[derive(Debug, Clone, PartialEq)]
+pub enum ControlStyle {
+    /// cellguard runs the cell's waypoint cycle with `movej` programs.
+    Task(TaskConfig),
+    /// A pendant program runs; cellguard scales the slider, stops and resumes it.
+    Supervise {
+        /// How to stop.
+        stop: SuperviseStop,
+    },
+}
+
+/// How supervise style stops the pendant program.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SuperviseStop {
+    /// Dashboard `pause`; `play` resumes where it paused.
+    Pause,
+    /// A `stopj(a)` program (replaces the pendant program; `play` restarts it from the top).
+    Stopj,
+}
+
+/// The task style's waypoint cycle.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TaskConfig {
+    /// Waypoints, radians.
+    pub waypoints: Vec<[f64; 6]>,
+    /// Leading-axis speed, rad/s.
+    pub joint_speed_rad_s: f64,
+    /// Leading-axis acceleration, rad/s².
+    pub joint_acceleration_rad_s2: f64,
+}
+
+/// `rtde_set_watchdog` action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WatchdogAction {
+    /// `"stop"`.
+    Stop,
+    /// `"pause"`.
+    Pause,
+}
+
+impl WatchdogAction {
+    /// The URScript string.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            WatchdogAction::Stop => "stop",
+            WatchdogAction::Pause => "pause",
+        }
+    }
+}
+
+/// Highest heartbeat watchdog frequency accepted: the heartbeat is sent at up to 125 Hz, and
+/// the watchdog needs a margin of at least two heartbeats.
+pub const MAX_WATCHDOG_FREQUENCY_HZ: f64 = 50.0;
+
+fn positive(
+    value: Option<f64>,
+    path: String,
+    max: f64,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<f64> {
+    match value {
+        None => {
+            problems.push(ConfigProblem::new(
+                path,
+                "missing (no default for a safety limit)",
+            ));
+            None
+        }
+        Some(v) if !(v.is_finite() && v > 0.0 && v <= max) => {
+            problems.push(ConfigProblem::new(
+                path,
+                format!("must be a number in (0, {max}]"),
+            ));
+            None
+        }
+        Some(v) => Some(v),
+    }
+}
+
+/// Validates `[robot]`; pushes every problem with its full key path.
+pub fn validate(
+    raw: &RobotLinkConfigRaw,
+    path: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<RobotLinkConfig> {
+    let start = problems.len();
+    let key = |k: &str| format!("{path}.{k}");
+    let host = match raw.host.as_deref().map(str::trim) {
+        Some(h) if !h.is_empty() => h.to_owned(),
+        Some(_) => {
+            problems.push(ConfigProblem::new(key("host"), "must not be empty"));
+            String::new()
+        }
+        None => {
+            problems.push(ConfigProblem::new(key("host"), "missing"));
+            String::new()
+        }
+    };
+    let model = match raw.model.as_deref() {
+        Some(m) if RobotModel::by_name(m).is_some() => m.to_owned(),
+        Some(m) => {
+            problems.push(ConfigProblem::new(
+                key("model"),
+                format!("unknown model {m:?}"),
+            ));
+            String::new()
+        }
+        None => {
+            problems.push(ConfigProblem::new(key("model"), "missing"));
+            String::new()
+        }
+    };
+    let base = |offset: u16, standard: u16| {
+        raw.port_base
+            .map_or(Some(standard), |b| b.checked_add(offset))
+    };
+    let mut port = |explicit: Option<u16>, offset: u16, standard: u16, name: &str| -> u16 {
+        match explicit.or_else(|| base(offset, standard)) {
+            Some(0) | None => {
+                problems.push(ConfigProblem::new(
+                    key(name),
+                    "must be a port number 1..65535",
+                ));
+                0
+            }
+            Some(p) => p,
+        }
+    };
+    let rtde_port = port(raw.rtde_port, 4, DEFAULT_RTDE_PORT, "rtde_port");
+    let dashboard_port = port(
+        raw.dashboard_port,
+        0,
+        DEFAULT_DASHBOARD_PORT,
+        "dashboard_port",
+    );
+    let script_port = port(raw.script_port, 2, DEFAULT_SCRIPT_PORT, "script_port");
+
+    let rtde_frequency_hz = match raw.rtde_frequency_hz {
+        Some(f) if !(f.is_finite() && f > 0.0 && f <= 500.0) => {
+            problems.push(ConfigProblem::new(
+                key("rtde_frequency_hz"),
+                "must be in (0, 500]",
+            ));
+            None
+        }
+        f => f,
+    };
+    let heartbeat_register = match raw.heartbeat_register {
+        None => {
+            problems.push(ConfigProblem::new(
+                key("heartbeat_register"),
+                "missing (input_int_register number 24..47)",
+            ));
+            0
+        }
+        Some(n @ 24..=47) => n as u8,
+        Some(_) => {
+            problems.push(ConfigProblem::new(
+                key("heartbeat_register"),
+                "must be 24..47 (the input_int_register range for external RTDE clients)",
+            ));
+            0
+        }
+    };
+    let watchdog_min_frequency_hz = positive(
+        raw.watchdog_min_frequency_hz,
+        key("watchdog_min_frequency_hz"),
+        MAX_WATCHDOG_FREQUENCY_HZ,
+        problems,
+    );
+    let watchdog_action = match raw.watchdog_action.as_deref() {
+        None | Some("stop") => WatchdogAction::Stop,
+        Some("pause") => WatchdogAction::Pause,
+        Some(other) => {
+            problems.push(ConfigProblem::new(
+                key("watchdog_action"),
+                format!("{other:?}: expected \"stop\" or \"pause\""),
+            ));
+            WatchdogAction::Stop
+        }
+    };
+    let stop_signal_output = match raw.stop_signal_output {
+        None => None,
+        Some(n @ 0..=7) => Some(n as u8),
+        Some(_) => {
+            problems.push(ConfigProblem::new(
+                key("stop_signal_output"),
+                "must be a standard digital output 0..7",
+            ));
+            None
+        }
+    };
+    let control = match raw.control_style.as_deref() {
+        Some("task") => {
+            if raw.supervise_stop.is_some() {
+                problems.push(ConfigProblem::new(
+                    key("supervise_stop"),
+                    "only applies to control_style = \"supervise\"",
+                ));
+            }
+            validate_task(raw.task.as_ref(), &key("task"), problems).map(ControlStyle::Task)
+        }
+        Some("supervise") => {
+            if raw.task.is_some() {
+                problems.push(ConfigProblem::new(
+                    key("task"),
+                    "only applies to control_style = \"task\"",
+                ));
+            }
+            let stop = match raw.supervise_stop.as_deref() {
+                None | Some("pause") => SuperviseStop::Pause,
+                Some("stopj") => SuperviseStop::Stopj,
+                Some(other) => {
+                    problems.push(ConfigProblem::new(
+                        key("supervise_stop"),
+                        format!("{other:?}: expected \"pause\" or \"stopj\""),
+                    ));
+                    SuperviseStop::Pause
+                }
+            };
+            Some(ControlStyle::Supervise { stop })
+        }
+        Some(other) => {
+            problems.push(ConfigProblem::new(
+                key("control_style"),
+                format!("{other:?}: expected \"task\" or \"supervise\""),
+            ));
+            None
+        }
+        None => {
+            problems.push(ConfigProblem::new(
+                key("control_style"),
+                "missing (\"task\" or \"supervise\")",
+            ));
+            None
+        }
+    };
+    let ms =
+        |v: Option<u64>, default: u64, name: &str, problems: &mut Vec<ConfigProblem>| -> Duration {
+            let v = v.unwrap_or(default);
+            if v == 0 || v > 600_000 {
+                problems.push(ConfigProblem::new(key(name), "must be 1..600000 ms"));
+            }
+            Duration::from_millis(v)
+        };
+    let connect_timeout = ms(raw.connect_timeout_ms, 2000, "connect_timeout_ms", problems);
+    let link_timeout = ms(raw.link_timeout_ms, 500, "link_timeout_ms", problems);
+    let reconnect_backoff_max = ms(
+        raw.reconnect_backoff_max_ms,
+        2000,
+        "reconnect_backoff_max_ms",
+        problems,
+    );
+
+    if problems.len() != start {
+        return None;
+    }
+    Some(RobotLinkConfig {
+        host,
+        model,
+        rtde_port,
+        dashboard_port,
+        script_port,
+        control: control?,
+        rtde_frequency_hz,
+        heartbeat_register,
+        watchdog_min_frequency_hz: watchdog_min_frequency_hz?,
+        watchdog_action,
+        stop_signal_output,
+        connect_timeout,
+        link_timeout,
+        reconnect_backoff_max,
+    })
+}
+
+fn validate_task(
+    raw: Option<&TaskConfigRaw>,
+    path: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<TaskConfig> {
+    let Some(raw) = raw else {
+        problems.push(ConfigProblem::new(
+            path,
+            "missing (control_style = \"task\" needs [robot.task])",
+        ));
+        return None;
+    };
+    let key = |k: &str| format!("{path}.{k}");
+    let mut waypoints = Vec::new();
+    match &raw.waypoints_deg {
+        None => problems.push(ConfigProblem::new(key("waypoints_deg"), "missing")),
+        Some(list) if list.is_empty() => problems.push(ConfigProblem::new(
+            key("waypoints_deg"),
+            "needs at least one waypoint",
+        )),
+        Some(list) => {
+            for (i, wp) in list.iter().enumerate() {
+                match <[f64; 6]>::try_from(wp.as_slice()) {
+                    Ok(q) if q.iter().all(|x| x.is_finite() && x.abs() <= 360.0) => {
+                        waypoints.push(q.map(f64::to_radians))
+                    }
+                    _ => problems.push(ConfigProblem::new(
+                        format!("{}[{i}]", key("waypoints_deg")),
+                        "must be six joint angles in degrees within [-360, 360]",
+                    )),
+                }
+            }
+        }
+    }
+    let speed = positive(
+        raw.joint_speed_deg_s,
+        key("joint_speed_deg_s"),
+        360.0,
+        problems,
+    );
+    let accel = positive(
+        raw.joint_acceleration_deg_s2,
+        key("joint_acceleration_deg_s2"),
+        2000.0,
+        problems,
+    );
+    Some(TaskConfig {
+        waypoints,
+        joint_speed_rad_s: speed?.to_radians(),
+        joint_acceleration_rad_s2: accel?.to_radians(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> (Option<RobotLinkConfig>, Vec<ConfigProblem>) {
+        let raw: RobotLinkConfigRaw = toml::from_str(text).unwrap();
+        let mut problems = Vec::new();
+        (validate(&raw, "robot", &mut problems), problems)
+    }
+
+    #[test]
+    fn a_full_task_section_validates() {
+        let (cfg, problems) = parse(
+            "host = \"10.0.0.2\"\nmodel = \"ur10\"\ncontrol_style = \"task\"\nheartbeat_register = 24\n\
+             watchdog_min_frequency_hz = 10\nport_base = 40000\nrtde_port = 41000\n\
+             [task]\nwaypoints_deg = [[0, -90, 90, -90, -90, 0], [45, -80, 80, -90, -90, 0]]\n\
+             joint_speed_deg_s = 60\njoint_acceleration_deg_s2 = 120\n",
+        );
+        assert!(problems.is_empty(), "{problems:?}");
+        let cfg = cfg.unwrap();
+        assert_eq!(
+            (cfg.rtde_port, cfg.dashboard_port, cfg.script_port),
+            (41000, 40000, 40002)
+        );
+        let ControlStyle::Task(task) = &cfg.control else {
+            panic!("task style")
+        };
+        assert!((task.waypoints[1][0] - std::f64::consts::FRAC_PI_4).abs() < 1e-12);
+        assert_eq!(cfg.heartbeat_input(), "input_int_register_24");
+        assert_eq!(cfg.watchdog_action, WatchdogAction::Stop);
+    }
+
+    #[test]
+    fn every_problem_is_reported_with_its_path() {
+        let (cfg, problems) = parse(
+            "model = \"ur99\"\ncontrol_style = \"task\"\nheartbeat_register = 3\nwatchdog_action = \"explode\"\n\
+             [task]\nwaypoints_deg = [[0, 0, 0]]\n",
+        );
+        assert!(cfg.is_none());
+        let paths: Vec<&str> = problems.iter().map(|p| p.key_path.as_str()).collect();
+        for expected in [
+            "robot.host",
+            "robot.model",
+            "robot.heartbeat_register",
+            "robot.watchdog_min_frequency_hz",
+            "robot.watchdog_action",
+            "robot.task.waypoints_deg[0]",
+            "robot.task.joint_speed_deg_s",
+            "robot.task.joint_acceleration_deg_s2",
+        ] {
+            assert!(
+                paths.contains(&expected),
+                "{expected} missing from {paths:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn supervise_style_and_unknown_keys() {
+        let (cfg, problems) = parse(
+            "host = \"r\"\nmodel = \"ur5e\"\ncontrol_style = \"supervise\"\nsupervise_stop = \"stopj\"\n\
+             heartbeat_register = 47\nwatchdog_min_frequency_hz = 60\n",
+        );
+        assert!(cfg.is_none());
+        assert_eq!(problems.len(), 1, "{problems:?}");
+        assert_eq!(problems[0].key_path, "robot.watchdog_min_frequency_hz");
+        assert!(toml::from_str::<RobotLinkConfigRaw>("hots = \"x\"").is_err());
+    }
+}

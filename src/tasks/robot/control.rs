@@ -1,0 +1,365 @@
+//! What the robot task does with each command and each state sample, per control style; no
+//! I/O (the task executes the returned actions). The safety decisions are the core's: this only
+//! maps `RobotCommand`s onto URScript programs, dashboard calls and slider writes, and runs
+//! the task style's waypoint cycle (advance when a waypoint is reached, never re-send while moving).
+
+use crate::core::RobotCommand;
+use crate::protocol::rtde::runtime_state;
+use crate::protocol::urscript::{format_joints, format_number, quote, write_def};
+
+use super::config::{ControlStyle, RobotLinkConfig, SuperviseStop};
+
+/// Deceleration of the final stop when the core never sent a `Stop` (rad/s²): a moderate
+/// value every UR model reaches.
+pub const DEFAULT_FINAL_STOP_DECELERATION: f64 = 3.0;
+/// A waypoint counts as reached within this joint distance (rad).
+pub const WAYPOINT_TOLERANCE_RAD: f64 = 1e-3;
+/// Controller time after sending a task program before a `STOPPED` away from the waypoint
+/// means the program failed (covers packets already in flight when it was sent).
+pub const PROGRAM_START_GRACE_S: f64 = 0.1;
+
+/// One state sample as the task reads it from RTDE.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    /// Controller timestamp, s.
+    pub timestamp: f64,
+    /// `actual_q`.
+    pub q: [f64; 6],
+    /// `actual_qd`.
+    pub qd: [f64; 6],
+    /// `actual_TCP_pose`.
+    pub tcp_pose: [f64; 6],
+    /// `actual_TCP_speed`.
+    pub tcp_speed: [f64; 6],
+    /// `speed_scaling`.
+    pub speed_scaling: f64,
+    /// `target_speed_fraction`.
+    pub target_speed_fraction: f64,
+    /// `robot_mode`.
+    pub robot_mode: i32,
+    /// `safety_mode`.
+    pub safety_mode: i32,
+    /// `runtime_state`.
+    pub runtime_state: u32,
+    /// `robot_status_bits`.
+    pub robot_status_bits: u32,
+    /// `safety_status_bits`.
+    pub safety_status_bits: u32,
+}
+
+/// Something the task must do on the wire.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Action {
+    /// Send this program on the script port.
+    Program(String),
+    /// Dashboard `pause`.
+    DashboardPause,
+    /// Dashboard `play`.
+    DashboardPlay,
+    /// Write the RTDE inputs now (slider or stop signal changed).
+    WriteInputs,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct Sent {
+    waypoint: usize,
+    sent_after: Option<f64>,
+    seen_playing: bool,
+}
+
+/// The robot task's command state.
+#[derive(Debug, Clone)]
+pub struct Control {
+    style: ControlStyle,
+    heartbeat_input: String,
+    watchdog_hz: f64,
+    watchdog_action: &'static str,
+    /// The slider fraction to hold, once the core has set one.
+    pub slider: Option<f64>,
+    /// Whether the core's last word was a stop (true until the first `Resume`).
+    pub stopped: bool,
+    last_deceleration: Option<f64>,
+    waypoint: usize,
+    sent: Option<Sent>,
+    last_timestamp: Option<f64>,
+}
+
+impl Control {
+    /// Starts stopped, slider untouched, at the first waypoint.
+    pub fn new(cfg: &RobotLinkConfig) -> Control {
+        Control {
+            style: cfg.control.clone(),
+            heartbeat_input: cfg.heartbeat_input(),
+            watchdog_hz: cfg.watchdog_min_frequency_hz,
+            watchdog_action: cfg.watchdog_action.as_str(),
+            slider: None,
+            stopped: true,
+            last_deceleration: None,
+            waypoint: 0,
+            sent: None,
+            last_timestamp: None,
+        }
+    }
+
+    /// The waypoint the task cycle is heading for.
+    pub fn waypoint(&self) -> usize {
+        self.waypoint
+    }
+
+    fn watchdog_line(&self) -> String {
+        format!(
+            "rtde_set_watchdog({}, {}, {})",
+            quote(&self.heartbeat_input),
+            format_number(self.watchdog_hz),
+            quote(self.watchdog_action)
+        )
+    }
+
+    /// `def cellguard_stop(): rtde_set_watchdog(..) stopj(a) end`.
+    pub fn stop_program(&self, deceleration: f64) -> String {
+        write_def(
+            "cellguard_stop",
+            &[
+                self.watchdog_line(),
+                format!("stopj({})", format_number(deceleration)),
+            ],
+        )
+    }
+
+    /// `def cellguard_task(): rtde_set_watchdog(..) movej(waypoint, a, v) end`.
+    pub fn task_program(&self, q: &[f64; 6], a: f64, v: f64) -> String {
+        write_def(
+            "cellguard_task",
+            &[
+                self.watchdog_line(),
+                format!(
+                    "movej({}, a={}, v={})",
+                    format_joints(q),
+                    format_number(a),
+                    format_number(v)
+                ),
+            ],
+        )
+    }
+
+    fn send_waypoint(&mut self) -> Vec<Action> {
+        let ControlStyle::Task(task) = &self.style else {
+            return Vec::new();
+        };
+        let Some(q) = task.waypoints.get(self.waypoint) else {
+            return Vec::new();
+        };
+        let program = self.task_program(q, task.joint_acceleration_rad_s2, task.joint_speed_rad_s);
+        self.sent = Some(Sent {
+            waypoint: self.waypoint,
+            sent_after: self.last_timestamp,
+            seen_playing: false,
+        });
+        vec![Action::Program(program)]
+    }
+
+    /// Maps a core command to actions; `latest` is the newest sample, if any.
+    pub fn on_command(&mut self, cmd: &RobotCommand, latest: Option<&Sample>) -> Vec<Action> {
+        match cmd {
+            RobotCommand::SetSpeedFraction(f) => {
+                if f.is_finite() {
+                    self.slider = Some(f.clamp(0.0, 1.0));
+                }
+                vec![Action::WriteInputs]
+            }
+            RobotCommand::Stop { deceleration } => {
+                let a = if deceleration.is_finite() && *deceleration > 0.0 {
+                    *deceleration
+                } else {
+                    DEFAULT_FINAL_STOP_DECELERATION
+                };
+                self.last_deceleration = Some(a);
+                self.stopped = true;
+                self.sent = None;
+                let stop = match &self.style {
+                    ControlStyle::Supervise {
+                        stop: SuperviseStop::Pause,
+                    } => Action::DashboardPause,
+                    _ => Action::Program(self.stop_program(a)),
+                };
+                vec![stop, Action::WriteInputs]
+            }
+            RobotCommand::Resume => {
+                let was_stopped = std::mem::replace(&mut self.stopped, false);
+                let mut actions = vec![Action::WriteInputs];
+                match &self.style {
+                    ControlStyle::Supervise { .. } => actions.push(Action::DashboardPlay),
+                    ControlStyle::Task(_) => {
+                        // Never re-send while our program is already moving the arm.
+                        let moving = !was_stopped
+                            && self.sent.is_some()
+                            && latest.is_some_and(|s| s.runtime_state == runtime_state::PLAYING);
+                        if !moving {
+                            actions.extend(self.send_waypoint());
+                        }
+                    }
+                }
+                actions
+            }
+        }
+    }
+
+    /// The last word on shutdown: a stop, whatever came before.
+    pub fn final_stop(&mut self) -> Vec<Action> {
+        let a = self
+            .last_deceleration
+            .unwrap_or(DEFAULT_FINAL_STOP_DECELERATION);
+        self.on_command(&RobotCommand::Stop { deceleration: a }, None)
+    }
+
+    /// Follows the task cycle on each new sample.
+    pub fn on_sample(&mut self, s: &Sample) -> Vec<Action> {
+        self.last_timestamp = Some(s.timestamp);
+        let ControlStyle::Task(task) = &self.style else {
+            return Vec::new();
+        };
+        let Some(sent) = &mut self.sent else {
+            return Vec::new();
+        };
+        if self.stopped {
+            return Vec::new();
+        }
+        let fresh = sent.sent_after.is_none_or(|t| s.timestamp > t);
+        if !fresh {
+            return Vec::new();
+        }
+        if s.runtime_state == runtime_state::PLAYING {
+            sent.seen_playing = true;
+            return Vec::new();
+        }
+        if s.runtime_state != runtime_state::STOPPED {
+            return Vec::new();
+        }
+        let target = task.waypoints.get(sent.waypoint).copied().unwrap_or(s.q);
+        let reached =
+            s.q.iter()
+                .zip(&target)
+                .all(|(a, b)| (a - b).abs() < WAYPOINT_TOLERANCE_RAD)
+                && s.qd.iter().all(|v| v.abs() < 1e-6);
+        let age = sent.sent_after.map_or(f64::INFINITY, |t| s.timestamp - t);
+        if reached && (sent.seen_playing || age > PROGRAM_START_GRACE_S) {
+            self.waypoint = (sent.waypoint + 1) % task.waypoints.len().max(1);
+            return self.send_waypoint();
+        }
+        if age > PROGRAM_START_GRACE_S && (sent.seen_playing || age > 1.0) {
+            // Someone else stopped our program (a watchdog, the pendant, a runtime error). The
+            // cycle waits for the core's next Stop/Resume instead of restarting by itself.
+            tracing::warn!(
+                waypoint = sent.waypoint,
+                "task program ended away from its waypoint; waiting for a resume"
+            );
+            self.sent = None;
+        }
+        Vec::new()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tasks::robot::config::TaskConfig;
+
+    fn task_cfg() -> RobotLinkConfig {
+        RobotLinkConfig::for_sim(
+            "127.0.0.1",
+            30000,
+            ControlStyle::Task(TaskConfig {
+                waypoints: vec![[0.0; 6], [0.5, 0.0, 0.0, 0.0, 0.0, 0.0]],
+                joint_speed_rad_s: 1.0,
+                joint_acceleration_rad_s2: 2.0,
+            }),
+        )
+    }
+
+    fn sample(t: f64, q0: f64, state: u32) -> Sample {
+        Sample {
+            timestamp: t,
+            q: [q0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            qd: [0.0; 6],
+            tcp_pose: [0.0; 6],
+            tcp_speed: [0.0; 6],
+            speed_scaling: 1.0,
+            target_speed_fraction: 1.0,
+            robot_mode: 7,
+            safety_mode: 1,
+            runtime_state: state,
+            robot_status_bits: 3,
+            safety_status_bits: 1,
+        }
+    }
+
+    #[test]
+    fn programs_start_with_the_watchdog_and_parse() {
+        let c = Control::new(&task_cfg());
+        let stop = c.stop_program(2.5);
+        assert_eq!(
+            stop,
+            "def cellguard_stop():\n  rtde_set_watchdog(\"input_int_register_24\", 10.0, \"stop\")\n  stopj(2.5)\nend\n"
+        );
+        let task = c.task_program(&[0.5, -1.0, 1.0, 0.0, 0.0, 0.25], 2.0, 1.0);
+        assert!(crate::protocol::urscript::parse_program(&task).is_ok());
+        assert!(task.contains("movej([0.5, -1.0, 1.0, 0.0, 0.0, 0.25], a=2.0, v=1.0)"));
+    }
+
+    #[test]
+    fn task_cycle_advances_and_never_resends_while_moving() {
+        let mut c = Control::new(&task_cfg());
+        assert!(
+            c.on_sample(&sample(1.0, 0.3, 1)).is_empty(),
+            "nothing before a resume"
+        );
+        let a = c.on_command(&RobotCommand::Resume, None);
+        assert!(matches!(&a[1], Action::Program(p) if p.contains("movej([0.0, 0.0")));
+        assert!(
+            c.on_sample(&sample(1.002, 0.3, runtime_state::PLAYING))
+                .is_empty()
+        );
+        let again = c.on_command(
+            &RobotCommand::Resume,
+            Some(&sample(1.004, 0.2, runtime_state::PLAYING)),
+        );
+        assert_eq!(
+            again,
+            vec![Action::WriteInputs],
+            "already moving: not re-sent"
+        );
+        let next = c.on_sample(&sample(1.5, 0.0, runtime_state::STOPPED));
+        assert!(matches!(&next[0], Action::Program(p) if p.contains("movej([0.5, 0.0")));
+        assert_eq!(c.waypoint(), 1);
+        // A stop keeps the target; a resume re-sends it.
+        let stop = c.on_command(&RobotCommand::Stop { deceleration: 2.0 }, None);
+        assert!(matches!(&stop[0], Action::Program(p) if p.contains("stopj(2.0)")));
+        let resume = c.on_command(
+            &RobotCommand::Resume,
+            Some(&sample(2.0, 0.2, runtime_state::STOPPED)),
+        );
+        assert!(matches!(&resume[1], Action::Program(p) if p.contains("movej([0.5, 0.0")));
+    }
+
+    #[test]
+    fn supervise_uses_the_dashboard_and_final_stop_is_a_stop() {
+        let mut c = Control::new(&RobotLinkConfig::for_sim(
+            "h",
+            1,
+            ControlStyle::Supervise {
+                stop: SuperviseStop::Pause,
+            },
+        ));
+        assert_eq!(
+            c.on_command(&RobotCommand::Resume, None),
+            vec![Action::WriteInputs, Action::DashboardPlay]
+        );
+        assert_eq!(
+            c.on_command(&RobotCommand::Stop { deceleration: 2.0 }, None)[0],
+            Action::DashboardPause
+        );
+        let mut t = Control::new(&task_cfg());
+        assert!(matches!(&t.final_stop()[0], Action::Program(p) if p.contains("stopj(3.0)")));
+        assert!(t.stopped);
+    }
+}

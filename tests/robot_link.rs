@@ -1,0 +1,630 @@
+//! cellguard's robot link against `sim-robot` over loopback: the RTDE server's protocol
+//! behaviour (v1/v2, NOT_FOUND, IN_USE, inputs before START, several clients), the dashboard,
+//! primary and realtime servers, and the robot task (500 Hz stream, slider, stop, task cycle,
+//! reconnect after a simulator restart, watchdog stop when the heartbeat stops, final stop on
+//! shutdown). Every simulator here uses ephemeral ports; bounded waits, no sleeps as sync.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
+use tokio::net::TcpStream;
+use tokio::sync::mpsc;
+
+use cellguard::core::{Input, RobotCommand};
+use cellguard::kinematics::{RobotModel, pose_to_ur};
+use cellguard::metrics::Metrics;
+use cellguard::protocol::primary::{Package, RobotMessage};
+use cellguard::protocol::realtime::{Layout, RealtimeState};
+use cellguard::protocol::rtde::{
+    self, ClientMessage, ControllerVersion, RtdeType, ServerMessage, Value, runtime_state,
+};
+use cellguard::sim::robot::{PortSpec, SimRobot, SimRobotHandle, SimRobotOptions, SimState};
+use cellguard::tasks::controller::{Clock, Command, Stamped};
+use cellguard::tasks::robot::{
+    ControlStyle, RobotLinkConfig, RobotLinkStats, RobotTask, TaskConfig,
+};
+
+const WAIT: Duration = Duration::from_secs(10);
+
+fn sim(version: &str) -> SimRobotHandle {
+    SimRobot::start(SimRobotOptions {
+        controller_version: ControllerVersion::parse(version).unwrap(),
+        ..SimRobotOptions::default()
+    })
+    .unwrap()
+}
+
+/// A raw RTDE client over the codec, for the server-side checks.
+struct Raw {
+    stream: TcpStream,
+    buf: Vec<u8>,
+    version: u16,
+}
+
+impl Raw {
+    async fn connect(sim: &SimRobotHandle) -> Raw {
+        Raw {
+            stream: TcpStream::connect(sim.ports().rtde).await.unwrap(),
+            buf: Vec::new(),
+            version: 1,
+        }
+    }
+    async fn send(&mut self, msg: ClientMessage) {
+        let mut out = Vec::new();
+        msg.encode(self.version, &mut out).unwrap();
+        self.stream.write_all(&out).await.unwrap();
+    }
+    async fn recv(&mut self) -> ServerMessage {
+        loop {
+            if let Some((frame, used)) = rtde::decode_frame(&self.buf).unwrap() {
+                let msg = ServerMessage::decode(frame, self.version).unwrap();
+                self.buf.drain(..used);
+                return msg;
+            }
+            let mut chunk = [0u8; 4096];
+            let n = tokio::time::timeout(WAIT, self.stream.read(&mut chunk))
+                .await
+                .unwrap()
+                .unwrap();
+            assert!(n > 0, "server closed");
+            self.buf.extend_from_slice(&chunk[..n]);
+        }
+    }
+    async fn request(&mut self, msg: ClientMessage) -> ServerMessage {
+        self.send(msg).await;
+        self.recv().await
+    }
+}
+
+#[tokio::test]
+async fn rtde_v1_and_v2_setup_types_and_data() {
+    let sim = sim("3.15.0.1");
+    // v1: no frequency, no recipe ids in data, always the controller maximum (125 Hz).
+    let mut c = Raw::connect(&sim).await;
+    assert_eq!(
+        c.request(ClientMessage::RequestProtocolVersion(1)).await,
+        ServerMessage::ProtocolVersionAccepted(true)
+    );
+    let ServerMessage::UrcontrolVersion(v) = c.request(ClientMessage::GetUrcontrolVersion).await
+    else {
+        panic!()
+    };
+    assert_eq!((v.major, v.minor), (3, 15));
+    let names = [
+        "timestamp",
+        "actual_q",
+        "runtime_state",
+        "joint_mode",
+        "payload_cog",
+    ]
+    .map(String::from)
+    .to_vec();
+    let reply = c
+        .request(ClientMessage::SetupOutputs {
+            frequency: None,
+            names,
+        })
+        .await;
+    let types = vec![
+        RtdeType::Double,
+        RtdeType::Vector6d,
+        RtdeType::Uint32,
+        RtdeType::Vector6Int32,
+        RtdeType::Vector3d,
+    ];
+    assert_eq!(
+        reply,
+        ServerMessage::SetupOutputs {
+            recipe_id: None,
+            types: types.clone()
+        }
+    );
+    assert_eq!(
+        c.request(ClientMessage::Start).await,
+        ServerMessage::StartAccepted(true)
+    );
+    let mut stamps = Vec::new();
+    for _ in 0..3 {
+        let ServerMessage::Data {
+            recipe_id: None,
+            payload,
+        } = c.recv().await
+        else {
+            panic!("v1 data")
+        };
+        let values = rtde::decode_values(&types, &payload).unwrap();
+        let Value::Double(t) = values[0] else {
+            panic!()
+        };
+        stamps.push(t);
+        assert_eq!(
+            values[1],
+            Value::Vector6d(cellguard::sim::robot::DEFAULT_Q0)
+        );
+    }
+    assert!(
+        (stamps[2] - stamps[1] - 0.008).abs() < 1e-6,
+        "125 Hz ticks: {stamps:?}"
+    );
+    assert_eq!(
+        c.request(ClientMessage::Pause).await,
+        ServerMessage::PauseAccepted(true)
+    );
+
+    // v2 on a second client at once: frequency divisor, NOT_FOUND with recipe id 0.
+    let mut d = Raw::connect(&sim).await;
+    assert_eq!(
+        d.request(ClientMessage::RequestProtocolVersion(2)).await,
+        ServerMessage::ProtocolVersionAccepted(true)
+    );
+    d.version = 2;
+    let bad = d
+        .request(ClientMessage::SetupOutputs {
+            frequency: Some(125.0),
+            names: vec!["timestamp".into(), "warp_drive".into()],
+        })
+        .await;
+    assert_eq!(
+        bad,
+        ServerMessage::SetupOutputs {
+            recipe_id: Some(0),
+            types: vec![RtdeType::Double, RtdeType::NotFound]
+        }
+    );
+    let ok = d
+        .request(ClientMessage::SetupOutputs {
+            frequency: Some(62.5),
+            names: vec!["timestamp".into()],
+        })
+        .await;
+    assert_eq!(
+        ok,
+        ServerMessage::SetupOutputs {
+            recipe_id: Some(1),
+            types: vec![RtdeType::Double]
+        }
+    );
+    assert_eq!(
+        d.request(ClientMessage::Start).await,
+        ServerMessage::StartAccepted(true)
+    );
+    let mut stamps = Vec::new();
+    for _ in 0..2 {
+        let ServerMessage::Data {
+            recipe_id: Some(1),
+            payload,
+        } = d.recv().await
+        else {
+            panic!("v2 data")
+        };
+        stamps.push(f64::from_be_bytes(payload.try_into().unwrap()));
+    }
+    assert!(
+        (stamps[1] - stamps[0] - 0.016).abs() < 1e-6,
+        "62.5 Hz = every 2nd tick: {stamps:?}"
+    );
+}
+
+#[tokio::test]
+async fn inputs_apply_before_start_and_are_owned_per_client() {
+    let sim = sim("5.11.0.1");
+    let mut a = Raw::connect(&sim).await;
+    a.request(ClientMessage::RequestProtocolVersion(2)).await;
+    a.version = 2;
+    // ur-rtde's RTDEIOInterface style: a trailing comma, no START, register repeated per recipe.
+    let mut r1 = Vec::new();
+    ClientMessage::SetupInputs {
+        names: vec!["input_int_register_23".into()],
+    }
+    .encode(2, &mut r1)
+    .unwrap();
+    a.stream.write_all(&r1).await.unwrap();
+    let ServerMessage::SetupInputs { recipe_id: 1, .. } = a.recv().await else {
+        panic!("recipe 1")
+    };
+    let names = [
+        "input_int_register_23",
+        "speed_slider_mask",
+        "speed_slider_fraction",
+        "",
+    ]
+    .map(String::from)
+    .to_vec();
+    let reply = a.request(ClientMessage::SetupInputs { names }).await;
+    assert_eq!(
+        reply,
+        ServerMessage::SetupInputs {
+            recipe_id: 2,
+            types: vec![RtdeType::Int32, RtdeType::Uint32, RtdeType::Double]
+        }
+    );
+    let mut out = Vec::new();
+    rtde::encode_input_data(
+        2,
+        &[Value::Int32(22), Value::Uint32(1), Value::Double(0.3)],
+        &mut out,
+    )
+    .unwrap();
+    a.stream.write_all(&out).await.unwrap();
+    let (s, ok) = sim.wait_for(WAIT, |s| s.target_speed_fraction == 0.3).await;
+    assert!(
+        ok,
+        "slider applied without START: {}",
+        s.target_speed_fraction
+    );
+
+    let mut b = Raw::connect(&sim).await;
+    b.request(ClientMessage::RequestProtocolVersion(2)).await;
+    b.version = 2;
+    let reply = b
+        .request(ClientMessage::SetupInputs {
+            names: vec![
+                "speed_slider_fraction".into(),
+                "input_double_register_30".into(),
+            ],
+        })
+        .await;
+    assert_eq!(
+        reply,
+        ServerMessage::SetupInputs {
+            recipe_id: 0,
+            types: vec![RtdeType::InUse, RtdeType::Double]
+        }
+    );
+    let reply = b
+        .request(ClientMessage::SetupInputs {
+            names: vec!["no_such_input".into()],
+        })
+        .await;
+    assert_eq!(
+        reply,
+        ServerMessage::SetupInputs {
+            recipe_id: 0,
+            types: vec![RtdeType::NotFound]
+        }
+    );
+    // Pause is answered even when never started (ur-rtde's disconnect waits for it).
+    assert_eq!(
+        a.request(ClientMessage::Pause).await,
+        ServerMessage::PauseAccepted(true)
+    );
+    drop(a);
+    // The owner left: the input is free again.
+    let deadline = tokio::time::Instant::now() + WAIT;
+    loop {
+        let reply = b
+            .request(ClientMessage::SetupInputs {
+                names: vec!["speed_slider_fraction".into()],
+            })
+            .await;
+        if let ServerMessage::SetupInputs { recipe_id: 1.., .. } = reply {
+            break;
+        }
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "input never released"
+        );
+        tokio::task::yield_now().await;
+    }
+}
+
+#[tokio::test]
+async fn dashboard_primary_and_realtime_servers() {
+    let sim = sim("5.11.0.108249");
+    let dash = TcpStream::connect(sim.ports().dashboard).await.unwrap();
+    let (rd, mut wr) = dash.into_split();
+    let mut lines = BufReader::new(rd).lines();
+    let mut next = async || {
+        tokio::time::timeout(WAIT, lines.next_line())
+            .await
+            .unwrap()
+            .unwrap()
+            .unwrap()
+    };
+    assert_eq!(next().await, "Connected: Universal Robots Dashboard Server");
+    for (cmd, reply) in [
+        ("robotmode", "Robotmode: RUNNING"),
+        ("safetymode", "Safetymode: NORMAL"),
+        ("running", "Program running: false"),
+        ("play", "Failed to execute: play"),
+        ("get robot model", "UR10"),
+        ("PolyscopeVersion", "URSoftware 5.11.0.108249 (Dec 13 2026)"),
+        ("power off", "Powering off"),
+        ("robotmode", "Robotmode: POWER_OFF"),
+        ("power on", "Powering on"),
+        ("brake release", "Brake releasing"),
+        ("robotmode", "Robotmode: RUNNING"),
+        ("fly", "could not understand: 'fly'"),
+    ] {
+        wr.write_all(format!("{cmd}\n").as_bytes()).await.unwrap();
+        assert_eq!(next().await, reply, "{cmd}");
+    }
+
+    // Primary: the version message first, then robot state; a bad script on the secondary
+    // port comes back as a runtime exception on the primary port only.
+    let mut primary = TcpStream::connect(sim.ports().primary).await.unwrap();
+    let mut buf = Vec::new();
+    let read_package = async |stream: &mut TcpStream, buf: &mut Vec<u8>| loop {
+        if let Some((p, used)) = Package::decode(buf).unwrap() {
+            buf.drain(..used);
+            return p;
+        }
+        let mut chunk = [0u8; 4096];
+        let n = tokio::time::timeout(WAIT, stream.read(&mut chunk))
+            .await
+            .unwrap()
+            .unwrap();
+        assert!(n > 0);
+        buf.extend_from_slice(&chunk[..n]);
+    };
+    let first = read_package(&mut primary, &mut buf).await;
+    assert!(
+        matches!(
+            first,
+            Package::RobotMessage(RobotMessage::Version {
+                major: 5,
+                minor: 11,
+                ..
+            })
+        ),
+        "{first:?}"
+    );
+    let mut secondary = TcpStream::connect(sim.ports().secondary).await.unwrap();
+    secondary
+        .write_all(b"def bad():\n  textmsg(\"hi\")\n  warp(9)\nend\n")
+        .await
+        .unwrap();
+    loop {
+        if let Package::RobotMessage(RobotMessage::RuntimeException { line, text, .. }) =
+            read_package(&mut primary, &mut buf).await
+        {
+            assert_eq!(line, 3);
+            assert!(text.contains("warp"), "{text}");
+            break;
+        }
+    }
+
+    // Realtime: the 1220-byte layout for 5.10+, with q and the TCP pose from FK.
+    let mut realtime = TcpStream::connect(sim.ports().realtime).await.unwrap();
+    let mut rbuf = Vec::new();
+    let state = loop {
+        if let Some((s, layout, _)) = RealtimeState::decode(&rbuf).unwrap() {
+            assert_eq!(layout, Layout::V1220);
+            break s;
+        }
+        let mut chunk = [0u8; 4096];
+        let n = tokio::time::timeout(WAIT, realtime.read(&mut chunk))
+            .await
+            .unwrap()
+            .unwrap();
+        rbuf.extend_from_slice(&chunk[..n]);
+    };
+    assert_eq!(state.q_actual, cellguard::sim::robot::DEFAULT_Q0);
+    assert_eq!(
+        state.tool_vector_actual,
+        pose_to_ur(&RobotModel::by_name("ur10").unwrap().fk(&state.q_actual).tcp)
+    );
+}
+
+struct Client {
+    commands_tx: mpsc::Sender<Command>,
+    inputs_rx: mpsc::Receiver<Stamped>,
+    stats: Arc<RobotLinkStats>,
+    task: tokio::task::JoinHandle<Result<(), cellguard::tasks::robot::RobotLinkError>>,
+}
+
+fn waypoints() -> Vec<[f64; 6]> {
+    vec![
+        [0.0, -1.5, 1.5, -1.5, -1.5, 0.0],
+        [0.6, -1.3, 1.3, -1.5, -1.5, 0.3],
+    ]
+}
+
+fn task_style() -> ControlStyle {
+    ControlStyle::Task(TaskConfig {
+        waypoints: waypoints(),
+        joint_speed_rad_s: 1.5,
+        joint_acceleration_rad_s2: 4.0,
+    })
+}
+
+fn client(sim: &SimRobotHandle, control: ControlStyle) -> Client {
+    let p = sim.ports();
+    let mut config = RobotLinkConfig::for_sim("127.0.0.1", 0, control);
+    config.rtde_port = p.rtde.port();
+    config.dashboard_port = p.dashboard.port();
+    config.script_port = p.secondary.port();
+    config.reconnect_backoff_max = Duration::from_millis(200);
+    let (commands_tx, commands_rx) = mpsc::channel(16);
+    let (inputs_tx, inputs_rx) = mpsc::channel(16);
+    let stats = Arc::new(RobotLinkStats::default());
+    let task = RobotTask {
+        config,
+        clock: Clock::start(),
+        commands_rx,
+        inputs_tx,
+        metrics: Arc::new(Metrics::new()),
+        stats: stats.clone(),
+    };
+    Client {
+        commands_tx,
+        inputs_rx,
+        stats,
+        task: tokio::spawn(task.run()),
+    }
+}
+
+impl Client {
+    async fn next(&mut self) -> Input {
+        tokio::time::timeout(WAIT, self.inputs_rx.recv())
+            .await
+            .expect("an input in time")
+            .expect("task alive")
+            .input
+    }
+    async fn until_link_up(&mut self) {
+        while !matches!(self.next().await, Input::RobotLinkUp) {}
+    }
+    async fn command(&self, command: RobotCommand) {
+        self.commands_tx
+            .send(Command {
+                command,
+                decided_from: None,
+            })
+            .await
+            .unwrap();
+    }
+}
+
+fn near(a: &[f64; 6], b: &[f64; 6]) -> bool {
+    a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-3)
+}
+
+#[tokio::test]
+async fn client_streams_at_500_hz_and_drives_the_slider() {
+    let sim = sim("5.11.0.1");
+    let mut c = client(&sim, task_style());
+    c.until_link_up().await;
+    let mut stamps = Vec::new();
+    while stamps.len() < 50 {
+        if let Input::RobotStatus(s) = c.next().await {
+            let fk = pose_to_ur(&RobotModel::by_name("ur10").unwrap().fk(&s.q).tcp);
+            assert_eq!(s.tcp_pose, fk, "actual_TCP_pose is FK(actual_q)");
+            stamps.push(s.controller_time_s);
+        }
+    }
+    assert_eq!(c.stats.frequency_hz(), 500.0);
+    let min_step = stamps
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        (min_step - 0.002).abs() < 1e-6,
+        "consecutive packages 2 ms apart: {min_step}"
+    );
+    c.command(RobotCommand::SetSpeedFraction(0.4)).await;
+    let (s, ok) = sim.wait_for(WAIT, |s| s.target_speed_fraction == 0.4).await;
+    assert!(ok, "slider {}", s.target_speed_fraction);
+    // And the client sees it come back.
+    loop {
+        if let Input::RobotStatus(s) = c.next().await
+            && s.target_speed_fraction == 0.4
+        {
+            break;
+        }
+    }
+}
+
+#[tokio::test]
+async fn task_cycle_stop_resume_and_final_stop() {
+    let sim = sim("5.11.0.1");
+    let mut c = client(&sim, task_style());
+    c.until_link_up().await;
+    c.command(RobotCommand::Resume).await;
+    let wps = waypoints();
+    let (s, ok) = sim
+        .wait_for(WAIT, |s| near(&s.q, &wps[0]) && s.qd == [0.0; 6])
+        .await;
+    assert!(ok, "reached waypoint 0: {:?}", s.q);
+    let (s, ok) = sim
+        .wait_for(WAIT, |s| {
+            s.runtime_state == runtime_state::PLAYING && s.qd.iter().any(|v| v.abs() > 0.1)
+        })
+        .await;
+    assert!(ok, "moving on to waypoint 1: {s:?}");
+    assert_eq!(s.program.as_deref(), Some("cellguard_task"));
+    let wd = s.watchdog.expect("every program arms the watchdog");
+    assert_eq!(
+        (wd.input.as_str(), wd.min_frequency),
+        ("input_int_register_24", 10.0)
+    );
+
+    c.command(RobotCommand::Stop { deceleration: 2.0 }).await;
+    let (s, ok) = sim
+        .wait_for(WAIT, |s| {
+            s.qd == [0.0; 6] && s.runtime_state == runtime_state::STOPPED
+        })
+        .await;
+    assert!(ok, "stopped");
+    assert_eq!(s.program.as_deref(), Some("cellguard_stop"));
+    assert!(!near(&s.q, &wps[1]), "stopped before the waypoint");
+
+    c.command(RobotCommand::Resume).await;
+    let (_, ok) = sim
+        .wait_for(WAIT, |s| near(&s.q, &wps[1]) && s.qd == [0.0; 6])
+        .await;
+    assert!(ok, "resume re-sent the interrupted target");
+    let (_, ok) = sim
+        .wait_for(WAIT, |s| s.qd.iter().any(|v| v.abs() > 0.1))
+        .await;
+    assert!(ok, "the cycle goes on (back to waypoint 0)");
+
+    // Shutdown: closing the command channel makes the task write a final stop and exit.
+    let Client {
+        commands_tx, task, ..
+    } = c;
+    drop(commands_tx);
+    tokio::time::timeout(WAIT, task)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    let (s, ok) = sim.wait_for(WAIT, |s| s.qd == [0.0; 6]).await;
+    assert!(ok);
+    assert_eq!(
+        s.program.as_deref(),
+        Some("cellguard_stop"),
+        "the last word is a stop"
+    );
+}
+
+#[tokio::test]
+async fn watchdog_stops_the_robot_when_the_heartbeat_stops() {
+    let sim = sim("5.11.0.1");
+    let mut c = client(&sim, task_style());
+    c.until_link_up().await;
+    c.command(RobotCommand::Resume).await;
+    let (_, ok) = sim
+        .wait_for(WAIT, |s| s.qd.iter().any(|v| v.abs() > 0.1))
+        .await;
+    assert!(ok, "moving");
+    // cellguard dies (no final stop, no goodbye): only the controller's watchdog can stop it.
+    c.task.abort();
+    let (s, ok) = sim
+        .wait_for(WAIT, |s: &SimState| {
+            s.runtime_state == runtime_state::STOPPED && s.qd == [0.0; 6]
+        })
+        .await;
+    assert!(ok, "watchdog stopped the program: {:?}", s.runtime_state);
+    assert_eq!(
+        s.program.as_deref(),
+        Some("cellguard_task"),
+        "stopped by the watchdog, not by a stop program"
+    );
+}
+
+#[tokio::test]
+async fn reconnects_after_the_simulator_restarts() {
+    let first = sim("5.11.0.1");
+    let ports = first.port_numbers();
+    let mut c = client(&first, task_style());
+    c.until_link_up().await;
+    first.shutdown();
+    while !matches!(c.next().await, Input::RobotLinkDown) {}
+    let second = SimRobot::start(SimRobotOptions {
+        ports: PortSpec::Fixed(ports),
+        q0: waypoints()[1],
+        ..SimRobotOptions::default()
+    })
+    .unwrap();
+    c.until_link_up().await;
+    loop {
+        if let Input::RobotStatus(s) = c.next().await {
+            assert_eq!(s.q, waypoints()[1], "data from the new simulator");
+            break;
+        }
+    }
+    assert!(c.stats.connects.load(std::sync::atomic::Ordering::Relaxed) >= 2);
+    drop(second);
+}
