@@ -1,21 +1,493 @@
 //! Wiring of the daemon: channels, tasks, supervision and shutdown order (the only file that knows every task); also the `demo` command.
+//!
+//! Shape (house style §4.4):
+//! - sensors and the robot link feed one bounded `mpsc<Stamped>` into the controller; the
+//!   controller feeds `mpsc<Command>` to the robot link and publishes `watch<Status>`; the
+//!   reload task publishes `watch<ConfigState>`; HTTP reads the watches only.
+//! - One root `CancellationToken` and one `TaskTracker`. The triggers of a shutdown are SIGTERM,
+//!   SIGINT, [`Daemon::request_shutdown`] and *any task ending on its own*, which is fatal: the
+//!   daemon stops the robot, exits 1, and systemd restarts it.
+//! - On shutdown the controller makes the core emit its final stop and drops its command sender;
+//!   the robot task is not cancelled, it ends when that channel closes, so the stop is written
+//!   before the link closes. Everything must be done within [`SHUTDOWN_GRACE`].
+
+use std::io::Write as _;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::Context as _;
+use tokio::signal::unix::{SignalKind, signal};
+use tokio::sync::{mpsc, watch};
+use tokio::task::JoinHandle;
+use tokio_util::sync::CancellationToken;
+use tokio_util::task::TaskTracker;
+use tracing::Instrument as _;
 
 use crate::cli::{DemoArgs, Outcome, RunArgs};
+use crate::config::Config;
+use crate::core::{Controller, Time};
+use crate::metrics::{Metrics, ReloadResult};
+use crate::tasks::controller::{Clock, Command, ControllerTask, Request, Stamped, StatusSource};
+use crate::tasks::http::{self, ConfigStatus, HttpState, Status, ZonesStatus};
+use crate::tasks::reload::{self, ConfigState, ReloadTriggers, Reloader};
+use crate::tasks::sensors::{self, SensorStats, Sensors, SensorsOptions};
+use crate::tasks::systemd::{self, Watchdog};
+use crate::telemetry::{self, LogHandle};
+
+/// How long the shutdown may take once requested (final stop written, recordings flushed);
+/// `TimeoutStopSec` in the unit is larger.
+pub const SHUTDOWN_GRACE: Duration = Duration::from_secs(5);
+
+/// Capacity of the controller's input channel. Sensors deliver latest-wins, so this only
+/// absorbs bursts; a full channel makes producers wait, it never drops an input.
+const INPUT_CAPACITY: usize = 256;
+/// Capacity of the robot command channel.
+const COMMAND_CAPACITY: usize = 256;
+
+/// Everything needed to start the daemon in-process.
+#[derive(Debug)]
+pub struct DaemonOptions {
+    /// The validated config.
+    pub config: Config,
+    /// Where it came from; `None` (the demo's embedded config) disables reloading.
+    pub config_path: Option<PathBuf>,
+    /// Overrides `http.listen` (the demo's `--http`, tests' port 0).
+    pub http_listen: Option<SocketAddr>,
+    /// The log filter handle, for reloads.
+    pub log: LogHandle,
+    /// Feed the systemd watchdog (only `cellguard run` under systemd).
+    pub systemd_watchdog: bool,
+}
+
+/// A running daemon.
+#[derive(Debug)]
+pub struct Daemon {
+    /// Bound HTTP address.
+    pub http_addr: SocketAddr,
+    /// Bound skeleton address.
+    pub skeleton_addr: SocketAddr,
+    /// Bound depth address.
+    pub depth_addr: SocketAddr,
+    /// The metrics registry.
+    pub metrics: Arc<Metrics>,
+    /// The latest status snapshot.
+    pub status: watch::Receiver<Arc<Status>>,
+    shutdown: CancellationToken,
+    supervisor: JoinHandle<anyhow::Result<()>>,
+}
+
+impl Daemon {
+    /// Binds every listener, starts every task, waits for the core's first snapshot and sends
+    /// `READY=1`.
+    pub async fn start(options: DaemonOptions) -> anyhow::Result<Daemon> {
+        let DaemonOptions {
+            config,
+            config_path,
+            http_listen,
+            log,
+            systemd_watchdog,
+        } = options;
+        let clock = Clock::start();
+        let metrics = Arc::new(Metrics::new());
+        for camera in &config.cameras {
+            metrics.declare_camera(&camera.id);
+        }
+        metrics.config_reloaded(ReloadResult::Success);
+        metrics.set_config_sha256(&config.sha256);
+
+        let config_state = ConfigState::initial(
+            config,
+            config_path.as_deref().unwrap_or(std::path::Path::new("(embedded)")),
+        );
+        let config = Arc::clone(&config_state.config);
+        let (config_tx, config_rx) = watch::channel(Arc::new(config_state));
+        let (token_tx, token_rx) = watch::channel(config.http.reset_token.clone());
+        let (inputs_tx, inputs_rx) = mpsc::channel::<Stamped>(INPUT_CAPACITY);
+        let (commands_tx, commands_rx) = mpsc::channel::<Command>(COMMAND_CAPACITY);
+        let (requests_tx, requests_rx) = mpsc::channel::<Request>(16);
+
+        // Listeners first: a bind error ends the start with exit 1 before anything runs.
+        let http_addr = http_listen.unwrap_or(config.http.listen);
+        let http_listener = tokio::net::TcpListener::bind(http_addr)
+            .await
+            .with_context(|| format!("cannot listen on {http_addr} (http.listen)"))?;
+        let http_addr = http_listener.local_addr().context("http listener address")?;
+        let sensors = Sensors::bind(SensorsOptions {
+            sensors: config.sensors.clone(),
+            cameras: config.cameras.clone(),
+            origin: clock.origin(),
+            observer: Some(Arc::clone(&metrics) as Arc<dyn sensors::SensorObserver>),
+            depth: None,
+        })
+        .await
+        .context("binding the sensor listeners")?;
+        let skeleton_addr = sensors.skeleton_addr();
+        let depth_addr = sensors.depth_addr();
+        let sensor_stats = sensors.stats();
+        let sensors_reconfigure = sensors.reconfigure();
+        let triggers = match &config_path {
+            Some(path) => Some(ReloadTriggers::install(path).context("installing reload triggers")?),
+            None => None,
+        };
+
+        let initial = Status::initial(
+            status_config(&config_rx.borrow()),
+            ZonesStatus {
+                law: config.safety.law.name().to_owned(),
+                stop_distance_m: None,
+                slow_distance_m: None,
+                resume_hysteresis_m: Some(config.safety.resume_hysteresis_m),
+            },
+        );
+        let (status_tx, status_rx) = watch::channel(Arc::new(initial));
+
+        let root = CancellationToken::new();
+        let shutdown = CancellationToken::new();
+        let tracker = TaskTracker::new();
+        let (exit_tx, exit_rx) = mpsc::unbounded_channel::<TaskExit>();
+
+        // Controller.
+        let core = Controller::new(config.core.clone(), clock.now());
+        let controller = ControllerTask {
+            core,
+            clock,
+            inputs_rx,
+            requests_rx,
+            config_rx: config_rx.clone(),
+            commands_tx,
+            status_tx,
+            metrics: Arc::clone(&metrics),
+            extra: Some(Arc::new(SensorStatus {
+                stats: Arc::clone(&sensor_stats),
+            })),
+            watchdog: if systemd_watchdog {
+                Watchdog::from_env()
+            } else {
+                Watchdog::disabled()
+            },
+        };
+        spawn(&tracker, &exit_tx, "controller", {
+            let token = root.child_token();
+            async move { controller.run(token).await.map_err(anyhow::Error::from) }
+                .instrument(tracing::info_span!("controller"))
+        });
+
+        // Robot link: not cancelled; it ends when the controller drops the command sender.
+        spawn(&tracker, &exit_tx, "robot", {
+            let inputs_tx = inputs_tx.clone();
+            let metrics = Arc::clone(&metrics);
+            async move { robot_link_placeholder(commands_rx, inputs_tx, clock, metrics).await }
+            .instrument(tracing::info_span!("robot"))
+        });
+
+        // Sensors.
+        spawn(&tracker, &exit_tx, "sensors", {
+            let token = root.child_token();
+            let inputs_tx = inputs_tx.clone();
+            async move {
+                sensors
+                    .run(inputs_tx, |received, input| Stamped { received, input }, token)
+                    .await
+                    .map_err(anyhow::Error::from)
+            }
+            .instrument(tracing::info_span!("sensors", skeleton = %skeleton_addr))
+        });
+        drop(inputs_tx);
+
+        // Config fan-out to the tasks that take live changes outside the core.
+        spawn(&tracker, &exit_tx, "config-fanout", {
+            let token = root.child_token();
+            let mut rx = config_rx.clone();
+            async move {
+                let mut generation = rx.borrow_and_update().generation;
+                loop {
+                    tokio::select! {
+                        () = token.cancelled() => return Ok(()),
+                        changed = rx.changed() => {
+                            if changed.is_err() {
+                                // The reload task is gone (demo: never started); nothing to fan out.
+                                token.cancelled().await;
+                                return Ok(());
+                            }
+                            let state = Arc::clone(&rx.borrow_and_update());
+                            if state.generation != generation {
+                                generation = state.generation;
+                                sensors_reconfigure.set_cameras(state.config.cameras.clone());
+                            }
+                        }
+                    }
+                }
+            }
+        });
+
+        // Reload.
+        match (triggers, config_path) {
+            (Some(triggers), Some(path)) => {
+                let reloader = Reloader::new(path, config_tx, token_tx, Arc::clone(&metrics), log);
+                let token = root.child_token();
+                spawn(&tracker, &exit_tx, "reload", async move {
+                    reload::run(reloader, triggers, token)
+                        .await
+                        .map_err(anyhow::Error::from)
+                });
+            }
+            _ => {
+                // Keep the senders alive so the watches stay open for the daemon's lifetime.
+                let token = root.child_token();
+                spawn(&tracker, &exit_tx, "reload", async move {
+                    token.cancelled().await;
+                    drop((config_tx, token_tx));
+                    Ok(())
+                });
+            }
+        }
+
+        // HTTP.
+        let http_state = HttpState {
+            status: status_rx.clone(),
+            metrics: Arc::clone(&metrics),
+            requests: requests_tx,
+            reset_token: token_rx,
+            clock,
+            shutdown: root.child_token(),
+        };
+        spawn(&tracker, &exit_tx, "http", {
+            let token = root.child_token();
+            async move {
+                http::run(http_listener, http_state, token)
+                    .await
+                    .context("http server")
+            }
+            .instrument(tracing::info_span!("http", addr = %http_addr))
+        });
+        tracker.close();
+
+        // READY only once the core has produced its first snapshot (it is in `startup`, robot
+        // stopped): listeners are bound and every task is running.
+        let mut first = status_rx.clone();
+        let _ = tokio::time::timeout(Duration::from_secs(5), first.changed()).await;
+        tracing::info!(
+            http = %http_addr,
+            skeleton = %skeleton_addr,
+            depth = %depth_addr,
+            sha256 = %config.sha256,
+            "cellguard ready"
+        );
+        systemd::ready(&format!("running config {}", &config.sha256[..12]));
+
+        let supervisor = tokio::spawn(supervise(
+            shutdown.clone(),
+            root,
+            tracker,
+            exit_rx,
+        ));
+        Ok(Daemon {
+            http_addr,
+            skeleton_addr,
+            depth_addr,
+            metrics,
+            status: status_rx,
+            shutdown,
+            supervisor,
+        })
+    }
+
+    /// Asks for an orderly shutdown (robot stopped first).
+    pub fn request_shutdown(&self) {
+        self.shutdown.cancel();
+    }
+
+    /// The token that [`Daemon::request_shutdown`] cancels.
+    pub fn shutdown_token(&self) -> CancellationToken {
+        self.shutdown.clone()
+    }
+
+    /// Waits until the daemon has shut down: `Ok` after a requested shutdown, `Err` when a task
+    /// ended on its own (the robot was still told to stop).
+    pub async fn wait(self) -> anyhow::Result<()> {
+        match self.supervisor.await {
+            Ok(result) => result,
+            Err(err) => Err(anyhow::anyhow!("supervisor ended abnormally: {err}")),
+        }
+    }
+
+    /// Like [`Daemon::wait`] but without consuming the daemon (for `select!`).
+    pub async fn finished(&mut self) -> anyhow::Result<()> {
+        match (&mut self.supervisor).await {
+            Ok(result) => result,
+            Err(err) => Err(anyhow::anyhow!("supervisor ended abnormally: {err}")),
+        }
+    }
+}
+
+#[derive(Debug)]
+struct TaskExit {
+    name: &'static str,
+    result: anyhow::Result<()>,
+}
+
+fn spawn<F>(
+    tracker: &TaskTracker,
+    exit_tx: &mpsc::UnboundedSender<TaskExit>,
+    name: &'static str,
+    future: F,
+) where
+    F: std::future::Future<Output = anyhow::Result<()>> + Send + 'static,
+{
+    let exit_tx = exit_tx.clone();
+    tracker.spawn(async move {
+        let result = future.await;
+        let _ = exit_tx.send(TaskExit { name, result });
+    });
+}
+
+async fn supervise(
+    shutdown: CancellationToken,
+    root: CancellationToken,
+    tracker: TaskTracker,
+    mut exit_rx: mpsc::UnboundedReceiver<TaskExit>,
+) -> anyhow::Result<()> {
+    let failure = tokio::select! {
+        () = shutdown.cancelled() => {
+            tracing::info!("shutdown requested");
+            None
+        }
+        exit = exit_rx.recv() => {
+            match exit {
+                Some(TaskExit { name, result }) => {
+                    let reason = match &result {
+                        Ok(()) => "ended".to_owned(),
+                        Err(err) => format!("failed: {err:#}"),
+                    };
+                    tracing::error!(task = name, reason = %reason, "a task ended unexpectedly; stopping the robot and exiting");
+                    Some(anyhow::anyhow!("task {name} {reason}"))
+                }
+                None => Some(anyhow::anyhow!("every task ended")),
+            }
+        }
+    };
+    systemd::stopping();
+    root.cancel();
+    let waited = tokio::time::timeout(SHUTDOWN_GRACE, async {
+        tracker.wait().await;
+    })
+    .await;
+    // Report later task failures during shutdown too (the robot task's last write, say).
+    while let Ok(TaskExit { name, result }) = exit_rx.try_recv() {
+        if let Err(err) = result {
+            tracing::warn!(task = name, error = %format!("{err:#}"), "task failed during shutdown");
+        }
+    }
+    if waited.is_err() {
+        tracing::error!(
+            grace_s = SHUTDOWN_GRACE.as_secs_f64(),
+            "shutdown grace period exceeded; exiting with tasks still running"
+        );
+    } else {
+        tracing::info!("shutdown complete");
+    }
+    match failure {
+        Some(err) => Err(err),
+        None if waited.is_err() => Err(anyhow::anyhow!("shutdown grace period exceeded")),
+        None => Ok(()),
+    }
+}
+
+fn status_config(state: &ConfigState) -> ConfigStatus {
+    ConfigStatus {
+        sha256: state.config.sha256.clone(),
+        loaded_at: state.loaded_at.clone(),
+        path: state.path.display().to_string(),
+        last_reload_successful: state.last_reload_successful,
+        last_reload_problems: state.last_problems.clone(),
+        restart_required: state.restart_required.clone(),
+    }
+}
+
+/// Camera connection, rate and reject figures from the sensors task.
+#[derive(Debug)]
+struct SensorStatus {
+    stats: Arc<SensorStats>,
+}
+
+impl StatusSource for SensorStatus {
+    fn complete(&self, status: &mut Status, now: Time) {
+        for camera in &mut status.cameras {
+            if let Some(stats) = self.stats.camera(&camera.id, now) {
+                camera.connected = stats.connections > 0;
+                camera.fps = stats.fps.unwrap_or(0.0);
+                camera.rejects_total = stats.rejects_total;
+            }
+        }
+    }
+}
+
+/// Builds the daemon's tokio runtime: two workers (the machine has few cores and the control
+/// path is light; more threads only add contention).
+fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .thread_name("cellguard")
+        .enable_all()
+        .build()
+        .context("building the tokio runtime")
+}
 
 /// `cellguard run`.
-pub fn run_daemon(_args: &RunArgs) -> anyhow::Result<Outcome> {
-    not_built("cellguard run")
+pub fn run_daemon(args: &RunArgs) -> anyhow::Result<Outcome> {
+    let config = match Config::load(&args.config) {
+        Ok(config) => config,
+        Err(err) => {
+            let mut stderr = std::io::stderr().lock();
+            for line in err.problem_lines() {
+                let _ = writeln!(stderr, "{line}");
+            }
+            return Ok(Outcome::Usage(format!(
+                "{}: invalid config ({})",
+                args.config.display(),
+                err
+            )));
+        }
+    };
+    let log = telemetry::init(&config.logging);
+    let runtime = runtime()?;
+    runtime.block_on(async {
+        let mut sigterm = signal(SignalKind::terminate()).context("installing SIGTERM handler")?;
+        let mut sigint = signal(SignalKind::interrupt()).context("installing SIGINT handler")?;
+        let mut daemon = Daemon::start(DaemonOptions {
+            config,
+            config_path: Some(args.config.clone()),
+            http_listen: None,
+            log,
+            systemd_watchdog: true,
+        })
+        .await?;
+        tokio::select! {
+            _ = sigterm.recv() => tracing::info!("SIGTERM"),
+            _ = sigint.recv() => tracing::info!("SIGINT"),
+            result = daemon.finished() => return result.map(|()| Outcome::Ok),
+        }
+        daemon.request_shutdown();
+        daemon.finished().await.map(|()| Outcome::Ok)
+    })
 }
 
 /// `cellguard demo`.
 pub fn run_demo(_args: &DemoArgs) -> anyhow::Result<Outcome> {
-    not_built("cellguard demo")
+    anyhow::bail!("cellguard demo is not built yet")
 }
 
-fn not_built(what: &str) -> anyhow::Result<crate::cli::Outcome> {
-    anyhow::bail!("{what} is not built yet")
+// PLACEHOLDER until tasks::robot lands: drains commands. Never landed.
+async fn robot_link_placeholder(
+    mut commands_rx: mpsc::Receiver<Command>,
+    _inputs_tx: mpsc::Sender<Stamped>,
+    _clock: Clock,
+    _metrics: Arc<Metrics>,
+) -> anyhow::Result<()> {
+    while let Some(command) = commands_rx.recv().await {
+        tracing::info!(?command, "robot command (placeholder link)");
+    }
+    Ok(())
 }
-
-/// How long the shutdown may take once requested (final stop written, recordings flushed);
-/// `TimeoutStopSec` in the unit is larger.
-pub const SHUTDOWN_GRACE: std::time::Duration = std::time::Duration::from_secs(5);

@@ -159,6 +159,7 @@ impl ControllerTask {
         let mut requests_open = true;
         let mut config_open = true;
         self.config_rx.mark_unchanged();
+        self.metrics.set_state(self.core.state().name());
         self.drain(None)?;
         self.publish();
         loop {

@@ -325,3 +325,166 @@ fn unix_seconds_now() -> f64 {
         .duration_since(SystemTime::UNIX_EPOCH)
         .map_or(0.0, |d| d.as_secs_f64())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const EXAMPLE: &str = include_str!("../../config/cellguard.toml");
+
+    struct Fixture {
+        dir: PathBuf,
+        path: PathBuf,
+        reloader: Reloader,
+        state_rx: watch::Receiver<Arc<ConfigState>>,
+        token_rx: watch::Receiver<Option<String>>,
+        metrics: Arc<Metrics>,
+    }
+
+    impl Drop for Fixture {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
+
+    fn fixture(tag: &str) -> Fixture {
+        let dir = std::env::temp_dir().join(format!(
+            "cellguard-reload-{tag}-{}",
+            std::process::id()
+        ));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let path = dir.join("cellguard.toml");
+        std::fs::write(&path, EXAMPLE).expect("write");
+        let config = Config::load(&path).expect("example is valid");
+        let (state_tx, state_rx) = watch::channel(Arc::new(ConfigState::initial(config, &path)));
+        let (token_tx, token_rx) = watch::channel(None);
+        let metrics = Arc::new(Metrics::new());
+        let reloader = Reloader::new(
+            path.clone(),
+            state_tx,
+            token_tx,
+            Arc::clone(&metrics),
+            LogHandle::inert(),
+        );
+        Fixture {
+            dir,
+            path,
+            reloader,
+            state_rx,
+            token_rx,
+            metrics,
+        }
+    }
+
+    /// Replaces the file the way editors do: write a temporary file, rename it over.
+    fn save(path: &Path, text: &str) {
+        let tmp = path.with_extension("toml.tmp");
+        std::fs::write(&tmp, text).expect("write tmp");
+        std::fs::rename(&tmp, path).expect("rename");
+    }
+
+    #[test]
+    fn an_invalid_file_keeps_the_running_config_and_says_so() {
+        let f = fixture("invalid");
+        let before = Arc::clone(&f.state_rx.borrow());
+        save(&f.path, &EXAMPLE.replace("stop_distance_m = 0.5", "stop_distance_m = -2"));
+        let outcome = f.reloader.reload_once("sighup", false);
+        let ReloadOutcome::Rejected { problems } = outcome else {
+            panic!("expected a rejection, got {outcome:?}");
+        };
+        assert!(problems.iter().any(|p| p.starts_with("safety.zones.stop_distance_m")), "{problems:?}");
+        let after = Arc::clone(&f.state_rx.borrow());
+        assert!(Arc::ptr_eq(&before.config, &after.config), "the running config was replaced");
+        assert_eq!(after.generation, before.generation);
+        assert!(!after.last_reload_successful);
+        assert_eq!(after.last_problems, problems);
+        assert_eq!(f.metrics.config_last_reload_successful.get(), 0);
+        let text = f.metrics.encode();
+        assert!(text.contains("cellguard_config_reloads_total{result=\"failure\"} 1"), "{text}");
+    }
+
+    #[test]
+    fn a_valid_file_is_published_with_a_new_generation() {
+        let f = fixture("valid");
+        let text = EXAMPLE
+            .replace("stop_distance_m = 0.5", "stop_distance_m = 0.8")
+            .replace("# reset_token = \"change-me-operator-token\"", "reset_token = \"operator-token-1\"");
+        save(&f.path, &text);
+        let outcome = f.reloader.reload_once("sighup", false);
+        assert_eq!(outcome, ReloadOutcome::Applied { restart_required: Vec::new() });
+        let state = Arc::clone(&f.state_rx.borrow());
+        assert_eq!(state.generation, 1);
+        assert!(state.last_reload_successful);
+        assert_eq!(state.config.sha256, sha256_hex(text.as_bytes()));
+        assert_eq!(f.token_rx.borrow().as_deref(), Some("operator-token-1"));
+        assert_eq!(f.metrics.config_last_reload_successful.get(), 1);
+    }
+
+    #[test]
+    fn restart_only_changes_are_applied_around_and_reported() {
+        let f = fixture("restart");
+        save(&f.path, &EXAMPLE.replace("127.0.0.1:9100", "127.0.0.1:9101"));
+        let outcome = f.reloader.reload_once("sighup", false);
+        assert_eq!(
+            outcome,
+            ReloadOutcome::Applied { restart_required: vec!["http.listen".to_owned()] }
+        );
+        assert_eq!(f.state_rx.borrow().restart_required, vec!["http.listen".to_owned()]);
+    }
+
+    #[test]
+    fn an_unchanged_file_is_not_a_reload_for_file_events() {
+        let f = fixture("unchanged");
+        assert_eq!(f.reloader.reload_once("file change", true), ReloadOutcome::Unchanged);
+        std::fs::remove_file(&f.path).expect("remove");
+        // Between an editor's delete and create: wait for the create.
+        assert_eq!(f.reloader.reload_once("file change", true), ReloadOutcome::Unchanged);
+        assert_eq!(f.state_rx.borrow().generation, 0);
+    }
+
+    #[tokio::test]
+    async fn saving_by_rename_is_seen_through_the_directory_watch() {
+        let mut f = fixture("watch");
+        let triggers = ReloadTriggers::install(&f.path).expect("triggers");
+        assert!(triggers.watcher.is_some(), "no directory watch");
+        let token = CancellationToken::new();
+        let reloader = Reloader::new(
+            f.path.clone(),
+            // Take over the fixture's reloader: swap in a fresh one bound to the same watch.
+            std::mem::replace(&mut f.reloader, dummy_reloader()).state_tx,
+            watch::channel(None).0,
+            Arc::clone(&f.metrics),
+            LogHandle::inert(),
+        );
+        let task = tokio::spawn(run(reloader, triggers, token.clone()));
+        for (i, distance) in ["0.6", "0.7"].iter().enumerate() {
+            save(&f.path, &EXAMPLE.replace("stop_distance_m = 0.5", &format!("stop_distance_m = {distance}")));
+            let wanted = u64::try_from(i + 1).unwrap_or(u64::MAX);
+            let seen = tokio::time::timeout(Duration::from_secs(10), async {
+                loop {
+                    if f.state_rx.borrow_and_update().generation >= wanted {
+                        return;
+                    }
+                    if f.state_rx.changed().await.is_err() {
+                        return;
+                    }
+                }
+            })
+            .await;
+            assert!(seen.is_ok(), "save {} was not picked up", i + 1);
+        }
+        token.cancel();
+        let _ = task.await;
+    }
+
+    fn dummy_reloader() -> Reloader {
+        let config = Config::from_toml_str(EXAMPLE).expect("example");
+        Reloader::new(
+            PathBuf::from("/nonexistent"),
+            watch::channel(Arc::new(ConfigState::initial(config, Path::new("/nonexistent")))).0,
+            watch::channel(None).0,
+            Arc::new(Metrics::new()),
+            LogHandle::inert(),
+        )
+    }
+}
