@@ -27,6 +27,7 @@ use tracing::Instrument as _;
 
 use crate::cli::{DemoArgs, Outcome, RunArgs};
 use crate::config::Config;
+use crate::sim::camera::Scenario;
 use crate::core::{Controller, Time};
 use crate::metrics::{Metrics, ReloadResult};
 use crate::tasks::controller::{Clock, Command, ControllerTask, Request, Stamped, StatusSource};
@@ -472,6 +473,57 @@ pub fn run_daemon(args: &RunArgs) -> anyhow::Result<Outcome> {
         daemon.request_shutdown();
         daemon.finished().await.map(|()| Outcome::Ok)
     })
+}
+
+/// The demo's config, embedded so that the binary works from any directory.
+pub const DEMO_CONFIG: &str = include_str!("../config/demo.toml");
+
+/// Rewrites a config text for a simulated cell: `[[cameras]]` become the scenario's cameras
+/// (ids, joint sets, units and poses must match what the simulated cameras send), and the
+/// sensor listeners move to free ports. The result is an ordinary config text, validated as
+/// any other (its sha256 is what `/api/status` reports).
+pub fn sim_config_text(base: &str, scenario: &Scenario) -> anyhow::Result<String> {
+    let mut table: toml::Table = toml::from_str(base).context("base config is not TOML")?;
+    let mut cameras = Vec::new();
+    for camera in &scenario.cameras {
+        let pose = camera.pose.camera_to_world;
+        let t = pose.translation.vector;
+        let q = pose.rotation.quaternion();
+        // Three frame periods plus margin, never below the documented 150 ms.
+        let timeout_ms = (4.5 * 1000.0 / camera.rate_hz.max(1.0)).ceil().max(150.0);
+        let mut entry = toml::Table::new();
+        entry.insert("id".into(), camera.id.clone().into());
+        entry.insert(
+            "joint_set".into(),
+            crate::perception::joints::joint_set_name(camera.joint_set).into(),
+        );
+        entry.insert("timeout_ms".into(), toml::Value::Integer(timeout_ms as i64));
+        entry.insert("required".into(), true.into());
+        entry.insert(
+            "units".into(),
+            if camera.millimetres { "mm" } else { "m" }.into(),
+        );
+        entry.insert("clock".into(), "synchronized".into());
+        let mut pose_table = toml::Table::new();
+        pose_table.insert("x_m".into(), t.x.into());
+        pose_table.insert("y_m".into(), t.y.into());
+        pose_table.insert("z_m".into(), t.z.into());
+        pose_table.insert(
+            "quaternion_wxyz".into(),
+            toml::Value::Array(vec![q.w.into(), q.i.into(), q.j.into(), q.k.into()]),
+        );
+        entry.insert("pose".into(), pose_table.into());
+        cameras.push(toml::Value::Table(entry));
+    }
+    table.insert("cameras".into(), toml::Value::Array(cameras));
+    let sensors = table
+        .entry("sensors")
+        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    if let Some(sensors) = sensors.as_table_mut() {
+        sensors.insert("skeleton_listen".into(), "127.0.0.1:0".into());
+        sensors.insert("depth_listen".into(), "127.0.0.1:0".into());
+    }
+    toml::to_string(&table).context("serializing the demo config")
 }
 
 /// `cellguard demo`.

@@ -263,3 +263,24 @@ fn systemd_unit_has_the_agreed_lifecycle_settings() {
     );
     assert!(seconds("WatchdogSec=") > 0.0);
 }
+
+#[test]
+fn the_demo_config_adapts_to_every_builtin_scenario() {
+    use cellguard::sim::camera::Scenario;
+    for (name, _) in cellguard::sim::camera::scenario::BUILTIN {
+        let scenario = Scenario::builtin(name).unwrap_or_else(|| panic!("builtin {name} loads"));
+        let text = cellguard::app::sim_config_text(cellguard::app::DEMO_CONFIG, &scenario)
+            .unwrap_or_else(|e| panic!("{name}: {e:#}"));
+        let config = Config::from_toml_str(&text)
+            .unwrap_or_else(|e| panic!("{name}: {}", e.problem_lines().join("\n")));
+        let ids: Vec<&str> = config.cameras.iter().map(|c| c.id.as_str()).collect();
+        let wanted: Vec<&str> = scenario.cameras.iter().map(|c| c.id.as_str()).collect();
+        assert_eq!(ids, wanted, "{name}");
+        for (camera, spec) in config.cameras.iter().zip(&scenario.cameras) {
+            let a = camera.spec.extrinsics.camera_to_world;
+            let b = spec.pose.camera_to_world;
+            let d = (a.translation.vector - b.translation.vector).norm() + a.rotation.angle_to(&b.rotation);
+            assert!(d < 1e-9, "{name}: camera {} pose differs by {d}", camera.id);
+        }
+    }
+}
