@@ -27,9 +27,10 @@ use tracing::Instrument as _;
 
 use crate::cli::{DemoArgs, Outcome, RunArgs};
 use crate::config::Config;
-use crate::sim::camera::Scenario;
 use crate::core::{Controller, Time};
 use crate::metrics::{Metrics, ReloadResult};
+use crate::sim::camera::{Scenario, SimCamera, SimCameraOptions};
+use crate::sim::robot::{SimPorts, SimRobot, SimRobotHandle, SimRobotOptions};
 use crate::tasks::controller::{Clock, Command, ControllerTask, Request, Stamped, StatusSource};
 use crate::tasks::http::{self, ConfigStatus, HttpState, Status, ZonesStatus};
 use crate::tasks::reload::{self, ConfigState, ReloadTriggers, Reloader};
@@ -100,7 +101,9 @@ impl Daemon {
 
         let config_state = ConfigState::initial(
             config,
-            config_path.as_deref().unwrap_or(std::path::Path::new("(embedded)")),
+            config_path
+                .as_deref()
+                .unwrap_or(std::path::Path::new("(embedded)")),
         );
         let config = Arc::clone(&config_state.config);
         let (config_tx, config_rx) = watch::channel(Arc::new(config_state));
@@ -114,7 +117,9 @@ impl Daemon {
         let http_listener = tokio::net::TcpListener::bind(http_addr)
             .await
             .with_context(|| format!("cannot listen on {http_addr} (http.listen)"))?;
-        let http_addr = http_listener.local_addr().context("http listener address")?;
+        let http_addr = http_listener
+            .local_addr()
+            .context("http listener address")?;
         let sensors = Sensors::bind(SensorsOptions {
             sensors: config.sensors.clone(),
             cameras: config.cameras.clone(),
@@ -129,7 +134,9 @@ impl Daemon {
         let sensor_stats = sensors.stats();
         let sensors_reconfigure = sensors.reconfigure();
         let triggers = match &config_path {
-            Some(path) => Some(ReloadTriggers::install(path).context("installing reload triggers")?),
+            Some(path) => {
+                Some(ReloadTriggers::install(path).context("installing reload triggers")?)
+            }
             None => None,
         };
 
@@ -180,7 +187,7 @@ impl Daemon {
             let inputs_tx = inputs_tx.clone();
             let metrics = Arc::clone(&metrics);
             async move { robot_link_placeholder(commands_rx, inputs_tx, clock, metrics).await }
-            .instrument(tracing::info_span!("robot"))
+                .instrument(tracing::info_span!("robot"))
         });
 
         // Sensors.
@@ -189,7 +196,11 @@ impl Daemon {
             let inputs_tx = inputs_tx.clone();
             async move {
                 sensors
-                    .run(inputs_tx, |received, input| Stamped { received, input }, token)
+                    .run(
+                        inputs_tx,
+                        |received, input| Stamped { received, input },
+                        token,
+                    )
                     .await
                     .map_err(anyhow::Error::from)
             }
@@ -278,12 +289,7 @@ impl Daemon {
         );
         systemd::ready(&format!("running config {}", &config.sha256[..12]));
 
-        let supervisor = tokio::spawn(supervise(
-            shutdown.clone(),
-            root,
-            tracker,
-            exit_rx,
-        ));
+        let supervisor = tokio::spawn(supervise(shutdown.clone(), root, tracker, exit_rx));
         Ok(Daemon {
             http_addr,
             skeleton_addr,
@@ -479,11 +485,29 @@ pub fn run_daemon(args: &RunArgs) -> anyhow::Result<Outcome> {
 pub const DEMO_CONFIG: &str = include_str!("../config/demo.toml");
 
 /// Rewrites a config text for a simulated cell: `[[cameras]]` become the scenario's cameras
-/// (ids, joint sets, units and poses must match what the simulated cameras send), and the
-/// sensor listeners move to free ports. The result is an ordinary config text, validated as
+/// (ids, joint sets, units and poses must match what the simulated cameras send), the robot
+/// link points at the simulator's ports (when given), and the sensor listeners move to free
+/// ports. The result is an ordinary config text, validated as
 /// any other (its sha256 is what `/api/status` reports).
-pub fn sim_config_text(base: &str, scenario: &Scenario) -> anyhow::Result<String> {
+pub fn sim_config_text(
+    base: &str,
+    scenario: &Scenario,
+    robot: Option<&SimPorts>,
+) -> anyhow::Result<String> {
     let mut table: toml::Table = toml::from_str(base).context("base config is not TOML")?;
+    if let Some(ports) = robot
+        && let Some(section) = table.get_mut("robot").and_then(|r| r.as_table_mut())
+    {
+        section.remove("port_base");
+        section.insert("host".into(), ports.rtde.ip().to_string().into());
+        for (key, addr) in [
+            ("rtde_port", ports.rtde),
+            ("dashboard_port", ports.dashboard),
+            ("script_port", ports.secondary),
+        ] {
+            section.insert(key.into(), toml::Value::Integer(i64::from(addr.port())));
+        }
+    }
     let mut cameras = Vec::new();
     for camera in &scenario.cameras {
         let pose = camera.pose.camera_to_world;
@@ -526,9 +550,143 @@ pub fn sim_config_text(base: &str, scenario: &Scenario) -> anyhow::Result<String
     toml::to_string(&table).context("serializing the demo config")
 }
 
-/// `cellguard demo`.
-pub fn run_demo(_args: &DemoArgs) -> anyhow::Result<Outcome> {
-    anyhow::bail!("cellguard demo is not built yet")
+/// The demo's default HTTP address (the spec's default port), when `--http` is not given.
+pub const DEMO_HTTP: &str = "127.0.0.1:9100";
+
+/// `cellguard demo`: sim-robot, simulated cameras and the daemon in one process, wired over
+/// loopback sockets with the real protocols.
+pub fn run_demo(args: &DemoArgs) -> anyhow::Result<Outcome> {
+    let scenario_name = args.scenario.as_deref().unwrap_or("demo");
+    let scenario = match Scenario::by_name_or_path(scenario_name) {
+        Ok(scenario) => scenario,
+        Err(err) => return Ok(Outcome::Usage(format!("--scenario {scenario_name}: {err}"))),
+    };
+    let duration = match args.duration {
+        Some(secs) if !(secs.is_finite() && secs > 0.0) => {
+            return Ok(Outcome::Usage(format!(
+                "--duration {secs}: must be a positive number of seconds"
+            )));
+        }
+        Some(secs) => Some(Duration::from_secs_f64(secs)),
+        None => None,
+    };
+    let demo_config = |robot: Option<&SimPorts>| -> anyhow::Result<Config> {
+        let text = sim_config_text(DEMO_CONFIG, &scenario, robot)?;
+        Config::from_toml_str(&text).map_err(|err| {
+            anyhow::anyhow!(
+                "the demo config is invalid: {}",
+                err.problem_lines().join("; ")
+            )
+        })
+    };
+    let config = demo_config(None)?;
+    let log = telemetry::init(&config.logging);
+    let sim = SimRobot::start(SimRobotOptions {
+        model: config.robot_model_name.clone(),
+        ..SimRobotOptions::default()
+    })
+    .context("starting the simulated UR controller")?;
+    let config = demo_config(Some(&sim.ports()))?;
+    let runtime = runtime()?;
+    runtime.block_on(demo(config, scenario, sim, args.http, duration, log))
+}
+
+async fn demo(
+    config: Config,
+    scenario: Scenario,
+    sim: SimRobotHandle,
+    http: Option<SocketAddr>,
+    duration: Option<Duration>,
+    log: LogHandle,
+) -> anyhow::Result<Outcome> {
+    let mut sigterm = signal(SignalKind::terminate()).context("installing SIGTERM handler")?;
+    let mut sigint = signal(SignalKind::interrupt()).context("installing SIGINT handler")?;
+    let default_http: SocketAddr = DEMO_HTTP.parse().context("demo http address")?;
+    let options = |config: Config, http_listen: SocketAddr, log: LogHandle| DaemonOptions {
+        config,
+        config_path: None,
+        http_listen: Some(http_listen),
+        log,
+        systemd_watchdog: false,
+    };
+    let mut daemon = match Daemon::start(options(
+        config.clone(),
+        http.unwrap_or(default_http),
+        log.clone(),
+    ))
+    .await
+    {
+        Ok(daemon) => daemon,
+        // The default port may be taken (a real cellguard on this machine): use a free one.
+        Err(err) if http.is_none() => {
+            tracing::warn!(error = %format!("{err:#}"), "default demo port busy; using a free port");
+            Daemon::start(options(
+                config.clone(),
+                SocketAddr::from(([127, 0, 0, 1], 0)),
+                log,
+            ))
+            .await?
+        }
+        Err(err) => return Err(err),
+    };
+    let camera = SimCamera::start(SimCameraOptions {
+        scenario: scenario.clone(),
+        connect: daemon.skeleton_addr,
+        depth: None,
+        camera_id: None,
+        token: config.sensors.token.clone(),
+    })
+    .map_err(|err| anyhow::anyhow!("starting the simulated cameras: {err}"))?;
+    {
+        let mut out = std::io::stdout().lock();
+        writeln!(
+            out,
+            "cellguard demo: scenario {:?} ({})",
+            scenario.name, scenario.description
+        )?;
+        writeln!(out, "  dashboard  http://{}/", daemon.http_addr)?;
+        writeln!(out, "  status     http://{}/api/status", daemon.http_addr)?;
+        writeln!(out, "  metrics    http://{}/metrics", daemon.http_addr)?;
+        writeln!(
+            out,
+            "  sim-robot  dashboard {} RTDE {}",
+            sim.ports().dashboard,
+            sim.ports().rtde
+        )?;
+        match duration {
+            Some(d) => writeln!(
+                out,
+                "  exits after {:.1} s (Ctrl-C to stop earlier)",
+                d.as_secs_f64()
+            )?,
+            None => writeln!(out, "  Ctrl-C to stop")?,
+        }
+        out.flush()?;
+    }
+    let timer = async {
+        match duration {
+            Some(d) => tokio::time::sleep(d).await,
+            None => std::future::pending().await,
+        }
+    };
+    let early = tokio::select! {
+        _ = sigterm.recv() => None,
+        _ = sigint.recv() => None,
+        () = timer => None,
+        result = daemon.finished() => Some(result),
+    };
+    // The robot is stopped first (the daemon's final command), then the cameras and the
+    // simulated controller go away.
+    let result = match early {
+        Some(result) => result,
+        None => {
+            daemon.request_shutdown();
+            daemon.finished().await
+        }
+    };
+    camera.stop().await;
+    let _ = tokio::task::spawn_blocking(move || sim.shutdown()).await;
+    result.map(|()| Outcome::Ok)
 }
 
 // PLACEHOLDER until tasks::robot lands: drains commands. Never landed.

@@ -140,8 +140,6 @@ pub struct Metrics {
     pub camera_bodies: Family<CameraLabels, Gauge>,
     /// `cellguard_decision_latency_seconds`: frame received → resulting robot command written.
     pub decision_latency_seconds: Histogram,
-    /// `cellguard_decision_latency_max_seconds`: the largest decision latency since start.
-    pub decision_latency_max_seconds: GaugeF64,
     /// `cellguard_capture_latency_seconds`: camera capture → frame received.
     pub capture_latency_seconds: Histogram,
     /// `cellguard_control_cycle_duration_seconds`: time spent in one controller wake-up.
@@ -230,12 +228,6 @@ impl Metrics {
             "decision_latency_seconds",
             "Frame received on the socket to the resulting robot command written",
             decision_latency_seconds.clone(),
-        );
-        let decision_latency_max_seconds = GaugeF64::default();
-        registry.register(
-            "decision_latency_max_seconds",
-            "Largest decision latency observed since start",
-            decision_latency_max_seconds.clone(),
         );
         let capture_latency_seconds = Histogram::new(CAPTURE_LATENCY_BUCKETS);
         registry.register(
@@ -333,7 +325,6 @@ impl Metrics {
             camera_frame_age_seconds,
             camera_bodies,
             decision_latency_seconds,
-            decision_latency_max_seconds,
             capture_latency_seconds,
             control_cycle_duration_seconds,
             robot_connected,
@@ -363,15 +354,6 @@ impl Metrics {
     /// The content type of [`Metrics::encode`].
     pub const CONTENT_TYPE: &'static str =
         prometheus_client::encoding::prometheus_text::CONTENT_TYPE;
-
-    /// Records one decision latency (frame received → robot command written).
-    pub fn observe_decision_latency(&self, seconds: f64) {
-        self.decision_latency_seconds.observe(seconds);
-        if seconds > self.decision_latency_max_seconds.get() {
-            // A lost race between two writers only loses a near-equal maximum.
-            self.decision_latency_max_seconds.set(seconds);
-        }
-    }
 
     /// Counts one accepted frame of `camera`.
     pub fn frame_accepted(&self, camera: &str) {

@@ -51,7 +51,9 @@ fn the_example_documents_every_key_it_sets() {
     let mut undocumented = Vec::new();
     for (i, line) in lines.iter().enumerate() {
         let trimmed = line.trim();
-        if trimmed.is_empty() || trimmed.starts_with('#') || trimmed.starts_with('[') {
+        // Only `key = value` lines are keys (not section headers, comments or the
+        // continuation lines of a multi-line array).
+        if trimmed.starts_with('#') || trimmed.starts_with('[') || !trimmed.contains('=') {
             continue;
         }
         let mut j = i;
@@ -269,7 +271,7 @@ fn the_demo_config_adapts_to_every_builtin_scenario() {
     use cellguard::sim::camera::Scenario;
     for (name, _) in cellguard::sim::camera::scenario::BUILTIN {
         let scenario = Scenario::builtin(name).unwrap_or_else(|| panic!("builtin {name} loads"));
-        let text = cellguard::app::sim_config_text(cellguard::app::DEMO_CONFIG, &scenario)
+        let text = cellguard::app::sim_config_text(cellguard::app::DEMO_CONFIG, &scenario, None)
             .unwrap_or_else(|e| panic!("{name}: {e:#}"));
         let config = Config::from_toml_str(&text)
             .unwrap_or_else(|e| panic!("{name}: {}", e.problem_lines().join("\n")));
@@ -279,7 +281,8 @@ fn the_demo_config_adapts_to_every_builtin_scenario() {
         for (camera, spec) in config.cameras.iter().zip(&scenario.cameras) {
             let a = camera.spec.extrinsics.camera_to_world;
             let b = spec.pose.camera_to_world;
-            let d = (a.translation.vector - b.translation.vector).norm() + a.rotation.angle_to(&b.rotation);
+            let d = (a.translation.vector - b.translation.vector).norm()
+                + a.rotation.angle_to(&b.rotation);
             assert!(d < 1e-9, "{name}: camera {} pose differs by {d}", camera.id);
         }
     }

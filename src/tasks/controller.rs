@@ -191,9 +191,13 @@ impl ControllerTask {
                         let _ = self.drain(None);
                         return Err(ControllerError::InputsClosed);
                     };
+                    // Decision latency is defined from a camera frame's arrival (product spec
+                    // §7); commands caused by robot samples or timers carry no start time.
+                    let from_frame = matches!(stamped.input, Input::Camera(_) | Input::PointCloud(_))
+                        .then_some(stamped.received);
                     let now = self.clock.now();
                     self.core.handle_input(now, stamped.input);
-                    state_changed = self.drain(Some(stamped.received))?;
+                    state_changed = self.drain(from_frame)?;
                 }
                 request = self.requests_rx.recv(), if requests_open => {
                     started = Instant::now();

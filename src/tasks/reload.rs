@@ -348,10 +348,8 @@ mod tests {
     }
 
     fn fixture(tag: &str) -> Fixture {
-        let dir = std::env::temp_dir().join(format!(
-            "cellguard-reload-{tag}-{}",
-            std::process::id()
-        ));
+        let dir =
+            std::env::temp_dir().join(format!("cellguard-reload-{tag}-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("temp dir");
         let path = dir.join("cellguard.toml");
         std::fs::write(&path, EXAMPLE).expect("write");
@@ -387,20 +385,34 @@ mod tests {
     fn an_invalid_file_keeps_the_running_config_and_says_so() {
         let f = fixture("invalid");
         let before = Arc::clone(&f.state_rx.borrow());
-        save(&f.path, &EXAMPLE.replace("stop_distance_m = 0.5", "stop_distance_m = -2"));
+        save(
+            &f.path,
+            &EXAMPLE.replace("stop_distance_m = 0.5", "stop_distance_m = -2"),
+        );
         let outcome = f.reloader.reload_once("sighup", false);
         let ReloadOutcome::Rejected { problems } = outcome else {
             panic!("expected a rejection, got {outcome:?}");
         };
-        assert!(problems.iter().any(|p| p.starts_with("safety.zones.stop_distance_m")), "{problems:?}");
+        assert!(
+            problems
+                .iter()
+                .any(|p| p.starts_with("safety.zones.stop_distance_m")),
+            "{problems:?}"
+        );
         let after = Arc::clone(&f.state_rx.borrow());
-        assert!(Arc::ptr_eq(&before.config, &after.config), "the running config was replaced");
+        assert!(
+            Arc::ptr_eq(&before.config, &after.config),
+            "the running config was replaced"
+        );
         assert_eq!(after.generation, before.generation);
         assert!(!after.last_reload_successful);
         assert_eq!(after.last_problems, problems);
         assert_eq!(f.metrics.config_last_reload_successful.get(), 0);
         let text = f.metrics.encode();
-        assert!(text.contains("cellguard_config_reloads_total{result=\"failure\"} 1"), "{text}");
+        assert!(
+            text.contains("cellguard_config_reloads_total{result=\"failure\"} 1"),
+            "{text}"
+        );
     }
 
     #[test]
@@ -408,10 +420,18 @@ mod tests {
         let f = fixture("valid");
         let text = EXAMPLE
             .replace("stop_distance_m = 0.5", "stop_distance_m = 0.8")
-            .replace("# reset_token = \"change-me-operator-token\"", "reset_token = \"operator-token-1\"");
+            .replace(
+                "# reset_token = \"change-me-operator-token\"",
+                "reset_token = \"operator-token-1\"",
+            );
         save(&f.path, &text);
         let outcome = f.reloader.reload_once("sighup", false);
-        assert_eq!(outcome, ReloadOutcome::Applied { restart_required: Vec::new() });
+        assert_eq!(
+            outcome,
+            ReloadOutcome::Applied {
+                restart_required: Vec::new()
+            }
+        );
         let state = Arc::clone(&f.state_rx.borrow());
         assert_eq!(state.generation, 1);
         assert!(state.last_reload_successful);
@@ -423,22 +443,36 @@ mod tests {
     #[test]
     fn restart_only_changes_are_applied_around_and_reported() {
         let f = fixture("restart");
-        save(&f.path, &EXAMPLE.replace("127.0.0.1:9100", "127.0.0.1:9101"));
+        save(
+            &f.path,
+            &EXAMPLE.replace("127.0.0.1:9100", "127.0.0.1:9101"),
+        );
         let outcome = f.reloader.reload_once("sighup", false);
         assert_eq!(
             outcome,
-            ReloadOutcome::Applied { restart_required: vec!["http.listen".to_owned()] }
+            ReloadOutcome::Applied {
+                restart_required: vec!["http.listen".to_owned()]
+            }
         );
-        assert_eq!(f.state_rx.borrow().restart_required, vec!["http.listen".to_owned()]);
+        assert_eq!(
+            f.state_rx.borrow().restart_required,
+            vec!["http.listen".to_owned()]
+        );
     }
 
     #[test]
     fn an_unchanged_file_is_not_a_reload_for_file_events() {
         let f = fixture("unchanged");
-        assert_eq!(f.reloader.reload_once("file change", true), ReloadOutcome::Unchanged);
+        assert_eq!(
+            f.reloader.reload_once("file change", true),
+            ReloadOutcome::Unchanged
+        );
         std::fs::remove_file(&f.path).expect("remove");
         // Between an editor's delete and create: wait for the create.
-        assert_eq!(f.reloader.reload_once("file change", true), ReloadOutcome::Unchanged);
+        assert_eq!(
+            f.reloader.reload_once("file change", true),
+            ReloadOutcome::Unchanged
+        );
         assert_eq!(f.state_rx.borrow().generation, 0);
     }
 
@@ -458,7 +492,13 @@ mod tests {
         );
         let task = tokio::spawn(run(reloader, triggers, token.clone()));
         for (i, distance) in ["0.6", "0.7"].iter().enumerate() {
-            save(&f.path, &EXAMPLE.replace("stop_distance_m = 0.5", &format!("stop_distance_m = {distance}")));
+            save(
+                &f.path,
+                &EXAMPLE.replace(
+                    "stop_distance_m = 0.5",
+                    &format!("stop_distance_m = {distance}"),
+                ),
+            );
             let wanted = u64::try_from(i + 1).unwrap_or(u64::MAX);
             let seen = tokio::time::timeout(Duration::from_secs(10), async {
                 loop {
@@ -481,7 +521,11 @@ mod tests {
         let config = Config::from_toml_str(EXAMPLE).expect("example");
         Reloader::new(
             PathBuf::from("/nonexistent"),
-            watch::channel(Arc::new(ConfigState::initial(config, Path::new("/nonexistent")))).0,
+            watch::channel(Arc::new(ConfigState::initial(
+                config,
+                Path::new("/nonexistent"),
+            )))
+            .0,
             watch::channel(None).0,
             Arc::new(Metrics::new()),
             LogHandle::inert(),

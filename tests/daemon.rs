@@ -1,0 +1,739 @@
+//! End to end: the daemon against the simulated UR controller and simulated cameras on
+//! 127.0.0.1, real sockets and real protocols. Every test asserts what the ROBOT did (its
+//! joint speeds and speed slider in the simulator), not only what cellguard says.
+//!
+//! Waits are for conditions with generous deadlines (a loaded 2-core machine), never fixed
+//! sleeps standing in for an assertion; where a property must hold for a while (a latched
+//! stop) it is watched continuously over that while.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command as Process, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use tokio::net::TcpListener;
+use tokio::sync::watch;
+use tokio_util::sync::CancellationToken;
+
+use cellguard::app::{DEMO_CONFIG, Daemon, DaemonOptions, sim_config_text};
+use cellguard::config::Config;
+use cellguard::sim::camera::{Scenario, SimCamera, SimCameraHandle, SimCameraOptions};
+use cellguard::sim::robot::{SimPorts, SimRobot, SimRobotHandle, SimRobotOptions, SimState};
+use cellguard::tasks::http::Status;
+use cellguard::telemetry::LogHandle;
+
+/// Deadline for any one awaited condition.
+const WAIT: Duration = Duration::from_secs(40);
+
+fn moving(s: &SimState) -> bool {
+    s.qd.iter().any(|v| v.abs() > 0.02)
+}
+
+fn still(s: &SimState) -> bool {
+    s.qd.iter().all(|v| v.abs() < 1e-3)
+}
+
+fn full_speed(s: &SimState) -> bool {
+    moving(s) && s.target_speed_fraction > 0.98
+}
+
+fn reduced(s: &SimState) -> bool {
+    moving(s) && s.target_speed_fraction < 0.95
+}
+
+async fn robot_until(sim: &SimRobotHandle, what: &str, pred: impl FnMut(&SimState) -> bool) -> SimState {
+    let (state, ok) = sim.wait_for(WAIT, pred).await;
+    assert!(
+        ok,
+        "the robot never became {what} within {WAIT:?}; last state: slider {:.3}, qd {:?}, runtime_state {}, program {:?}",
+        state.target_speed_fraction, state.qd, state.runtime_state, state.program
+    );
+    state
+}
+
+/// Waits until the robot is at rest and stays at rest for a second (a momentary zero speed
+/// between two waypoints is not a stop).
+async fn robot_stops(sim: &SimRobotHandle, what: &str) {
+    let deadline = tokio::time::Instant::now() + WAIT;
+    loop {
+        robot_until(sim, what, still).await;
+        let (_, moved) = sim.wait_for(Duration::from_secs(1), moving).await;
+        if !moved {
+            return;
+        }
+        assert!(tokio::time::Instant::now() < deadline, "the robot never stayed {what}");
+    }
+}
+
+/// Watches the robot for `span` and fails as soon as `bad` holds.
+async fn robot_never(sim: &SimRobotHandle, span: Duration, what: &str, mut bad: impl FnMut(&SimState) -> bool) {
+    let (state, happened) = sim.wait_for(span, |s| bad(s)).await;
+    assert!(
+        !happened,
+        "the robot {what}: slider {:.3}, qd {:?}",
+        state.target_speed_fraction, state.qd
+    );
+}
+
+async fn status_until(
+    status: &mut watch::Receiver<Arc<Status>>,
+    what: &str,
+    mut pred: impl FnMut(&Status) -> bool,
+) -> Arc<Status> {
+    let result = tokio::time::timeout(WAIT, async {
+        loop {
+            let current = Arc::clone(&status.borrow_and_update());
+            if pred(&current) {
+                return current;
+            }
+            if status.changed().await.is_err() {
+                return current;
+            }
+        }
+    })
+    .await;
+    match result {
+        Ok(s) if pred(&s) => s,
+        Ok(s) => panic!("status never {what}; last: {} {:?}", s.state, s.cause),
+        Err(_) => {
+            let s = status.borrow();
+            panic!("status never {what} within {WAIT:?}; last: {} {:?}", s.state, s.cause)
+        }
+    }
+}
+
+/// A scenario: one camera as in the builtin library, one person on the -y axis.
+fn scenario(name: &str, waypoints: &str, extra: &str) -> Scenario {
+    let text = format!(
+        r#"
+name = "{name}"
+description = "test"
+duration_s = 120.0
+loop = false
+
+[[cameras]]
+id = "cam0"
+rate_hz = 30
+joint_set = "kinect_v2_25"
+pose = {{ x_m = 2.5, y_m = 1.0, z_m = 2.2, alpha_deg = 113.429, beta_deg = -37.403, gamma_deg = -165.254 }}
+{extra_camera}
+
+[[people]]
+id = 1
+height_m = 1.75
+waypoints = {waypoints}
+{extra}
+"#,
+        extra_camera = "",
+    );
+    Scenario::from_toml_str(&text, name).unwrap_or_else(|e| panic!("test scenario {name}: {e}"))
+}
+
+fn scenario_with_camera_events(name: &str, waypoints: &str, events: &str) -> Scenario {
+    let text = format!(
+        r#"
+name = "{name}"
+description = "test"
+duration_s = 120.0
+loop = false
+
+[[cameras]]
+id = "cam0"
+rate_hz = 30
+joint_set = "kinect_v2_25"
+pose = {{ x_m = 2.5, y_m = 1.0, z_m = 2.2, alpha_deg = 113.429, beta_deg = -37.403, gamma_deg = -165.254 }}
+events = {events}
+
+[[people]]
+id = 1
+height_m = 1.75
+waypoints = {waypoints}
+"#
+    );
+    Scenario::from_toml_str(&text, name).unwrap_or_else(|e| panic!("test scenario {name}: {e}"))
+}
+
+const FAR: &str = "[{ x_m = 0.0, y_m = -4.5, t_s = 0.0 }]";
+
+struct Cell {
+    sim: SimRobotHandle,
+    daemon: Daemon,
+    camera: Option<SimCameraHandle>,
+}
+
+fn start_sim() -> SimRobotHandle {
+    SimRobot::start(SimRobotOptions::default()).expect("sim-robot starts")
+}
+
+fn config_text(scenario: &Scenario, ports: &SimPorts, edit: impl FnOnce(String) -> String) -> String {
+    let text = sim_config_text(DEMO_CONFIG, scenario, Some(ports)).expect("sim config");
+    let text = text.replace("127.0.0.1:9100", "127.0.0.1:0");
+    edit(text)
+}
+
+async fn start_cell(scenario: Scenario, edit: impl FnOnce(String) -> String) -> Cell {
+    let sim = start_sim();
+    let text = config_text(&scenario, &sim.ports(), edit);
+    let config = Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{}", e.problem_lines().join("\n")));
+    let token = config.sensors.token.clone();
+    let daemon = Daemon::start(DaemonOptions {
+        config,
+        config_path: None,
+        http_listen: None,
+        log: LogHandle::inert(),
+        systemd_watchdog: false,
+    })
+    .await
+    .expect("daemon starts");
+    let camera = SimCamera::start(SimCameraOptions {
+        scenario,
+        connect: daemon.skeleton_addr,
+        depth: None,
+        camera_id: None,
+        token,
+    })
+    .expect("sim camera starts");
+    Cell {
+        sim,
+        daemon,
+        camera: Some(camera),
+    }
+}
+
+impl Cell {
+    async fn stop(mut self) {
+        self.daemon.request_shutdown();
+        let result = tokio::time::timeout(WAIT, self.daemon.finished()).await;
+        assert!(matches!(result, Ok(Ok(()))), "daemon did not shut down cleanly: {result:?}");
+        // The daemon's last word is a stop: the robot comes to rest and stays there.
+        robot_stops(&self.sim, "still after shutdown").await;
+        if let Some(camera) = self.camera.take() {
+            camera.stop().await;
+        }
+        let sim = self.sim;
+        let _ = tokio::task::spawn_blocking(move || sim.shutdown()).await;
+    }
+}
+
+// ---- a tiny HTTP/1.1 client (blocking, run off the runtime) -------------------------------
+
+fn http(addr: SocketAddr, method: &str, path: &str, headers: &[(&str, &str)]) -> (u16, String) {
+    let mut stream = TcpStream::connect(addr).expect("connect http");
+    stream.set_read_timeout(Some(Duration::from_secs(10))).expect("timeout");
+    let mut request = format!("{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Length: 0\r\n");
+    for (k, v) in headers {
+        request.push_str(&format!("{k}: {v}\r\n"));
+    }
+    request.push_str("\r\n");
+    stream.write_all(request.as_bytes()).expect("write request");
+    let mut response = String::new();
+    stream.read_to_string(&mut response).expect("read response");
+    let code = response
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    let body = response.split_once("\r\n\r\n").map(|(_, b)| b.to_owned()).unwrap_or_default();
+    (code, body)
+}
+
+async fn http_async(addr: SocketAddr, method: &'static str, path: &'static str, headers: Vec<(&'static str, String)>) -> (u16, String) {
+    tokio::task::spawn_blocking(move || {
+        let h: Vec<(&str, &str)> = headers.iter().map(|(k, v)| (*k, v.as_str())).collect();
+        http(addr, method, path, &h)
+    })
+    .await
+    .expect("http thread")
+}
+
+/// Parses Prometheus text exposition strictly enough to catch a malformed line: comments are
+/// `# HELP name text` or `# TYPE name type`; samples are `name{labels} value`.
+fn parse_prometheus(text: &str) -> Vec<(String, String, f64)> {
+    let mut samples = Vec::new();
+    for line in text.lines() {
+        if line.is_empty() {
+            continue;
+        }
+        if let Some(rest) = line.strip_prefix("# ") {
+            let mut parts = rest.splitn(3, ' ');
+            let kind = parts.next().unwrap_or("");
+            let name = parts.next().unwrap_or("");
+            assert!(matches!(kind, "HELP" | "TYPE"), "bad comment line {line:?}");
+            assert!(name.starts_with("cellguard_"), "metric without prefix: {line:?}");
+            if kind == "TYPE" {
+                let t = parts.next().unwrap_or("");
+                assert!(matches!(t, "counter" | "gauge" | "histogram" | "untyped" | "summary"), "bad type {line:?}");
+            }
+            continue;
+        }
+        let (series, value) = line.rsplit_once(' ').unwrap_or_else(|| panic!("bad sample line {line:?}"));
+        let (name, labels) = match series.split_once('{') {
+            Some((n, l)) => {
+                assert!(l.ends_with('}'), "bad labels {line:?}");
+                (n, l.trim_end_matches('}'))
+            }
+            None => (series, ""),
+        };
+        assert!(
+            name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == ':'),
+            "bad metric name {line:?}"
+        );
+        let value: f64 = match value {
+            "NaN" => f64::NAN,
+            "+Inf" => f64::INFINITY,
+            "-Inf" => f64::NEG_INFINITY,
+            v => v.parse().unwrap_or_else(|_| panic!("bad value {line:?}")),
+        };
+        samples.push((name.to_owned(), labels.to_owned(), value));
+    }
+    samples
+}
+
+fn metric(samples: &[(String, String, f64)], name: &str, labels: &str) -> Option<f64> {
+    samples
+        .iter()
+        .find(|(n, l, _)| n == name && l == labels)
+        .map(|(_, _, v)| *v)
+}
+
+// ---- tests ---------------------------------------------------------------------------------
+
+/// Far for 8 s (full speed), then into the slow zone, into the stop zone, and away again.
+const APPROACH: &str = "[
+  { x_m = 0.0, y_m = -4.5, t_s = 0.0 },
+  { x_m = 0.0, y_m = -4.5, t_s = 8.0 },
+  { x_m = 0.0, y_m = -1.5, speed_mps = 0.6 },
+  { x_m = 0.0, y_m = -1.5, t_s = 18.0 },
+  { x_m = 0.0, y_m = -0.5, speed_mps = 0.5 },
+  { x_m = 0.0, y_m = -0.5, t_s = 25.0 },
+  { x_m = 0.0, y_m = -4.5, speed_mps = 1.0 },
+]";
+
+async fn approach_slows_stops_and_resumes(law: &str) {
+    let cell = start_cell(scenario("approach", APPROACH, ""), |t| t.replace("law = \"zones\"", &format!("law = \"{law}\""))).await;
+    let mut status = cell.daemon.status.clone();
+    robot_until(&cell.sim, "at full speed", full_speed).await;
+    robot_until(&cell.sim, "slowed", reduced).await;
+    let stopped = status_until(&mut status, "in monitored_stop", |s| s.state == "monitored_stop").await;
+    assert!(stopped.min_separation_m.is_some(), "stopped without a separation: {stopped:?}");
+    robot_stops(&cell.sim, "still").await;
+    robot_until(&cell.sim, "moving again", moving).await;
+    status_until(&mut status, "back to normal", |s| s.state == "normal").await;
+    cell.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn zones_approach_slows_stops_and_resumes() {
+    approach_slows_stops_and_resumes("zones").await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn iso15066_approach_slows_stops_and_resumes() {
+    approach_slows_stops_and_resumes("iso15066").await;
+}
+
+/// At 4.5 m; raises the right hand at 8 s for 2 s.
+const HAND: &str = "poses = [
+  { t_s = 8.0, right = \"raised\", blend_s = 0.3 },
+  { t_s = 10.0, right = \"down\", blend_s = 0.3 },
+]";
+
+async fn hand_raise_latches_until_reset(token: Option<&str>) {
+    let token_owned = token.map(str::to_owned);
+    let cell = start_cell(scenario("hand", FAR, HAND), move |t| {
+        let t = t.replace("reset = \"auto\"", "reset = \"manual\"");
+        match token_owned {
+            Some(tok) => t.replace("[http]\n", &format!("[http]\nreset_token = \"{tok}\"\n")),
+            None => t,
+        }
+    })
+    .await;
+    let mut status = cell.daemon.status.clone();
+    robot_until(&cell.sim, "at full speed", full_speed).await;
+    status_until(&mut status, "in pose_stop", |s| s.state == "pose_stop").await;
+    robot_stops(&cell.sim, "still").await;
+    // Latched: the hand goes down at 10 s; the robot must stay stopped without a reset, well past
+    // the resume delay.
+    robot_never(&cell.sim, Duration::from_secs(6), "moved while the pose stop was latched", moving).await;
+    assert_eq!(cell.daemon.status.borrow().state, "pose_stop");
+    let addr = cell.daemon.http_addr;
+    if let Some(token) = token {
+        let (code, _) = http_async(addr, "POST", "/api/reset", vec![]).await;
+        assert_eq!(code, 401, "reset without the token was not refused");
+        let (code, _) = http_async(addr, "POST", "/api/reset", vec![("Authorization", "Bearer wrong-token-x".to_owned())]).await;
+        assert_eq!(code, 401, "reset with a wrong token was not refused");
+        robot_never(&cell.sim, Duration::from_secs(2), "moved after a refused reset", moving).await;
+        let (code, body) =
+            http_async(addr, "POST", "/api/reset", vec![("Authorization", format!("Bearer {token}"))]).await;
+        assert_eq!(code, 200, "{body}");
+    } else {
+        let (code, body) = http_async(addr, "POST", "/api/reset", vec![]).await;
+        assert_eq!(code, 200, "{body}");
+    }
+    robot_until(&cell.sim, "moving after the reset", moving).await;
+    cell.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn hand_raise_latches_a_pose_stop_until_an_authorized_reset() {
+    hand_raise_latches_until_reset(Some("operator-token-42")).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn hand_raise_latches_a_pose_stop_until_a_reset_without_token() {
+    hand_raise_latches_until_reset(None).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_silent_or_garbled_camera_stops_the_robot_until_it_recovers() {
+    let events = "[
+  { kind = \"silence\", from_s = 10.0, to_s = 13.0 },
+  { kind = \"bad_frames\", from_s = 22.0, to_s = 25.0, bad = \"malformed_json\" },
+]";
+    let cell = start_cell(scenario_with_camera_events("faults", FAR, events), |t| t).await;
+    let mut status = cell.daemon.status.clone();
+    for fault in ["silence", "garbage"] {
+        robot_until(&cell.sim, &format!("at full speed before the {fault}"), full_speed).await;
+        let s = status_until(&mut status, &format!("in fault during the {fault}"), |s| s.state == "fault").await;
+        assert!(s.cause.as_deref().is_some_and(|c| c.contains("camera")), "fault cause {:?}", s.cause);
+        robot_stops(&cell.sim, &format!("still during the {fault}")).await;
+        status_until(&mut status, &format!("out of fault after the {fault}"), |s| s.state != "fault").await;
+    }
+    robot_until(&cell.sim, "moving after the faults", moving).await;
+    let (code, body) = http_async(cell.daemon.http_addr, "GET", "/metrics", vec![]).await;
+    assert_eq!(code, 200);
+    let samples = parse_prometheus(&body);
+    let rejected = samples
+        .iter()
+        .filter(|(n, l, _)| n == "cellguard_frames_rejected_total" && l.contains("camera=\"cam0\""))
+        .map(|(_, _, v)| *v)
+        .sum::<f64>();
+    assert!(rejected > 0.0, "garbage was not counted as rejected");
+    cell.stop().await;
+}
+
+/// A loopback TCP proxy that can cut every connection (a pulled cable) and restore service.
+struct Proxy {
+    addr: SocketAddr,
+    up: Arc<AtomicBool>,
+    cut: watch::Sender<u64>,
+    cancel: CancellationToken,
+}
+
+impl Proxy {
+    async fn start(target: SocketAddr) -> Proxy {
+        let listener = TcpListener::bind("127.0.0.1:0").await.expect("proxy bind");
+        let addr = listener.local_addr().expect("proxy addr");
+        let up = Arc::new(AtomicBool::new(true));
+        let (cut, cut_rx) = watch::channel(0u64);
+        let cancel = CancellationToken::new();
+        let (up2, cancel2) = (Arc::clone(&up), cancel.clone());
+        tokio::spawn(async move {
+            loop {
+                let accepted = tokio::select! {
+                    () = cancel2.cancelled() => return,
+                    a = listener.accept() => a,
+                };
+                let Ok((mut inbound, _)) = accepted else { continue };
+                if !up2.load(Ordering::SeqCst) {
+                    drop(inbound);
+                    continue;
+                }
+                let mut cut_rx = cut_rx.clone();
+                cut_rx.borrow_and_update();
+                tokio::spawn(async move {
+                    let Ok(mut outbound) = tokio::net::TcpStream::connect(target).await else { return };
+                    tokio::select! {
+                        _ = tokio::io::copy_bidirectional(&mut inbound, &mut outbound) => {}
+                        _ = cut_rx.changed() => {}
+                    }
+                });
+            }
+        });
+        Proxy { addr, up, cut, cancel }
+    }
+
+    fn cut(&self) {
+        self.up.store(false, Ordering::SeqCst);
+        self.cut.send_modify(|n| *n += 1);
+    }
+
+    fn restore(&self) {
+        self.up.store(true, Ordering::SeqCst);
+    }
+}
+
+impl Drop for Proxy {
+    fn drop(&mut self) {
+        self.cancel.cancel();
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_robot_link_drop_faults_and_motion_waits_for_fresh_state_after_reconnect() {
+    let sim = start_sim();
+    let rtde = Proxy::start(sim.ports().rtde).await;
+    let script = Proxy::start(sim.ports().secondary).await;
+    let dashboard = Proxy::start(sim.ports().dashboard).await;
+    let mut ports = sim.ports();
+    ports.rtde = rtde.addr;
+    ports.secondary = script.addr;
+    ports.dashboard = dashboard.addr;
+    let scenario = scenario("link", FAR, "");
+    let text = config_text(&scenario, &ports, |t| t);
+    let config = Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{}", e.problem_lines().join("\n")));
+    let daemon = Daemon::start(DaemonOptions {
+        config,
+        config_path: None,
+        http_listen: None,
+        log: LogHandle::inert(),
+        systemd_watchdog: false,
+    })
+    .await
+    .expect("daemon starts");
+    let camera = SimCamera::start(SimCameraOptions {
+        scenario,
+        connect: daemon.skeleton_addr,
+        depth: None,
+        camera_id: None,
+        token: None,
+    })
+    .expect("camera");
+    let cell = Cell { sim, daemon, camera: Some(camera) };
+    let mut status = cell.daemon.status.clone();
+    robot_until(&cell.sim, "at full speed", full_speed).await;
+
+    for proxy in [&rtde, &script, &dashboard] {
+        proxy.cut();
+    }
+    // With cellguard's heartbeat gone the controller's watchdog stops the program by itself.
+    robot_stops(&cell.sim, "still after the link drop").await;
+    let s = status_until(&mut status, "in fault for the link", |s| s.state == "fault").await;
+    assert!(!s.robot.connected || s.cause.as_deref().is_some_and(|c| c.contains("robot")), "{s:?}");
+
+    for proxy in [&rtde, &script, &dashboard] {
+        proxy.restore();
+    }
+    status_until(&mut status, "reconnected", |s| s.robot.connected).await;
+    // No motion while cellguard is still in fault or startup: every moment the robot moves,
+    // cellguard must already be out of fault.
+    let daemon_status = cell.daemon.status.clone();
+    let (state, ok) = cell
+        .sim
+        .wait_for(WAIT, |s| {
+            if moving(s) {
+                let st = daemon_status.borrow();
+                assert!(
+                    st.state != "fault" && st.state != "startup",
+                    "the robot moved while cellguard was in {}",
+                    st.state
+                );
+                true
+            } else {
+                false
+            }
+        })
+        .await;
+    assert!(ok, "the robot did not resume after the link returned: {:?}", state.qd);
+    cell.stop().await;
+}
+
+// ---- the real binary ------------------------------------------------------------------------
+
+struct Process_ {
+    child: Child,
+    http: SocketAddr,
+    log: Arc<std::sync::Mutex<Vec<String>>>,
+}
+
+fn spawn_cellguard(config_path: &Path) -> Process_ {
+    let mut child = Process::new(env!("CARGO_BIN_EXE_cellguard"))
+        .arg("run")
+        .arg("--config")
+        .arg(config_path)
+        .env("RUST_LOG", "info")
+        .env_remove("NOTIFY_SOCKET")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn cellguard");
+    let stderr = child.stderr.take().expect("stderr");
+    let log = Arc::new(std::sync::Mutex::new(Vec::new()));
+    let (addr_tx, addr_rx) = std::sync::mpsc::channel();
+    let log2 = Arc::clone(&log);
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            if line.contains("cellguard ready")
+                && let Some(addr) = line
+                    .split_whitespace()
+                    .find_map(|w| w.strip_prefix("http="))
+                    .and_then(|a| a.parse::<SocketAddr>().ok())
+            {
+                let _ = addr_tx.send(addr);
+            }
+            log2.lock().unwrap_or_else(|p| p.into_inner()).push(line);
+        }
+    });
+    let http = addr_rx.recv_timeout(WAIT).unwrap_or_else(|_| {
+        let _ = child.kill();
+        panic!(
+            "cellguard did not report ready:\n{}",
+            log.lock().unwrap_or_else(|p| p.into_inner()).join("\n")
+        )
+    });
+    Process_ { child, http, log }
+}
+
+impl Process_ {
+    fn log_contains(&self, needle: &str) -> bool {
+        self.log
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .iter()
+            .any(|l| l.contains(needle))
+    }
+
+    fn signal(&self, name: &str) {
+        let status = Process::new("kill")
+            .arg(format!("-{name}"))
+            .arg(self.child.id().to_string())
+            .status()
+            .expect("run kill");
+        assert!(status.success());
+    }
+}
+
+impl Drop for Process_ {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+async fn until(what: &str, mut check: impl FnMut() -> bool) {
+    let deadline = tokio::time::Instant::now() + WAIT;
+    while !check() {
+        assert!(tokio::time::Instant::now() < deadline, "never {what} within {WAIT:?}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+async fn scrape(addr: SocketAddr) -> Vec<(String, String, f64)> {
+    let (code, body) = http_async(addr, "GET", "/metrics", vec![]).await;
+    assert_eq!(code, 200);
+    parse_prometheus(&body)
+}
+
+fn temp_dir(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("cellguard-e2e-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir
+}
+
+fn save(path: &Path, text: &str) {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, text).expect("write");
+    std::fs::rename(&tmp, path).expect("rename");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_daemon_process_reloads_on_sighup_and_the_robot_survives_sigkill() {
+    let sim = start_sim();
+    let scenario = scenario("process", FAR, "");
+    let dir = temp_dir("process");
+    let path = dir.join("cellguard.toml");
+    let good = config_text(&scenario, &sim.ports(), |t| t);
+    std::fs::write(&path, &good).expect("write config");
+    let process = spawn_cellguard(&path);
+    // The camera needs the daemon's skeleton port: the daemon listens on a free port, read it
+    // from /api/status? No: the config's sensors listen on port 0, so take it from the log.
+    let skeleton: SocketAddr = {
+        let mut found = None;
+        until("the skeleton address logged", || {
+            found = process
+                .log
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .iter()
+                .find_map(|l| {
+                    l.split_whitespace()
+                        .find_map(|w| w.strip_prefix("skeleton="))
+                        .and_then(|a| a.parse().ok())
+                });
+            found.is_some()
+        })
+        .await;
+        found.expect("skeleton address")
+    };
+    let camera = SimCamera::start(SimCameraOptions {
+        scenario,
+        connect: skeleton,
+        depth: None,
+        camera_id: None,
+        token: None,
+    })
+    .expect("camera");
+    robot_until(&sim, "at full speed", full_speed).await;
+
+    // /metrics parses as Prometheus text and carries the spec names.
+    let samples = scrape(process.http).await;
+    for name in [
+        "cellguard_state",
+        "cellguard_speed_fraction",
+        "cellguard_min_separation_meters",
+        "cellguard_protective_separation_meters",
+        "cellguard_frames_total",
+        "cellguard_camera_frame_age_seconds",
+        "cellguard_decision_latency_seconds_bucket",
+        "cellguard_capture_latency_seconds_bucket",
+        "cellguard_robot_connected",
+        "cellguard_robot_state_age_seconds",
+        "cellguard_config_reloads_total",
+        "cellguard_config_last_reload_successful",
+    ] {
+        assert!(samples.iter().any(|(n, _, _)| n == name), "/metrics lacks {name}");
+    }
+    assert_eq!(metric(&samples, "cellguard_state", "state=\"normal\""), Some(1.0));
+    assert_eq!(metric(&samples, "cellguard_robot_connected", ""), Some(1.0));
+    assert!(metric(&samples, "cellguard_frames_total", "camera=\"cam0\"").is_some_and(|v| v > 0.0));
+
+    // SIGHUP with an invalid file: the old config stays, the metric and the log say so.
+    save(&path, &good.replace("stop_distance_m = 0.5", "stop_distance_m = -3.0"));
+    process.signal("HUP");
+    let mut last = Vec::new();
+    let addr = process.http;
+    let deadline = tokio::time::Instant::now() + WAIT;
+    loop {
+        last = scrape(addr).await;
+        if metric(&last, "cellguard_config_reloads_total", "result=\"failure\"") == Some(1.0) {
+            break;
+        }
+        assert!(tokio::time::Instant::now() < deadline, "the failed reload was not counted");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert_eq!(metric(&last, "cellguard_config_last_reload_successful", ""), Some(0.0));
+    until("the rejected reload logged", || process.log_contains("safety.zones.stop_distance_m")).await;
+    robot_never(&sim, Duration::from_secs(2), "was slowed after a rejected reload", |s| s.target_speed_fraction < 0.98).await;
+
+    // A valid tighter file applies at once: the person at 4.5 m is now inside the slow zone.
+    save(&path, &good.replace("slow_distance_m = 1.5", "slow_distance_m = 8.0"));
+    process.signal("HUP");
+    robot_until(&sim, "slowed by the tighter config", reduced).await;
+    let samples = scrape(addr).await;
+    assert_eq!(metric(&samples, "cellguard_config_last_reload_successful", ""), Some(1.0));
+    assert_eq!(metric(&samples, "cellguard_config_reloads_total", "result=\"success\""), Some(2.0));
+
+    // SIGKILL: nothing of cellguard runs any more; the controller's RTDE watchdog stops the
+    // program because the heartbeat register is no longer refreshed.
+    let mut process = process;
+    process.child.kill().expect("sigkill");
+    let _ = process.child.wait();
+    robot_stops(&sim, "still after SIGKILL").await;
+    assert_ne!(sim.state().runtime_state, 2, "the program is still playing after cellguard died");
+    camera.stop().await;
+    let _ = tokio::task::spawn_blocking(move || sim.shutdown()).await;
+    let _ = std::fs::remove_dir_all(dir);
+}
