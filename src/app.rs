@@ -31,7 +31,9 @@ use crate::core::{Controller, Time};
 use crate::metrics::{Metrics, ReloadResult};
 use crate::sim::camera::{Scenario, SimCamera, SimCameraOptions};
 use crate::sim::robot::{SimPorts, SimRobot, SimRobotHandle, SimRobotOptions};
-use crate::tasks::controller::{Clock, Command, ControllerTask, Request, Stamped, StatusSource};
+use crate::tasks::controller::{
+    Clock, Command, ControllerTask, FlightRecorder, Request, Stamped, StatusSource,
+};
 use crate::tasks::http::{self, ConfigStatus, HttpState, Status, ZonesStatus};
 use crate::tasks::reload::{self, ConfigState, ReloadTriggers, Reloader};
 use crate::tasks::sensors::{self, SensorStats, Sensors, SensorsOptions};
@@ -170,6 +172,10 @@ impl Daemon {
             extra: Some(Arc::new(SensorStatus {
                 stats: Arc::clone(&sensor_stats),
             })),
+            recorder: config
+                .recording
+                .enabled
+                .then(|| FlightRecorder::new(config.recording.clone(), &config.source)),
             watchdog: if systemd_watchdog {
                 Watchdog::from_env()
             } else {

@@ -44,7 +44,11 @@ fn reduced(s: &SimState) -> bool {
     moving(s) && s.target_speed_fraction < 0.95
 }
 
-async fn robot_until(sim: &SimRobotHandle, what: &str, pred: impl FnMut(&SimState) -> bool) -> SimState {
+async fn robot_until(
+    sim: &SimRobotHandle,
+    what: &str,
+    pred: impl FnMut(&SimState) -> bool,
+) -> SimState {
     let (state, ok) = sim.wait_for(WAIT, pred).await;
     assert!(
         ok,
@@ -64,12 +68,20 @@ async fn robot_stops(sim: &SimRobotHandle, what: &str) {
         if !moved {
             return;
         }
-        assert!(tokio::time::Instant::now() < deadline, "the robot never stayed {what}");
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "the robot never stayed {what}"
+        );
     }
 }
 
 /// Watches the robot for `span` and fails as soon as `bad` holds.
-async fn robot_never(sim: &SimRobotHandle, span: Duration, what: &str, mut bad: impl FnMut(&SimState) -> bool) {
+async fn robot_never(
+    sim: &SimRobotHandle,
+    span: Duration,
+    what: &str,
+    mut bad: impl FnMut(&SimState) -> bool,
+) {
     let (state, happened) = sim.wait_for(span, |s| bad(s)).await;
     assert!(
         !happened,
@@ -100,7 +112,10 @@ async fn status_until(
         Ok(s) => panic!("status never {what}; last: {} {:?}", s.state, s.cause),
         Err(_) => {
             let s = status.borrow();
-            panic!("status never {what} within {WAIT:?}; last: {} {:?}", s.state, s.cause)
+            panic!(
+                "status never {what} within {WAIT:?}; last: {} {:?}",
+                s.state, s.cause
+            )
         }
     }
 }
@@ -168,7 +183,11 @@ fn start_sim() -> SimRobotHandle {
     SimRobot::start(SimRobotOptions::default()).expect("sim-robot starts")
 }
 
-fn config_text(scenario: &Scenario, ports: &SimPorts, edit: impl FnOnce(String) -> String) -> String {
+fn config_text(
+    scenario: &Scenario,
+    ports: &SimPorts,
+    edit: impl FnOnce(String) -> String,
+) -> String {
     let text = sim_config_text(DEMO_CONFIG, scenario, Some(ports)).expect("sim config");
     let text = text.replace("127.0.0.1:9100", "127.0.0.1:0");
     edit(text)
@@ -177,7 +196,8 @@ fn config_text(scenario: &Scenario, ports: &SimPorts, edit: impl FnOnce(String) 
 async fn start_cell(scenario: Scenario, edit: impl FnOnce(String) -> String) -> Cell {
     let sim = start_sim();
     let text = config_text(&scenario, &sim.ports(), edit);
-    let config = Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{}", e.problem_lines().join("\n")));
+    let config =
+        Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{}", e.problem_lines().join("\n")));
     let token = config.sensors.token.clone();
     let daemon = Daemon::start(DaemonOptions {
         config,
@@ -207,7 +227,10 @@ impl Cell {
     async fn stop(mut self) {
         self.daemon.request_shutdown();
         let result = tokio::time::timeout(WAIT, self.daemon.finished()).await;
-        assert!(matches!(result, Ok(Ok(()))), "daemon did not shut down cleanly: {result:?}");
+        assert!(
+            matches!(result, Ok(Ok(()))),
+            "daemon did not shut down cleanly: {result:?}"
+        );
         // The daemon's last word is a stop: the robot comes to rest and stays there.
         robot_stops(&self.sim, "still after shutdown").await;
         if let Some(camera) = self.camera.take() {
@@ -222,8 +245,12 @@ impl Cell {
 
 fn http(addr: SocketAddr, method: &str, path: &str, headers: &[(&str, &str)]) -> (u16, String) {
     let mut stream = TcpStream::connect(addr).expect("connect http");
-    stream.set_read_timeout(Some(Duration::from_secs(10))).expect("timeout");
-    let mut request = format!("{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Length: 0\r\n");
+    stream
+        .set_read_timeout(Some(Duration::from_secs(10)))
+        .expect("timeout");
+    let mut request = format!(
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Length: 0\r\n"
+    );
     for (k, v) in headers {
         request.push_str(&format!("{k}: {v}\r\n"));
     }
@@ -236,11 +263,19 @@ fn http(addr: SocketAddr, method: &str, path: &str, headers: &[(&str, &str)]) ->
         .nth(1)
         .and_then(|c| c.parse().ok())
         .unwrap_or(0);
-    let body = response.split_once("\r\n\r\n").map(|(_, b)| b.to_owned()).unwrap_or_default();
+    let body = response
+        .split_once("\r\n\r\n")
+        .map(|(_, b)| b.to_owned())
+        .unwrap_or_default();
     (code, body)
 }
 
-async fn http_async(addr: SocketAddr, method: &'static str, path: &'static str, headers: Vec<(&'static str, String)>) -> (u16, String) {
+async fn http_async(
+    addr: SocketAddr,
+    method: &'static str,
+    path: &'static str,
+    headers: Vec<(&'static str, String)>,
+) -> (u16, String) {
     tokio::task::spawn_blocking(move || {
         let h: Vec<(&str, &str)> = headers.iter().map(|(k, v)| (*k, v.as_str())).collect();
         http(addr, method, path, &h)
@@ -262,14 +297,22 @@ fn parse_prometheus(text: &str) -> Vec<(String, String, f64)> {
             let kind = parts.next().unwrap_or("");
             let name = parts.next().unwrap_or("");
             assert!(matches!(kind, "HELP" | "TYPE"), "bad comment line {line:?}");
-            assert!(name.starts_with("cellguard_"), "metric without prefix: {line:?}");
+            assert!(
+                name.starts_with("cellguard_"),
+                "metric without prefix: {line:?}"
+            );
             if kind == "TYPE" {
                 let t = parts.next().unwrap_or("");
-                assert!(matches!(t, "counter" | "gauge" | "histogram" | "untyped" | "summary"), "bad type {line:?}");
+                assert!(
+                    matches!(t, "counter" | "gauge" | "histogram" | "untyped" | "summary"),
+                    "bad type {line:?}"
+                );
             }
             continue;
         }
-        let (series, value) = line.rsplit_once(' ').unwrap_or_else(|| panic!("bad sample line {line:?}"));
+        let (series, value) = line
+            .rsplit_once(' ')
+            .unwrap_or_else(|| panic!("bad sample line {line:?}"));
         let (name, labels) = match series.split_once('{') {
             Some((n, l)) => {
                 assert!(l.ends_with('}'), "bad labels {line:?}");
@@ -278,7 +321,8 @@ fn parse_prometheus(text: &str) -> Vec<(String, String, f64)> {
             None => (series, ""),
         };
         assert!(
-            name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == ':'),
+            name.chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == ':'),
             "bad metric name {line:?}"
         );
         let value: f64 = match value {
@@ -313,12 +357,21 @@ const APPROACH: &str = "[
 ]";
 
 async fn approach_slows_stops_and_resumes(law: &str) {
-    let cell = start_cell(scenario("approach", APPROACH, ""), |t| t.replace("law = \"zones\"", &format!("law = \"{law}\""))).await;
+    let cell = start_cell(scenario("approach", APPROACH, ""), |t| {
+        t.replace("law = \"zones\"", &format!("law = \"{law}\""))
+    })
+    .await;
     let mut status = cell.daemon.status.clone();
     robot_until(&cell.sim, "at full speed", full_speed).await;
     robot_until(&cell.sim, "slowed", reduced).await;
-    let stopped = status_until(&mut status, "in monitored_stop", |s| s.state == "monitored_stop").await;
-    assert!(stopped.min_separation_m.is_some(), "stopped without a separation: {stopped:?}");
+    let stopped = status_until(&mut status, "in monitored_stop", |s| {
+        s.state == "monitored_stop"
+    })
+    .await;
+    assert!(
+        stopped.min_separation_m.is_some(),
+        "stopped without a separation: {stopped:?}"
+    );
     robot_stops(&cell.sim, "still").await;
     robot_until(&cell.sim, "moving again", moving).await;
     status_until(&mut status, "back to normal", |s| s.state == "normal").await;
@@ -357,17 +410,40 @@ async fn hand_raise_latches_until_reset(token: Option<&str>) {
     robot_stops(&cell.sim, "still").await;
     // Latched: the hand goes down at 10 s; the robot must stay stopped without a reset, well past
     // the resume delay.
-    robot_never(&cell.sim, Duration::from_secs(6), "moved while the pose stop was latched", moving).await;
+    robot_never(
+        &cell.sim,
+        Duration::from_secs(6),
+        "moved while the pose stop was latched",
+        moving,
+    )
+    .await;
     assert_eq!(cell.daemon.status.borrow().state, "pose_stop");
     let addr = cell.daemon.http_addr;
     if let Some(token) = token {
         let (code, _) = http_async(addr, "POST", "/api/reset", vec![]).await;
         assert_eq!(code, 401, "reset without the token was not refused");
-        let (code, _) = http_async(addr, "POST", "/api/reset", vec![("Authorization", "Bearer wrong-token-x".to_owned())]).await;
+        let (code, _) = http_async(
+            addr,
+            "POST",
+            "/api/reset",
+            vec![("Authorization", "Bearer wrong-token-x".to_owned())],
+        )
+        .await;
         assert_eq!(code, 401, "reset with a wrong token was not refused");
-        robot_never(&cell.sim, Duration::from_secs(2), "moved after a refused reset", moving).await;
-        let (code, body) =
-            http_async(addr, "POST", "/api/reset", vec![("Authorization", format!("Bearer {token}"))]).await;
+        robot_never(
+            &cell.sim,
+            Duration::from_secs(2),
+            "moved after a refused reset",
+            moving,
+        )
+        .await;
+        let (code, body) = http_async(
+            addr,
+            "POST",
+            "/api/reset",
+            vec![("Authorization", format!("Bearer {token}"))],
+        )
+        .await;
         assert_eq!(code, 200, "{body}");
     } else {
         let (code, body) = http_async(addr, "POST", "/api/reset", vec![]).await;
@@ -396,11 +472,28 @@ async fn a_silent_or_garbled_camera_stops_the_robot_until_it_recovers() {
     let cell = start_cell(scenario_with_camera_events("faults", FAR, events), |t| t).await;
     let mut status = cell.daemon.status.clone();
     for fault in ["silence", "garbage"] {
-        robot_until(&cell.sim, &format!("at full speed before the {fault}"), full_speed).await;
-        let s = status_until(&mut status, &format!("in fault during the {fault}"), |s| s.state == "fault").await;
-        assert!(s.cause.as_deref().is_some_and(|c| c.contains("camera")), "fault cause {:?}", s.cause);
+        robot_until(
+            &cell.sim,
+            &format!("at full speed before the {fault}"),
+            full_speed,
+        )
+        .await;
+        let s = status_until(&mut status, &format!("in fault during the {fault}"), |s| {
+            s.state == "fault"
+        })
+        .await;
+        assert!(
+            s.cause.as_deref().is_some_and(|c| c.contains("camera")),
+            "fault cause {:?}",
+            s.cause
+        );
         robot_stops(&cell.sim, &format!("still during the {fault}")).await;
-        status_until(&mut status, &format!("out of fault after the {fault}"), |s| s.state != "fault").await;
+        status_until(
+            &mut status,
+            &format!("out of fault after the {fault}"),
+            |s| s.state != "fault",
+        )
+        .await;
     }
     robot_until(&cell.sim, "moving after the faults", moving).await;
     let (code, body) = http_async(cell.daemon.http_addr, "GET", "/metrics", vec![]).await;
@@ -437,7 +530,9 @@ impl Proxy {
                     () = cancel2.cancelled() => return,
                     a = listener.accept() => a,
                 };
-                let Ok((mut inbound, _)) = accepted else { continue };
+                let Ok((mut inbound, _)) = accepted else {
+                    continue;
+                };
                 if !up2.load(Ordering::SeqCst) {
                     drop(inbound);
                     continue;
@@ -445,7 +540,9 @@ impl Proxy {
                 let mut cut_rx = cut_rx.clone();
                 cut_rx.borrow_and_update();
                 tokio::spawn(async move {
-                    let Ok(mut outbound) = tokio::net::TcpStream::connect(target).await else { return };
+                    let Ok(mut outbound) = tokio::net::TcpStream::connect(target).await else {
+                        return;
+                    };
                     tokio::select! {
                         _ = tokio::io::copy_bidirectional(&mut inbound, &mut outbound) => {}
                         _ = cut_rx.changed() => {}
@@ -453,7 +550,12 @@ impl Proxy {
                 });
             }
         });
-        Proxy { addr, up, cut, cancel }
+        Proxy {
+            addr,
+            up,
+            cut,
+            cancel,
+        }
     }
 
     fn cut(&self) {
@@ -484,7 +586,8 @@ async fn a_robot_link_drop_faults_and_motion_waits_for_fresh_state_after_reconne
     ports.dashboard = dashboard.addr;
     let scenario = scenario("link", FAR, "");
     let text = config_text(&scenario, &ports, |t| t);
-    let config = Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{}", e.problem_lines().join("\n")));
+    let config =
+        Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{}", e.problem_lines().join("\n")));
     let daemon = Daemon::start(DaemonOptions {
         config,
         config_path: None,
@@ -502,7 +605,11 @@ async fn a_robot_link_drop_faults_and_motion_waits_for_fresh_state_after_reconne
         token: None,
     })
     .expect("camera");
-    let cell = Cell { sim, daemon, camera: Some(camera) };
+    let cell = Cell {
+        sim,
+        daemon,
+        camera: Some(camera),
+    };
     let mut status = cell.daemon.status.clone();
     robot_until(&cell.sim, "at full speed", full_speed).await;
 
@@ -512,7 +619,10 @@ async fn a_robot_link_drop_faults_and_motion_waits_for_fresh_state_after_reconne
     // With cellguard's heartbeat gone the controller's watchdog stops the program by itself.
     robot_stops(&cell.sim, "still after the link drop").await;
     let s = status_until(&mut status, "in fault for the link", |s| s.state == "fault").await;
-    assert!(!s.robot.connected || s.cause.as_deref().is_some_and(|c| c.contains("robot")), "{s:?}");
+    assert!(
+        !s.robot.connected || s.cause.as_deref().is_some_and(|c| c.contains("robot")),
+        "{s:?}"
+    );
 
     for proxy in [&rtde, &script, &dashboard] {
         proxy.restore();
@@ -537,7 +647,11 @@ async fn a_robot_link_drop_faults_and_motion_waits_for_fresh_state_after_reconne
             }
         })
         .await;
-    assert!(ok, "the robot did not resume after the link returned: {:?}", state.qd);
+    assert!(
+        ok,
+        "the robot did not resume after the link returned: {:?}",
+        state.qd
+    );
     cell.stop().await;
 }
 
@@ -616,7 +730,10 @@ impl Drop for Process_ {
 async fn until(what: &str, mut check: impl FnMut() -> bool) {
     let deadline = tokio::time::Instant::now() + WAIT;
     while !check() {
-        assert!(tokio::time::Instant::now() < deadline, "never {what} within {WAIT:?}");
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "never {what} within {WAIT:?}"
+        );
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
 }
@@ -694,37 +811,79 @@ async fn the_daemon_process_reloads_on_sighup_and_the_robot_survives_sigkill() {
         "cellguard_config_reloads_total",
         "cellguard_config_last_reload_successful",
     ] {
-        assert!(samples.iter().any(|(n, _, _)| n == name), "/metrics lacks {name}");
+        assert!(
+            samples.iter().any(|(n, _, _)| n == name),
+            "/metrics lacks {name}"
+        );
     }
-    assert_eq!(metric(&samples, "cellguard_state", "state=\"normal\""), Some(1.0));
+    assert_eq!(
+        metric(&samples, "cellguard_state", "state=\"normal\""),
+        Some(1.0)
+    );
     assert_eq!(metric(&samples, "cellguard_robot_connected", ""), Some(1.0));
     assert!(metric(&samples, "cellguard_frames_total", "camera=\"cam0\"").is_some_and(|v| v > 0.0));
 
     // SIGHUP with an invalid file: the old config stays, the metric and the log say so.
-    save(&path, &good.replace("stop_distance_m = 0.5", "stop_distance_m = -3.0"));
+    save(
+        &path,
+        &good.replace("stop_distance_m = 0.5", "stop_distance_m = -3.0"),
+    );
     process.signal("HUP");
     let mut last = Vec::new();
     let addr = process.http;
     let deadline = tokio::time::Instant::now() + WAIT;
     loop {
         last = scrape(addr).await;
-        if metric(&last, "cellguard_config_reloads_total", "result=\"failure\"") == Some(1.0) {
+        if metric(
+            &last,
+            "cellguard_config_reloads_total",
+            "result=\"failure\"",
+        ) == Some(1.0)
+        {
             break;
         }
-        assert!(tokio::time::Instant::now() < deadline, "the failed reload was not counted");
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "the failed reload was not counted"
+        );
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
-    assert_eq!(metric(&last, "cellguard_config_last_reload_successful", ""), Some(0.0));
-    until("the rejected reload logged", || process.log_contains("safety.zones.stop_distance_m")).await;
-    robot_never(&sim, Duration::from_secs(2), "was slowed after a rejected reload", |s| s.target_speed_fraction < 0.98).await;
+    assert_eq!(
+        metric(&last, "cellguard_config_last_reload_successful", ""),
+        Some(0.0)
+    );
+    until("the rejected reload logged", || {
+        process.log_contains("safety.zones.stop_distance_m")
+    })
+    .await;
+    robot_never(
+        &sim,
+        Duration::from_secs(2),
+        "was slowed after a rejected reload",
+        |s| s.target_speed_fraction < 0.98,
+    )
+    .await;
 
     // A valid tighter file applies at once: the person at 4.5 m is now inside the slow zone.
-    save(&path, &good.replace("slow_distance_m = 1.5", "slow_distance_m = 8.0"));
+    save(
+        &path,
+        &good.replace("slow_distance_m = 1.5", "slow_distance_m = 8.0"),
+    );
     process.signal("HUP");
     robot_until(&sim, "slowed by the tighter config", reduced).await;
     let samples = scrape(addr).await;
-    assert_eq!(metric(&samples, "cellguard_config_last_reload_successful", ""), Some(1.0));
-    assert_eq!(metric(&samples, "cellguard_config_reloads_total", "result=\"success\""), Some(2.0));
+    assert_eq!(
+        metric(&samples, "cellguard_config_last_reload_successful", ""),
+        Some(1.0)
+    );
+    assert_eq!(
+        metric(
+            &samples,
+            "cellguard_config_reloads_total",
+            "result=\"success\""
+        ),
+        Some(2.0)
+    );
 
     // SIGKILL: nothing of cellguard runs any more; the controller's RTDE watchdog stops the
     // program because the heartbeat register is no longer refreshed.
@@ -732,7 +891,11 @@ async fn the_daemon_process_reloads_on_sighup_and_the_robot_survives_sigkill() {
     process.child.kill().expect("sigkill");
     let _ = process.child.wait();
     robot_stops(&sim, "still after SIGKILL").await;
-    assert_ne!(sim.state().runtime_state, 2, "the program is still playing after cellguard died");
+    assert_ne!(
+        sim.state().runtime_state,
+        2,
+        "the program is still playing after cellguard died"
+    );
     camera.stop().await;
     let _ = tokio::task::spawn_blocking(move || sim.shutdown()).await;
     let _ = std::fs::remove_dir_all(dir);

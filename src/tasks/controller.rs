@@ -21,8 +21,10 @@ use tokio::sync::{mpsc, watch};
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 
+use crate::config::RecordingConfig;
 use crate::core::{Controller, CoreSnapshot, Input, Output, RobotCommand, Time};
 use crate::metrics::Metrics;
+use crate::recording::Recorder;
 use crate::tasks::http::{
     BodyStatus, CameraPoseStatus, CameraStatus, CapsuleStatus, ClosestStatus, ConfigStatus,
     GeometryStatus, RobotLinkStatus, StateEvent, Status, ZonesStatus,
@@ -146,6 +148,92 @@ pub struct ControllerTask {
     pub extra: Option<Arc<dyn StatusSource>>,
     /// The systemd watchdog.
     pub watchdog: Watchdog,
+    /// The flight recorder, when `[recording] enabled`.
+    pub recorder: Option<FlightRecorder>,
+}
+
+/// The flight recorder and where its recordings go.
+#[derive(Debug)]
+pub struct FlightRecorder {
+    /// The in-memory ring.
+    pub recorder: Recorder,
+    /// `[recording]`.
+    pub config: RecordingConfig,
+    last_written: Option<Instant>,
+}
+
+impl FlightRecorder {
+    /// A recorder keeping `config.window` of inputs, starting under `config_text`.
+    pub fn new(config: RecordingConfig, config_text: &str) -> FlightRecorder {
+        FlightRecorder {
+            recorder: Recorder::new(config.window, config_text),
+            config,
+            last_written: None,
+        }
+    }
+
+    /// Writes what is held, off the control loop (a blocking file write must not delay a
+    /// decision). Automatic writes are rate-limited by `min_interval`; `forced` ones are not.
+    /// Returns the writer so that shutdown can wait for it.
+    fn write(
+        &mut self,
+        reason: &str,
+        forced: bool,
+        metrics: &Arc<Metrics>,
+    ) -> Option<tokio::task::JoinHandle<()>> {
+        let now = Instant::now();
+        if !forced
+            && self
+                .last_written
+                .is_some_and(|last| now.duration_since(last) < self.config.min_interval)
+        {
+            return None;
+        }
+        if self.recorder.is_empty() {
+            return None;
+        }
+        self.last_written = Some(now);
+        let created = crate::tasks::reload::wall_clock_now();
+        let recording = self.recorder.snapshot(reason, &created);
+        let dir = self.config.dir.clone();
+        let max_files = self.config.max_files;
+        let metrics = Arc::clone(metrics);
+        let label = created.replace([':', '.'], "-");
+        Some(tokio::task::spawn_blocking(move || {
+            match recording.write_to_dir(&dir, &label) {
+                Ok(path) => {
+                    metrics.recordings_written.inc();
+                    tracing::info!(path = %path.display(), "flight recording written");
+                    prune(&dir, max_files);
+                }
+                Err(err) => {
+                    tracing::error!(dir = %dir.display(), error = %err, "cannot write the flight recording");
+                }
+            }
+        }))
+    }
+}
+
+/// Deletes the oldest `cellguard-*.ndjson` files beyond `max_files` (names start with the
+/// RFC 3339 creation time, so name order is age order).
+fn prune(dir: &std::path::Path, max_files: usize) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    let mut files: Vec<std::path::PathBuf> = entries
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("cellguard-") && n.ends_with(".ndjson"))
+        })
+        .collect();
+    files.sort();
+    let excess = files.len().saturating_sub(max_files);
+    for old in files.into_iter().take(excess) {
+        let _ = std::fs::remove_file(old);
+    }
 }
 
 impl ControllerTask {
@@ -177,9 +265,15 @@ impl ControllerTask {
                 () = shutdown.cancelled() => {
                     let now = self.clock.now();
                     tracing::info!("shutdown: stopping the robot");
+                    self.record(now, &Input::ShutdownRequested);
                     self.core.handle_input(now, Input::ShutdownRequested);
-                    self.drain(None)?;
+                    let drained = self.drain(None);
                     self.publish();
+                    // The final stop is queued for the robot; now flush the recorder.
+                    if let Some(writer) = self.recorder.as_mut().and_then(|r| r.write("shutdown", true, &self.metrics)) {
+                        let _ = writer.await;
+                    }
+                    drained?;
                     return Ok(());
                 }
                 stamped = self.inputs_rx.recv() => {
@@ -196,6 +290,8 @@ impl ControllerTask {
                     let from_frame = matches!(stamped.input, Input::Camera(_) | Input::PointCloud(_))
                         .then_some(stamped.received);
                     let now = self.clock.now();
+                    // Recorded with the time the core sees, so a replay reproduces the decisions exactly.
+                    self.record(now, &stamped.input);
                     self.core.handle_input(now, stamped.input);
                     state_changed = self.drain(from_frame)?;
                 }
@@ -205,10 +301,15 @@ impl ControllerTask {
                         Some(Request::OperatorReset) => {
                             let now = self.clock.now();
                             tracing::info!("operator reset");
+                            self.record(now, &Input::OperatorReset);
                             self.core.handle_input(now, Input::OperatorReset);
                             state_changed = self.drain(None)?;
                         }
-                        Some(Request::WriteRecording) => {}
+                        Some(Request::WriteRecording) => {
+                            if let Some(recorder) = self.recorder.as_mut() {
+                                let _ = recorder.write("request", true, &self.metrics);
+                            }
+                        }
                         None => requests_open = false,
                     }
                 }
@@ -220,6 +321,9 @@ impl ControllerTask {
                             generation = state.generation;
                             let now = self.clock.now();
                             tracing::info!(sha256 = %state.config.sha256, "handing the new config to the core");
+                            if let Some(recorder) = self.recorder.as_mut() {
+                                recorder.recorder.push_config(now, &state.config.source);
+                            }
                             self.core.handle_input(now, Input::ConfigChanged(Box::new(state.config.core.clone())));
                             self.drain(None)?;
                         }
@@ -287,6 +391,9 @@ impl ControllerTask {
                         && matches!(to.as_str(), "monitored_stop" | "pose_stop" | "fault")
                     {
                         self.metrics.stopped(cause.kind());
+                        if let Some(recorder) = self.recorder.as_mut() {
+                            let _ = recorder.write(cause.kind(), false, &self.metrics);
+                        }
                     }
                     let _ = at;
                 }
@@ -296,6 +403,12 @@ impl ControllerTask {
             }
         }
         Ok(state_changed)
+    }
+
+    fn record(&mut self, received: Time, input: &Input) {
+        if let Some(recorder) = self.recorder.as_mut() {
+            recorder.recorder.push(received, input);
+        }
     }
 
     fn publish(&mut self) {
