@@ -36,6 +36,7 @@ use crate::tasks::controller::{
 };
 use crate::tasks::http::{self, ConfigStatus, HttpState, Status, ZonesStatus};
 use crate::tasks::reload::{self, ConfigState, ReloadTriggers, Reloader};
+use crate::tasks::robot::{RobotLinkStats, RobotTask};
 use crate::tasks::sensors::{self, SensorStats, Sensors, SensorsOptions};
 use crate::tasks::systemd::{self, Watchdog};
 use crate::telemetry::{self, LogHandle};
@@ -190,10 +191,16 @@ impl Daemon {
 
         // Robot link: not cancelled; it ends when the controller drops the command sender.
         spawn(&tracker, &exit_tx, "robot", {
-            let inputs_tx = inputs_tx.clone();
-            let metrics = Arc::clone(&metrics);
-            async move { robot_link_placeholder(commands_rx, inputs_tx, clock, metrics).await }
-                .instrument(tracing::info_span!("robot"))
+            let task = RobotTask {
+                config: config.robot.clone(),
+                clock,
+                commands_rx,
+                inputs_tx: inputs_tx.clone(),
+                metrics: Arc::clone(&metrics),
+                stats: Arc::new(RobotLinkStats::default()),
+            };
+            async move { task.run().await.map_err(anyhow::Error::from) }
+                .instrument(tracing::info_span!("robot", host = %config.robot.host))
         });
 
         // Sensors.
@@ -693,17 +700,4 @@ async fn demo(
     camera.stop().await;
     let _ = tokio::task::spawn_blocking(move || sim.shutdown()).await;
     result.map(|()| Outcome::Ok)
-}
-
-// PLACEHOLDER until tasks::robot lands: drains commands. Never landed.
-async fn robot_link_placeholder(
-    mut commands_rx: mpsc::Receiver<Command>,
-    _inputs_tx: mpsc::Sender<Stamped>,
-    _clock: Clock,
-    _metrics: Arc<Metrics>,
-) -> anyhow::Result<()> {
-    while let Some(command) = commands_rx.recv().await {
-        tracing::info!(?command, "robot command (placeholder link)");
-    }
-    Ok(())
 }

@@ -21,6 +21,7 @@ use crate::cli::{CheckConfigArgs, Outcome};
 use crate::core::{CameraRequirement, CoreConfig, SafetyConfig, SafetyConfigRaw};
 use crate::geometry::{GeometryConfig, GeometryConfigRaw};
 use crate::kinematics::RobotModel;
+use crate::tasks::robot::{RobotLinkConfig, RobotLinkConfigRaw};
 use crate::tasks::sensors::{CameraConfig, CameraConfigRaw, SensorsConfig, SensorsConfigRaw};
 
 /// One problem found while validating a config, with the TOML key path it concerns.
@@ -85,6 +86,8 @@ impl ConfigError {
 pub struct Config {
     /// `[safety]`.
     pub safety: SafetyConfig,
+    /// `[robot]`: the robot link.
+    pub robot: RobotLinkConfig,
     /// The robot's kinematic model (`robot.model`).
     pub robot_model: RobotModel,
     /// `robot.model` as written.
@@ -233,9 +236,12 @@ impl Config {
             }
         }
 
-        let robot_model = table
-            .get("robot")
-            .and_then(|robot| validate_robot_model(robot, "robot", &mut problems));
+        let robot_raw: Option<RobotLinkConfigRaw> = present_section(&table, "robot", &mut problems);
+        let robot =
+            robot_raw.and_then(|raw| crate::tasks::robot::validate(&raw, "robot", &mut problems));
+        let robot_model = robot.as_ref().and_then(|robot| {
+            RobotModel::by_name(&robot.model).map(|model| (robot.model.clone(), model))
+        });
         let safety_raw: Option<SafetyConfigRaw> = present_section(&table, "safety", &mut problems);
         let geometry_raw: Option<GeometryConfigRaw> =
             present_section(&table, "geometry", &mut problems);
@@ -261,6 +267,7 @@ impl Config {
         let logging = logging_raw.and_then(|raw| validate_logging(&raw, "logging", &mut problems));
 
         match (
+            robot,
             robot_model,
             safety,
             geometry,
@@ -271,6 +278,7 @@ impl Config {
             logging,
         ) {
             (
+                Some(robot),
                 Some((robot_model_name, robot_model)),
                 Some(safety),
                 Some(geometry),
@@ -295,6 +303,7 @@ impl Config {
                         .collect(),
                 },
                 safety,
+                robot,
                 robot_model,
                 robot_model_name,
                 geometry,
@@ -331,6 +340,57 @@ impl Config {
         let mut changed = Vec::new();
         if self.http.listen != new.http.listen {
             changed.push("http.listen".to_owned());
+        }
+        let (old_robot, new_robot) = (&self.robot, &new.robot);
+        for (key, differs) in [
+            ("robot.host", old_robot.host != new_robot.host),
+            ("robot.model", old_robot.model != new_robot.model),
+            (
+                "robot.rtde_port",
+                old_robot.rtde_port != new_robot.rtde_port,
+            ),
+            (
+                "robot.dashboard_port",
+                old_robot.dashboard_port != new_robot.dashboard_port,
+            ),
+            (
+                "robot.script_port",
+                old_robot.script_port != new_robot.script_port,
+            ),
+            (
+                "robot.control_style",
+                old_robot.control != new_robot.control,
+            ),
+            (
+                "robot.rtde_frequency_hz",
+                old_robot.rtde_frequency_hz != new_robot.rtde_frequency_hz,
+            ),
+            (
+                "robot.heartbeat_register",
+                old_robot.heartbeat_register != new_robot.heartbeat_register,
+            ),
+            (
+                "robot.watchdog_min_frequency_hz",
+                old_robot.watchdog_min_frequency_hz != new_robot.watchdog_min_frequency_hz,
+            ),
+            (
+                "robot.watchdog_action",
+                old_robot.watchdog_action != new_robot.watchdog_action,
+            ),
+            (
+                "robot.stop_signal_output",
+                old_robot.stop_signal_output != new_robot.stop_signal_output,
+            ),
+            (
+                "robot.connect_timeout_ms / link_timeout_ms / reconnect_backoff_max_ms",
+                old_robot.connect_timeout != new_robot.connect_timeout
+                    || old_robot.link_timeout != new_robot.link_timeout
+                    || old_robot.reconnect_backoff_max != new_robot.reconnect_backoff_max,
+            ),
+        ] {
+            if differs {
+                changed.push(key.to_owned());
+            }
         }
         if self.sensors.skeleton_listen != new.sensors.skeleton_listen {
             changed.push("sensors.skeleton_listen".to_owned());
@@ -429,32 +489,6 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
         out.push_str(&format!("{byte:02x}"));
     }
     out
-}
-
-/// `robot.model`: a UR model name. The rest of `[robot]` (host, ports, control style) belongs
-/// to the robot link's own section type.
-fn validate_robot_model(
-    robot: &toml::Value,
-    path: &str,
-    problems: &mut Vec<ConfigProblem>,
-) -> Option<(String, RobotModel)> {
-    let Some(name) = robot.get("model").and_then(|m| m.as_str()) else {
-        problems.push(ConfigProblem::new(
-            format!("{path}.model"),
-            "missing (a UR model name: ur3, ur5, ur10, ur3e, ur5e, ur10e, ur16e)",
-        ));
-        return None;
-    };
-    match RobotModel::by_name(name) {
-        Some(model) => Some((name.to_owned(), model)),
-        None => {
-            problems.push(ConfigProblem::new(
-                format!("{path}.model"),
-                format!("unknown model {name:?} (ur3, ur5, ur10, ur3e, ur5e, ur10e, ur16e)"),
-            ));
-            None
-        }
-    }
 }
 
 fn validate_http(

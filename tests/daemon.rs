@@ -750,20 +750,22 @@ fn temp_dir(tag: &str) -> PathBuf {
     dir
 }
 
-fn save(path: &Path, text: &str) {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text).expect("write");
-    std::fs::rename(&tmp, path).expect("rename");
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_daemon_process_reloads_on_sighup_and_the_robot_survives_sigkill() {
     let sim = start_sim();
     let scenario = scenario("process", FAR, "");
     let dir = temp_dir("process");
+    // The daemon reads `dir/cellguard.toml`, a symlink into `dir/real/`: it watches `dir`, so
+    // edits of the target made in place are seen only through SIGHUP, which is what this test
+    // is about (the directory watch has its own test in tasks::reload).
     let path = dir.join("cellguard.toml");
+    let real = dir.join("real");
+    std::fs::create_dir_all(&real).expect("real dir");
+    let target = real.join("actual.toml");
     let good = config_text(&scenario, &sim.ports(), |t| t);
-    std::fs::write(&path, &good).expect("write config");
+    std::fs::write(&target, &good).expect("write config");
+    let _ = std::fs::remove_file(&path);
+    std::os::unix::fs::symlink(&target, &path).expect("symlink");
     let process = spawn_cellguard(&path);
     // The camera needs the daemon's skeleton port: the daemon listens on a free port, read it
     // from /api/status? No: the config's sensors listen on port 0, so take it from the log.
@@ -824,12 +826,13 @@ async fn the_daemon_process_reloads_on_sighup_and_the_robot_survives_sigkill() {
     assert!(metric(&samples, "cellguard_frames_total", "camera=\"cam0\"").is_some_and(|v| v > 0.0));
 
     // SIGHUP with an invalid file: the old config stays, the metric and the log say so.
-    save(
-        &path,
-        &good.replace("stop_distance_m = 0.5", "stop_distance_m = -3.0"),
-    );
+    std::fs::write(
+        &target,
+        good.replace("stop_distance_m = 0.5", "stop_distance_m = -3.0"),
+    )
+    .expect("write");
     process.signal("HUP");
-    let mut last = Vec::new();
+    let mut last;
     let addr = process.http;
     let deadline = tokio::time::Instant::now() + WAIT;
     loop {
@@ -853,9 +856,18 @@ async fn the_daemon_process_reloads_on_sighup_and_the_robot_survives_sigkill() {
         Some(0.0)
     );
     until("the rejected reload logged", || {
-        process.log_contains("safety.zones.stop_distance_m")
+        process.log_contains("sighup") && process.log_contains("safety.zones.stop_distance_m")
     })
     .await;
+    let (code, body) = http_async(addr, "GET", "/api/status", vec![]).await;
+    assert_eq!(code, 200);
+    let status: Status = serde_json::from_str(&body).expect("status json");
+    assert_eq!(
+        status.config.sha256,
+        cellguard::config::sha256_hex(good.as_bytes()),
+        "the running config changed"
+    );
+    assert!(!status.config.last_reload_successful);
     robot_never(
         &sim,
         Duration::from_secs(2),
@@ -865,10 +877,11 @@ async fn the_daemon_process_reloads_on_sighup_and_the_robot_survives_sigkill() {
     .await;
 
     // A valid tighter file applies at once: the person at 4.5 m is now inside the slow zone.
-    save(
-        &path,
-        &good.replace("slow_distance_m = 1.5", "slow_distance_m = 8.0"),
-    );
+    std::fs::write(
+        &target,
+        good.replace("slow_distance_m = 1.5", "slow_distance_m = 8.0"),
+    )
+    .expect("write");
     process.signal("HUP");
     robot_until(&sim, "slowed by the tighter config", reduced).await;
     let samples = scrape(addr).await;
