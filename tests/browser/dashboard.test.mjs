@@ -273,13 +273,18 @@ async function partDemo(context) {
     await page.screenshot({ path: path.join(artifacts, 'dashboard-demo.png') });
     ok('demo: screenshot written to ' + path.join(artifacts, 'dashboard-demo.png'));
 
-    // Reset: the demo has a token, so the first attempt is answered 401 and the page asks.
+    // Reset. When the demo has a token (CELLGUARD_DEMO_TOKEN) the first attempt is answered
+    // 401 and the page asks for it; without one the reset goes through at once. Part 3 checks
+    // the token prompt against `cellguard run` with a configured token either way.
     await clickReset(page);
-    await waitFor(page, () => !document.getElementById('token-form').hidden, null, 5000, 'the token form (demo answers 401 without a token)');
-    await page.fill('#token-input', DEMO_TOKEN);
-    await page.click('#token-submit');
-    await waitFor(page, () => /^2\d\d$/.test(document.getElementById('reset-result').dataset.status), null, 5000, 'the reset to be accepted with the token');
-    ok('demo: reset works with the token: ' + (await text(page, 'reset-result')));
+    await waitFor(page, () => !document.getElementById('token-form').hidden || /^\d+$/.test(document.getElementById('reset-result').dataset.status), null, 5000, 'an answer to the reset');
+    const asked = await page.isVisible('#token-form');
+    if (asked) {
+      await page.fill('#token-input', DEMO_TOKEN);
+      await page.click('#token-submit');
+    }
+    await waitFor(page, () => /^2\d\d$/.test(document.getElementById('reset-result').dataset.status), null, 5000, 'the reset to be accepted');
+    ok('demo: reset works' + (asked ? ' with the token' : ' (the demo has no token)') + ': ' + (await text(page, 'reset-result')));
 
     // Daemon goes away: disconnected banner, stale, never green.
     await stop(demo);
@@ -301,6 +306,88 @@ async function partDemo(context) {
   }
 }
 
+// ---- part 3: `cellguard run` with a reset token --------------------------------------------------
+
+// config/demo.toml, pointed at a sim-robot and a sim-camera on free ports, with a reset token.
+function runConfig(robotBase, skeletonPort, httpPort, token) {
+  let text = fs.readFileSync(path.join(root, 'config/demo.toml'), 'utf8');
+  const sub = (re, by, what) => {
+    if (!re.test(text)) fail('config/demo.toml has no ' + what + ' to adapt for the test');
+    text = text.replace(re, by);
+  };
+  sub(/^host = .*$/m, 'host = "127.0.0.1"\nrtde_port = ' + (robotBase + 4) + '\ndashboard_port = ' + robotBase + '\nscript_port = ' + (robotBase + 2), '[robot] host');
+  sub(/^skeleton_listen = .*$/m, 'skeleton_listen = "127.0.0.1:' + skeletonPort + '"', '[sensors] skeleton_listen');
+  sub(/^listen = .*$/m, 'listen = "127.0.0.1:' + httpPort + '"\nreset_token = "' + token + '"', '[http] listen');
+  return text;
+}
+
+async function partRun(context) {
+  const [robotBase, skeletonPort, httpPort] = await freePorts(3, 5);
+  const dir = fs.mkdtempSync(path.join(os.tmpdir(), 'cellguard-dashboard-test-'));
+  const configPath = path.join(dir, 'cellguard.toml');
+  fs.writeFileSync(configPath, runConfig(robotBase, skeletonPort, httpPort, DEMO_TOKEN));
+  const check = start(bin, ['check-config', configPath], {}, 'cellguard check-config');
+  const checked = await check.exited;
+  if (checked.code !== 0) fail('the test config derived from config/demo.toml is invalid:\n' + check.output);
+  const base = 'http://127.0.0.1:' + httpPort + '/';
+  const robot = start(bin, ['sim-robot', '--port-base', String(robotBase)], {}, 'cellguard sim-robot');
+  const daemon = start(bin, ['run', '--config', configPath], { RUST_LOG: process.env.RUST_LOG || 'warn' }, 'cellguard run');
+  let camera = null;
+  const page = await newPage(context);
+  try {
+    await waitHttp(base + 'healthz', daemon, 30000);
+    camera = start(bin, ['sim-camera', '--scenario', path.join(root, 'config/scenarios/demo.toml'), '--connect', '127.0.0.1:' + skeletonPort], {}, 'cellguard sim-camera');
+    await page.goto(base);
+    await waitFor(page, () => document.getElementById('state').dataset.stale === 'false', null, 20000, 'live data from cellguard run');
+    await clickReset(page);
+    await waitFor(page, () => !document.getElementById('token-form').hidden, null, 5000, 'the token form (cellguard answers 401 without the token)');
+    await page.fill('#token-input', 'not-the-token');
+    await page.click('#token-submit');
+    await waitFor(page, () => document.getElementById('reset-result').dataset.status === '401', null, 5000, 'a wrong token answered 401');
+    await page.fill('#token-input', DEMO_TOKEN);
+    await page.click('#token-submit');
+    await waitFor(page, () => /^2\d\d$/.test(document.getElementById('reset-result').dataset.status), null, 5000, 'the reset accepted with the token');
+    const stored = await page.evaluate(() => sessionStorage.getItem('cellguard.token'));
+    if (stored !== DEMO_TOKEN) fail('the accepted token was not kept in sessionStorage');
+    ok('run: reset asks for the token, cellguard rejects a wrong one and accepts the right one: ' + (await text(page, 'reset-result')));
+    noPageErrors(page, 'cellguard run');
+  } finally {
+    await page.close();
+    if (camera) await stop(camera);
+    await stop(daemon);
+    await stop(robot);
+    fs.rmSync(dir, { recursive: true, force: true });
+  }
+}
+
+// `n` distinct free ports; the first one has `span` free ports above it (sim-robot's port base).
+async function freePorts(n, span) {
+  for (let attempt = 0; attempt < 20; attempt++) {
+    const first = await freePort();
+    if (first + span > 65535) continue;
+    const taken = [];
+    let free = true;
+    for (let p = first; p < first + span && free; p++) free = await canBind(p);
+    if (!free) continue;
+    const rest = [];
+    while (rest.length < n - 1) {
+      const p = await freePort();
+      if ((p < first || p >= first + span) && !rest.includes(p)) rest.push(p);
+    }
+    taken.push(first, ...rest);
+    return taken;
+  }
+  fail('no block of free ports found');
+}
+
+function canBind(port) {
+  return new Promise((resolve) => {
+    const s = net.createServer();
+    s.once('error', () => resolve(false));
+    s.listen(port, '127.0.0.1', () => s.close(() => resolve(true)));
+  });
+}
+
 // ---- main ---------------------------------------------------------------------------------------
 
 // The whole run is bounded: a hang anywhere ends in a failure, not a stuck `cargo test`.
@@ -316,7 +403,10 @@ async function main() {
   const context = await launch();
   try {
     await partFake(context);
-    if (!fakeOnly) await partDemo(context);
+    if (!fakeOnly) {
+      await partDemo(context);
+      await partRun(context);
+    }
   } finally {
     await context.close();
     fs.rmSync(context.userDataDir, { recursive: true, force: true });
