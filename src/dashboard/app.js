@@ -321,7 +321,7 @@
     el.state.dataset.state = s.state;
     const age = fmtDuration(now - latestRx);
     setText(el.stateName, stale ? 'stale: ' + stateLabel(s.state) : stateLabel(s.state));
-    setText(el.cause, s.cause ? String(s.cause) : stale ? '' : 'no cause');
+    setText(el.cause, s.cause ? String(s.cause) : '');
     const dur = sinceMs(s);
     let since = dur !== null ? 'for ' + fmtDuration(dur) : '';
     if (dur !== null) since += ' (since ' + fmtClock(latestRxWall - dur) + ')';
