@@ -515,6 +515,9 @@ impl LineParser {
     }
 
     fn unary(&mut self, depth: u32) -> Result<Expr, ParseError> {
+        if depth > 64 {
+            return Err(self.err("expression nested too deeply"));
+        }
         if self.eat('-') {
             return Ok(Expr::Neg(Box::new(self.unary(depth + 1)?)));
         }
@@ -829,6 +832,13 @@ mod tests {
     }
 
     proptest! {
+        #[test]
+        fn deep_nesting_is_an_error_not_a_stack_overflow(n in 65usize..5000) {
+            for text in [format!("f({}1)", "-".repeat(n)), format!("f({}1{})", "(".repeat(n), ")".repeat(n)), format!("f({}1{})", "[".repeat(n), "]".repeat(n))] {
+                prop_assert!(parse_program(&text).is_err());
+            }
+        }
+
         #[test]
         fn never_panics(text in "[ -~\n]{0,200}") {
             let _ = parse_program(&text).map(|p| {
