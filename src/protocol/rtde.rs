@@ -1013,7 +1013,8 @@ pub fn output_type(name: &str) -> Option<RtdeType> {
         | "payload_inertia"
         | "ft_raw_wrench"
         | "actual_current_window"
-        | "actual_current_as_torque" => Vector6d,
+        | "actual_current_as_torque"
+        | "tcp_offset" => Vector6d,
         "actual_execution_time"
         | "speed_scaling"
         | "target_speed_fraction"
@@ -1028,17 +1029,29 @@ pub fn output_type(name: &str) -> Option<RtdeType> {
         | "payload"
         | "tool_analog_input0"
         | "tool_analog_input1"
-        | "tool_output_voltage"
         | "tool_output_current"
         | "tool_temperature"
-        | "tcp_force_scalar" => Double,
-        "actual_digital_input_bits" | "actual_digital_output_bits" => Uint64,
-        "robot_mode" | "safety_mode" | "safety_status" | "tool_mode" | "tool_output_mode" => Int32,
+        | "tcp_force_scalar"
+        | "io_current"
+        | "euromap67_24V_voltage"
+        | "euromap67_24V_current"
+        | "joint_position_deviation_ratio" => Double,
+        "actual_digital_input_bits"
+        | "actual_digital_output_bits"
+        | "actual_configurable_digital_input_bits"
+        | "actual_configurable_digital_output_bits" => Uint64,
+        "robot_mode"
+        | "safety_mode"
+        | "safety_status"
+        | "tool_output_voltage"
+        | "encoder0_raw"
+        | "encoder1_raw" => Int32,
         "runtime_state"
         | "robot_status_bits"
         | "safety_status_bits"
         | "analog_io_types"
-        | "io_current"
+        | "tool_mode"
+        | "tool_analog_input_types"
         | "euromap67_input_bits"
         | "euromap67_output_bits"
         | "output_bit_registers0_to_31"
@@ -1048,10 +1061,7 @@ pub fn output_type(name: &str) -> Option<RtdeType> {
         "actual_tool_accelerometer" | "elbow_position" | "elbow_velocity" | "payload_cog" => {
             Vector3d
         }
-        "tool_analog_input_types"
-        | "tool_output_voltage_mode"
-        | "tool_digital_output0_mode"
-        | "tool_digital_output1_mode" => Uint8,
+        "tool_output_mode" | "tool_digital_output0_mode" | "tool_digital_output1_mode" => Uint8,
         _ => {
             if register_index(name, "output_int_register_").is_some() {
                 Int32

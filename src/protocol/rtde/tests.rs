@@ -191,6 +191,115 @@ fn bad_size_is_an_error_and_short_input_needs_more() {
     assert_eq!(decode_frame(&[0]), Ok(None));
 }
 
+/// Every field of UR's own RTDE client's `examples/record_configuration.xml` (registers aside),
+/// with the type that file gives (UniversalRobots/RTDE_Python_Client_Library @647788cc).
+const UR_RECORD_CONFIGURATION: &[(&str, &str)] = &[
+    ("actual_TCP_force", "VECTOR6D"),
+    ("actual_TCP_pose", "VECTOR6D"),
+    ("actual_TCP_speed", "VECTOR6D"),
+    ("actual_configurable_digital_input_bits", "UINT64"),
+    ("actual_configurable_digital_output_bits", "UINT64"),
+    ("actual_current", "VECTOR6D"),
+    ("actual_current_window", "VECTOR6D"),
+    ("actual_digital_input_bits", "UINT64"),
+    ("actual_digital_output_bits", "UINT64"),
+    ("actual_execution_time", "DOUBLE"),
+    ("actual_joint_voltage", "VECTOR6D"),
+    ("actual_main_voltage", "DOUBLE"),
+    ("actual_momentum", "DOUBLE"),
+    ("actual_q", "VECTOR6D"),
+    ("actual_qd", "VECTOR6D"),
+    ("actual_robot_current", "DOUBLE"),
+    ("actual_robot_voltage", "DOUBLE"),
+    ("actual_tool_accelerometer", "VECTOR3D"),
+    ("analog_io_types", "UINT32"),
+    ("configurable_digital_output", "UINT8"),
+    ("configurable_digital_output_mask", "UINT8"),
+    ("elbow_position", "VECTOR3D"),
+    ("elbow_velocity", "VECTOR3D"),
+    ("encoder0_raw", "INT32"),
+    ("encoder1_raw", "INT32"),
+    ("euromap67_24V_current", "DOUBLE"),
+    ("euromap67_24V_voltage", "DOUBLE"),
+    ("euromap67_input_bits", "UINT32"),
+    ("euromap67_output_bits", "UINT32"),
+    ("external_force_torque", "VECTOR6D"),
+    ("ft_raw_wrench", "VECTOR6D"),
+    ("input_bit_registers0_to_31", "UINT32"),
+    ("input_bit_registers32_to_63", "UINT32"),
+    ("io_current", "DOUBLE"),
+    ("joint_control_output", "VECTOR6D"),
+    ("joint_mode", "VECTOR6INT32"),
+    ("joint_position_deviation_ratio", "DOUBLE"),
+    ("joint_temperatures", "VECTOR6D"),
+    ("output_bit_registers0_to_31", "UINT32"),
+    ("output_bit_registers32_to_63", "UINT32"),
+    ("payload", "DOUBLE"),
+    ("payload_cog", "VECTOR3D"),
+    ("payload_inertia", "VECTOR6D"),
+    ("robot_mode", "INT32"),
+    ("robot_status_bits", "UINT32"),
+    ("runtime_state", "UINT32"),
+    ("safety_mode", "INT32"),
+    ("safety_status", "INT32"),
+    ("safety_status_bits", "UINT32"),
+    ("script_control_line", "UINT32"),
+    ("speed_scaling", "DOUBLE"),
+    ("speed_slider_fraction", "DOUBLE"),
+    ("speed_slider_mask", "UINT32"),
+    ("standard_analog_input0", "DOUBLE"),
+    ("standard_analog_input1", "DOUBLE"),
+    ("standard_analog_output0", "DOUBLE"),
+    ("standard_analog_output1", "DOUBLE"),
+    ("standard_analog_output_0", "DOUBLE"),
+    ("standard_analog_output_1", "DOUBLE"),
+    ("standard_analog_output_mask", "UINT8"),
+    ("standard_analog_output_type", "UINT8"),
+    ("standard_digital_output", "UINT8"),
+    ("standard_digital_output_mask", "UINT8"),
+    ("target_TCP_pose", "VECTOR6D"),
+    ("target_TCP_speed", "VECTOR6D"),
+    ("target_current", "VECTOR6D"),
+    ("target_moment", "VECTOR6D"),
+    ("target_q", "VECTOR6D"),
+    ("target_qd", "VECTOR6D"),
+    ("target_qdd", "VECTOR6D"),
+    ("target_speed_fraction", "DOUBLE"),
+    ("tcp_force_scalar", "DOUBLE"),
+    ("tcp_offset", "VECTOR6D"),
+    ("timestamp", "DOUBLE"),
+    ("tool_analog_input0", "DOUBLE"),
+    ("tool_analog_input1", "DOUBLE"),
+    ("tool_analog_input_types", "UINT32"),
+    ("tool_digital_output", "UINT8"),
+    ("tool_digital_output0_mode", "UINT8"),
+    ("tool_digital_output1_mode", "UINT8"),
+    ("tool_digital_output_mask", "UINT8"),
+    ("tool_mode", "UINT32"),
+    ("tool_output_current", "DOUBLE"),
+    ("tool_output_mode", "UINT8"),
+    ("tool_output_voltage", "INT32"),
+    ("tool_temperature", "DOUBLE"),
+];
+
+#[test]
+fn field_types_match_ur_record_configuration() {
+    for (name, ty) in UR_RECORD_CONFIGURATION {
+        assert_eq!(output_type(name).map(RtdeType::as_str), Some(*ty), "{name}");
+    }
+    for n in [0, 23, 24, 47] {
+        assert_eq!(
+            output_type(&format!("output_int_register_{n}")),
+            Some(RtdeType::Int32)
+        );
+        assert_eq!(
+            output_type(&format!("output_double_register_{n}")),
+            Some(RtdeType::Double)
+        );
+    }
+    assert_eq!(output_type("output_bit_register_127"), Some(RtdeType::Bool));
+}
+
 fn arb_type() -> impl Strategy<Value = RtdeType> {
     prop_oneof![
         Just(RtdeType::Bool),
