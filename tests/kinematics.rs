@@ -310,9 +310,11 @@ fn ik_near_singularities_returns_fewer_solutions_never_garbage() {
             cases.push((format!("q3={q3:e}"), q));
         }
         // Shoulder singularity: wrist centre on the cylinder of radius d4 about the base axis.
-        if let Some(q) = shoulder_singular(&m, base) {
-            cases.push(("shoulder".into(), q));
-        }
+        let q = shoulder_singular(&m, base).expect("a shoulder-singular configuration exists");
+        let fk = m.fk(&q);
+        let wc = fk.frames[0].inverse() * Point3::from(fk.frames[4].translation.vector);
+        assert!(wc.x.abs() < 1e-12, "{name}: not singular, x = {}", wc.x);
+        cases.push(("shoulder".into(), q));
         // Everything at once.
         cases.push(("all".into(), [0.0, -FRAC_PI_2, 0.0, -FRAC_PI_2, 0.0, 0.0]));
         for (label, q) in cases {
