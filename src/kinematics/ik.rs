@@ -82,7 +82,12 @@ impl RobotModel {
         let theta1s = [psi + phi + FRAC_PI_2, psi - phi + FRAC_PI_2];
         let n1 = if phi.abs() < 1e-12 { 1 } else { 2 };
         for th1 in theta1s.into_iter().take(n1) {
+            // Angles are wrapped as soon as they are known, so the transforms built from them
+            // are the ones of the returned solution and serve the FK check too.
+            let th1 = wrap_angle(th1);
             let (s1, c1) = th1.sin_cos();
+            let t01 = self.link_transform(0, th1);
+            let t01_inv = t01.inverse();
             // theta5. Eq. 3.7 gives cos theta5 = (p6x s1 - p6y c1 - d4) / d6, which equals
             // z6 . (s1, -c1, 0) because theta1 puts the wrist centre at d4 from the arm plane.
             // acos of that loses half the digits near theta5 = 0 or pi (the wrist singularity,
@@ -92,8 +97,8 @@ impl RobotModel {
             let s5_abs = (ax * c1 + ay * s1).hypot(t[(2, 2)]);
             let th5 = s5_abs.atan2(c5);
             let n5 = if th5.abs() < 1e-12 { 1 } else { 2 };
-            for th5 in [th5, -th5].into_iter().take(n5) {
-                let s5 = th5.sin();
+            for (th5, s5) in [(th5, s5_abs), (-th5, -s5_abs)].into_iter().take(n5) {
+                let th5 = wrap_angle(th5);
                 // theta6 (eq. 3.8); free at the wrist singularity.
                 let th6 = if s5.abs() < WRIST_SINGULAR {
                     0.0
@@ -101,10 +106,10 @@ impl RobotModel {
                     let sign = s5.signum();
                     (sign * (-ox * s1 + oy * c1)).atan2(sign * (nx * s1 - ny * c1))
                 };
+                let th6 = wrap_angle(th6);
                 // The planar 3R arm of joints 2, 3, 4 (eq. 3.9-3.11): T14 = T01^-1 T06 T46^-1.
-                let t01 = self.link_transform(0, th1);
                 let t46 = self.link_transform(4, th5) * self.link_transform(5, th6);
-                let t14 = t01.inverse() * flange * t46.inverse();
+                let t14 = t01_inv * flange * t46.inverse();
                 let p13 = t14 * Point3::new(0.0, -d4, 0.0);
                 let (x, y) = (p13.x, p13.y);
                 let c3 = (x * x + y * y - a2 * a2 - a3 * a3) / (2.0 * a2 * a3);
@@ -116,30 +121,43 @@ impl RobotModel {
                 let th234 = r14[(1, 0)].atan2(r14[(0, 0)]);
                 for th3 in [th3, -th3].into_iter().take(n3) {
                     let (s3, c3) = th3.sin_cos();
-                    let th2 = y.atan2(x) - (a3 * s3).atan2(a2 + a3 * c3);
-                    let th4 = th234 - th2 - th3;
-                    let q = [th1, th2, th3, th4, th5, th6].map(wrap_angle);
-                    self.push_checked(flange, q, out);
+                    let th2 = wrap_angle(y.atan2(x) - (a3 * s3).atan2(a2 + a3 * c3));
+                    let th3 = wrap_angle(th3);
+                    let th4 = wrap_angle(th234 - th2 - th3);
+                    let q = [th1, th2, th3, th4, th5, th6];
+                    if q.iter().any(|v| !v.is_finite()) {
+                        continue;
+                    }
+                    // FK of exactly q, sharing the joint 1 and joint 5-6 transforms.
+                    let fk = t01
+                        * self.link_transform(1, th2)
+                        * self.link_transform(2, th3)
+                        * self.link_transform(3, th4)
+                        * t46;
+                    push_checked(flange, &fk, q, out);
                 }
             }
         }
     }
+}
 
-    fn push_checked(&self, target: &Isometry3<f64>, q: [f64; 6], out: &mut Vec<[f64; 6]>) {
-        if q.iter().any(|v| !v.is_finite()) {
-            return;
-        }
-        let (dp, dr) = pose_error(&self.fk_flange(&q), target);
-        if !(dp <= IK_TOLERANCE && dr <= IK_TOLERANCE) {
-            return;
-        }
-        let duplicate = out.iter().any(|s| {
-            s.iter()
-                .zip(q.iter())
-                .all(|(a, b)| wrap_angle(a - b).abs() < SAME_SOLUTION)
-        });
-        if !duplicate {
-            out.push(q);
-        }
+/// Keep `q` if `fk` (its forward kinematics) reproduces `target` and it is not a duplicate.
+fn push_checked(
+    target: &Isometry3<f64>,
+    fk: &Isometry3<f64>,
+    q: [f64; 6],
+    out: &mut Vec<[f64; 6]>,
+) {
+    let (dp, dr) = pose_error(fk, target);
+    if !(dp <= IK_TOLERANCE && dr <= IK_TOLERANCE) {
+        return;
+    }
+    let duplicate = out.iter().any(|s| {
+        s.iter()
+            .zip(q.iter())
+            .all(|(a, b)| wrap_angle(a - b).abs() < SAME_SOLUTION)
+    });
+    if !duplicate {
+        out.push(q);
     }
 }
