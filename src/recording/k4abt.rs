@@ -69,14 +69,15 @@ struct ExportBody {
     joint_positions: Vec<[f64; 3]>,
 }
 
-/// Whether a file looks like an `offline_processor` export rather than a recording.
+/// Whether a file looks like an `offline_processor` export rather than a recording: a JSON
+/// object whose first line is not a recording header and which has the export's keys (the
+/// sample writes keys sorted, so `k4abt_sdk_version` may come after all the frames).
 pub fn looks_like_export(text: &str) -> bool {
-    let head: String = text.chars().take(4096).collect();
-    let trimmed = head.trim_start();
-    trimmed.starts_with('{')
-        && !trimmed.contains("\"recording_header\"")
-        && (head.contains("\"k4abt_sdk_version\"")
-            || (head.contains("\"joint_names\"") && head.contains("\"frames\"")))
+    let first_line = text.lines().next().unwrap_or("");
+    text.trim_start().starts_with('{')
+        && !first_line.contains("\"recording_header\"")
+        && (text.contains("\"k4abt_sdk_version\"")
+            || (text.contains("\"frames\"") && text.contains("\"joint_positions\"")))
 }
 
 /// Converts an export into a recording under `config_text`.
@@ -98,6 +99,9 @@ pub fn convert(
             None => c.joint_set() == crate::core::JointSet::K4abt32,
         })
         .ok_or_else(|| err("no [[cameras]] entry with joint_set = \"k4abt_32\"".into()))?;
+    // The export is always millimetres; a units pin in the config is about the live wire.
+    let mut spec = camera.spec;
+    spec.units = None;
     let first = export.frames.first().map_or(0, |f| f.timestamp_usec);
     let mut events = Vec::new();
     let mut last_t = options.t0_ns;
@@ -131,8 +135,7 @@ pub fn convert(
                 })
                 .collect(),
         };
-        let bodies =
-            validate_skeleton(&wire, &camera.spec).map_err(|e| err(format!("frame {i}: {e}")))?;
+        let bodies = validate_skeleton(&wire, &spec).map_err(|e| err(format!("frame {i}: {e}")))?;
         events.push(RecordedEvent::Input {
             t_ns,
             input: Input::Camera(CameraObservation {
