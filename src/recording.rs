@@ -169,8 +169,10 @@ impl Recorder {
         self
     }
 
-    /// Records an input received at `now`. `ConfigChanged` is not recorded here (it carries
-    /// no text); call [`Recorder::push_config`] with the new config text instead.
+    /// Records an input. Call it in the order the inputs are given to the core, with the same
+    /// `now` the core is given, so that a replay feeds the core exactly what it saw live.
+    /// `ConfigChanged` is not recorded here (it carries no text); call
+    /// [`Recorder::push_config`] with the new config text instead.
     pub fn push(&mut self, now: Time, input: &Input) {
         if matches!(input, Input::ConfigChanged(_)) {
             return;
@@ -290,9 +292,8 @@ impl Recording {
                 })?;
             events.push(e);
         }
-        // Receive times are monotonic in a live recording; a hand-edited file is put in order
-        // (stable, so equal times keep their file order).
-        events.sort_by_key(RecordedEvent::time);
+        // File order is the order the core was fed; it is kept as is (the core itself treats
+        // a time earlier than its last one as that last one, in replay as live).
         Ok(Recording { header, events })
     }
 
