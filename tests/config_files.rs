@@ -287,3 +287,30 @@ fn the_demo_config_adapts_to_every_builtin_scenario() {
         }
     }
 }
+
+/// The example's commented-out optional tables, uncommented.
+fn with_optional_tables_enabled(text: &str) -> String {
+    let mut out = Vec::new();
+    let mut inside = false;
+    for line in text.lines() {
+        if line == "# [sensors.pointcloud]" || line == "# [cameras.depth]" {
+            inside = true;
+        } else if line.trim().is_empty() {
+            inside = false;
+        }
+        match line.strip_prefix("# ") {
+            Some(rest) if inside => out.push(rest.to_owned()),
+            _ => out.push(line.to_owned()),
+        }
+    }
+    out.join("\n")
+}
+
+#[test]
+fn the_examples_optional_tables_validate_when_enabled() {
+    let text = with_optional_tables_enabled(&example_text());
+    assert!(text.contains("\n[sensors.pointcloud]\n") && text.contains("\n[cameras.depth]\n"));
+    let config = Config::from_toml_str(&text)
+        .unwrap_or_else(|e| panic!("{}", e.problem_lines().join("\n")));
+    assert!(config.sensors.pointcloud.is_some());
+}
