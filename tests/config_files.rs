@@ -310,7 +310,7 @@ fn with_optional_tables_enabled(text: &str) -> String {
 fn the_examples_optional_tables_validate_when_enabled() {
     let text = with_optional_tables_enabled(&example_text());
     assert!(text.contains("\n[sensors.pointcloud]\n") && text.contains("\n[cameras.depth]\n"));
-    let config = Config::from_toml_str(&text)
-        .unwrap_or_else(|e| panic!("{}", e.problem_lines().join("\n")));
+    let config =
+        Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{}", e.problem_lines().join("\n")));
     assert!(config.sensors.pointcloud.is_some());
 }

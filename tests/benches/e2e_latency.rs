@@ -9,6 +9,7 @@
 //! Run: `cargo bench --bench e2e_latency` (env `CELLGUARD_BENCH_SECS`, default 60). Not a
 //! criterion loop: the figure is the daemon's own histogram, as an operator would read it.
 
+use std::io::Write;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -59,7 +60,11 @@ fn buckets(text: &str) -> Vec<(f64, f64)> {
         .filter_map(|l| l.strip_prefix("cellguard_decision_latency_seconds_bucket{le=\""))
         .filter_map(|rest| {
             let (le, value) = rest.split_once("\"} ")?;
-            let le = if le == "+Inf" { f64::INFINITY } else { le.parse().ok()? };
+            let le = if le == "+Inf" {
+                f64::INFINITY
+            } else {
+                le.parse().ok()?
+            };
             Some((le, value.trim().parse().ok()?))
         })
         .collect()
@@ -75,7 +80,11 @@ fn quantile(b: &[(f64, f64)], q: f64) -> f64 {
                 return lower.0;
             }
             let span = cum - lower.1;
-            let frac = if span > 0.0 { (rank - lower.1) / span } else { 1.0 };
+            let frac = if span > 0.0 {
+                (rank - lower.1) / span
+            } else {
+                1.0
+            };
             return lower.0 + frac * (le - lower.0);
         }
         lower = (le, cum);
@@ -83,7 +92,7 @@ fn quantile(b: &[(f64, f64)], q: f64) -> f64 {
     f64::NAN
 }
 
-fn main() {
+fn main() -> std::io::Result<()> {
     let secs: f64 = std::env::var("CELLGUARD_BENCH_SECS")
         .ok()
         .and_then(|s| s.parse().ok())
@@ -158,15 +167,28 @@ fn main() {
     });
     let sent = cameras.join().unwrap_or(0);
     sim.shutdown();
-    println!("e2e decision latency over {secs:.0} s (two cameras at 30 Hz, RTDE 500 Hz)");
-    println!("  decisions with a command: {count:.0} ({:.1}/s)", count / secs);
-    println!("  camera frames accepted since start: {frames:.0} (sent {sent})");
-    println!("  state at the end: {state}");
-    println!("  p50 {:.3} ms", quantile(&delta, 0.50) * 1e3);
-    println!("  p99 {:.3} ms", quantile(&delta, 0.99) * 1e3);
-    println!(
+    let mut out = std::io::stdout().lock();
+    writeln!(
+        out,
+        "e2e decision latency over {secs:.0} s (two cameras at 30 Hz, RTDE 500 Hz)"
+    )?;
+    writeln!(
+        out,
+        "  decisions with a command: {count:.0} ({:.1}/s)",
+        count / secs
+    )?;
+    writeln!(
+        out,
+        "  camera frames accepted since start: {frames:.0} (sent {sent})"
+    )?;
+    writeln!(out, "  state at the end: {state}")?;
+    writeln!(out, "  p50 {:.3} ms", quantile(&delta, 0.50) * 1e3)?;
+    writeln!(out, "  p99 {:.3} ms", quantile(&delta, 0.99) * 1e3)?;
+    writeln!(
+        out,
         "  max <= {:.3} ms (upper bound of the highest non-empty bucket; buckets {:?} s)",
         max_bound * 1e3,
         DECISION_LATENCY_BUCKETS
-    );
+    )?;
+    Ok(())
 }
