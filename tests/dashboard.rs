@@ -30,9 +30,6 @@ fn dashboard_works_in_headless_chromium() {
         .arg(browser.join("dashboard.test.mjs"))
         .env("CELLGUARD_BIN", env!("CARGO_BIN_EXE_cellguard"))
         .env("CELLGUARD_CHROMIUM", &chromium)
-        // `cellguard demo` is not built yet (app::run_demo bails): only the fake-daemon part
-        // runs until it lands; then this line goes.
-        .env("DASHBOARD_TEST_FAKE_ONLY", "1")
         .current_dir(root)
         .output()
         .expect("node starts");

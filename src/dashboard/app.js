@@ -39,7 +39,7 @@
   ];
   const K4ABT_BONES = K4ABT_PARENTS.map((p, i) => [p, i]).filter((b) => b[0] >= 0);
   const BONES = { kinect_v2_25: KINECT_V2_BONES, k4abt_32: K4ABT_BONES };
-  const BODY_COLOURS = ['#0969da', '#8250df', '#1b7c83', '#bc4c00', '#4d2d00', '#116329'];
+  const BODY_COLOURS = ['#0969da', '#8250df', '#1b7c83', '#bc4c00', '#bf3989', '#116329'];
 
   const ROBOT_MODES = {
     '-1': 'NO_CONTROLLER', 0: 'DISCONNECTED', 1: 'CONFIRM_SAFETY', 2: 'BOOTING', 3: 'POWER_OFF',
