@@ -125,7 +125,7 @@ async fn rtde_v1_and_v2_setup_types_and_data() {
         ServerMessage::StartAccepted(true)
     );
     let mut stamps = Vec::new();
-    for _ in 0..3 {
+    for _ in 0..20 {
         let ServerMessage::Data {
             recipe_id: None,
             payload,
@@ -190,7 +190,7 @@ async fn rtde_v1_and_v2_setup_types_and_data() {
         ServerMessage::StartAccepted(true)
     );
     let mut stamps = Vec::new();
-    for _ in 0..2 {
+    for _ in 0..20 {
         let ServerMessage::Data {
             recipe_id: Some(1),
             payload,
@@ -627,4 +627,31 @@ async fn reconnects_after_the_simulator_restarts() {
     }
     assert!(c.stats.connects.load(std::sync::atomic::Ordering::Relaxed) >= 2);
     drop(second);
+}
+
+#[tokio::test]
+async fn client_falls_back_to_protocol_v1_at_125_hz() {
+    let sim = SimRobot::start(SimRobotOptions {
+        controller_version: ControllerVersion::parse("3.9.0.1").unwrap(),
+        rtde_protocol_max: 1,
+        ..SimRobotOptions::default()
+    })
+    .unwrap();
+    let mut c = client(&sim, task_style());
+    c.until_link_up().await;
+    let mut stamps = Vec::new();
+    while stamps.len() < 10 {
+        if let Input::RobotStatus(s) = c.next().await {
+            stamps.push(s.controller_time_s);
+        }
+    }
+    assert_eq!(c.stats.frequency_hz(), 125.0);
+    let min_step = stamps
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .fold(f64::INFINITY, f64::min);
+    assert!((min_step - 0.008).abs() < 1e-6, "125 Hz: {min_step}");
+    c.command(RobotCommand::SetSpeedFraction(0.5)).await;
+    let (_, ok) = sim.wait_for(WAIT, |s| s.target_speed_fraction == 0.5).await;
+    assert!(ok, "inputs work on protocol v1");
 }

@@ -62,6 +62,9 @@ pub struct SimRobotOptions {
     pub ports: PortSpec,
     /// Initial joint angles, rad.
     pub q0: [f64; 6],
+    /// Highest RTDE protocol version accepted (2; 1 imitates an old controller, for the
+    /// client's fallback).
+    pub rtde_protocol_max: u16,
 }
 
 impl Default for SimRobotOptions {
@@ -77,6 +80,7 @@ impl Default for SimRobotOptions {
             bind: IpAddr::V4(Ipv4Addr::LOCALHOST),
             ports: PortSpec::Ephemeral,
             q0: DEFAULT_Q0,
+            rtde_protocol_max: 2,
         }
     }
 }
@@ -162,6 +166,7 @@ impl SimRobot {
             model_name: opts.model.clone(),
             version,
             tick_hz,
+            rtde_protocol_max: opts.rtde_protocol_max,
         });
         let (stop_tx, stop_rx) = oneshot::channel::<()>();
         let runtime = tokio::runtime::Builder::new_current_thread()
@@ -319,6 +324,7 @@ pub fn run_cli(args: &SimRobotArgs) -> anyhow::Result<Outcome> {
         bind: args.bind,
         ports: args.port_base.map_or(PortSpec::Standard, PortSpec::Base),
         q0,
+        rtde_protocol_max: 2,
     };
     let handle = SimRobot::start(opts)?;
     let p = handle.ports();

@@ -34,6 +34,7 @@ pub(super) struct Shared {
     pub(super) model_name: String,
     pub(super) version: ControllerVersion,
     pub(super) tick_hz: f64,
+    pub(super) rtde_protocol_max: u16,
 }
 
 impl Shared {
@@ -370,7 +371,7 @@ async fn rtde_session(stream: TcpStream, shared: &Shared, client: u64) -> std::i
                     };
                     let reply = match msg {
                         ClientMessage::RequestProtocolVersion(v) => {
-                            let ok = v == 1 || v == 2;
+                            let ok = v == 1 || (v == 2 && shared.rtde_protocol_max >= 2);
                             if ok {
                                 version = v;
                             }
@@ -447,7 +448,7 @@ async fn rtde_session(stream: TcpStream, shared: &Shared, client: u64) -> std::i
                 if let Some(recipe) = &mut output
                     && state.tick >= recipe.next_tick
                 {
-                    recipe.next_tick = state.tick - state.tick % recipe.divisor + recipe.divisor;
+                    recipe.next_tick = state.tick + recipe.divisor;
                     let values: Vec<Value> = recipe.names.iter().map(|n| output_value(&state, n)).collect();
                     if let Err(e) = rtde::encode_output_data(version, recipe.id, &values, &mut out) {
                         tracing::warn!(error = %e, "sim-robot: output recipe too large");

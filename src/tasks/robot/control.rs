@@ -224,8 +224,13 @@ impl Control {
         if self.stopped {
             return Vec::new();
         }
-        let fresh = sent.sent_after.is_none_or(|t| s.timestamp > t);
-        if !fresh {
+        // Samples stamped before the program was sent say nothing about it. Without a sample
+        // before the send, the first one after it is the reference.
+        let Some(sent_after) = sent.sent_after else {
+            sent.sent_after = Some(s.timestamp);
+            return Vec::new();
+        };
+        if s.timestamp <= sent_after {
             return Vec::new();
         }
         if s.runtime_state == runtime_state::PLAYING {
@@ -241,7 +246,7 @@ impl Control {
                 .zip(&target)
                 .all(|(a, b)| (a - b).abs() < WAYPOINT_TOLERANCE_RAD)
                 && s.qd.iter().all(|v| v.abs() < 1e-6);
-        let age = sent.sent_after.map_or(f64::INFINITY, |t| s.timestamp - t);
+        let age = s.timestamp - sent_after;
         if reached && (sent.seen_playing || age > PROGRAM_START_GRACE_S) {
             self.waypoint = (sent.waypoint + 1) % task.waypoints.len().max(1);
             return self.send_waypoint();
@@ -339,6 +344,33 @@ mod tests {
             Some(&sample(2.0, 0.2, runtime_state::STOPPED)),
         );
         assert!(matches!(&resume[1], Action::Program(p) if p.contains("movej([0.5, 0.0")));
+    }
+
+    #[test]
+    fn a_resume_before_any_sample_is_not_mistaken_for_a_failed_program() {
+        let mut c = Control::new(&task_cfg());
+        assert!(matches!(
+            &c.on_command(&RobotCommand::Resume, None)[1],
+            Action::Program(_)
+        ));
+        // Packets from before the program arrived: stopped, away from the waypoint.
+        assert!(
+            c.on_sample(&sample(5.0, 0.3, runtime_state::STOPPED))
+                .is_empty()
+        );
+        assert!(
+            c.on_sample(&sample(5.002, 0.3, runtime_state::STOPPED))
+                .is_empty()
+        );
+        assert!(
+            c.on_sample(&sample(5.004, 0.2, runtime_state::PLAYING))
+                .is_empty()
+        );
+        let next = c.on_sample(&sample(5.5, 0.0, runtime_state::STOPPED));
+        assert!(
+            matches!(&next[0], Action::Program(p) if p.contains("movej([0.5, 0.0")),
+            "{next:?}"
+        );
     }
 
     #[test]
