@@ -4,6 +4,7 @@
 use crate::geometry::{self, LinkCapsule, RobotCapsules};
 
 use super::config::{Iso15066, Law, MIN_SPEED_FLOOR, SafetyConfig};
+use super::fusion;
 use super::input::RobotStatus;
 use super::law;
 use super::time::Time;
@@ -96,10 +97,9 @@ fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
-/// Velocity (m/s) of the point of `link` nearest to `p`: a rigid link's velocity field is
-/// affine, so along its axis it interpolates the two end velocities exactly. (The witness point
-/// is on the surface, off the axis by the radius; the difference, at most ω·radius, is inside
-/// the robot uncertainty Z_r.)
+/// Velocity (m/s) of the point of `link`'s axis nearest to `p`: a rigid link's velocity field
+/// is affine, so along its axis it interpolates the two end velocities exactly. (A surface point
+/// differs by at most ω·radius, which the robot uncertainty Z_r covers.)
 fn point_velocity(link: &LinkCapsule, v: &LinkVelocity, p: [f64; 3]) -> [f64; 3] {
     let ab = sub(link.b, link.a);
     let len2 = dot(ab, ab);
@@ -125,6 +125,7 @@ pub fn evaluate(
     commanded: f64,
 ) -> Evaluation {
     let (caps, vel) = robot;
+    let iso = matches!(cfg.law, Law::Iso15066(_));
     let mut closest: Option<ClosestPair> = None;
     let mut consider = |c: ClosestPair| {
         if closest.as_ref().is_none_or(|b| c.distance_m < b.distance_m) {
@@ -133,20 +134,21 @@ pub fn evaluate(
     };
     // Hazard: one camera occluded while another sees the person. The minimum over every fresh
     // camera and every body is the only safe fusion.
+    let (best, per_link) = fusion::scan(now, cameras, caps, iso);
+    if let Some(hit) = best
+        && let Some(c) = fusion::resolve(now, cameras, caps, &hit)
+    {
+        consider(ClosestPair {
+            camera: cameras[hit.camera].req.id.clone(),
+            link: c.link.as_str().to_string(),
+            body_id: c.body_id,
+            part: c.part,
+            robot_point: c.robot_point,
+            human_point: c.human_point,
+            distance_m: c.distance_m,
+        });
+    }
     for cam in cameras {
-        if let Some(f) = cam.fresh_skeleton(now)
-            && let Some(c) = geometry::min_separation(caps, &f.capsules)
-        {
-            consider(ClosestPair {
-                camera: cam.req.id.clone(),
-                link: c.link.as_str().to_string(),
-                body_id: c.body_id,
-                part: c.part,
-                robot_point: c.robot_point,
-                human_point: c.human_point,
-                distance_m: c.distance_m,
-            });
-        }
         if let Some(f) = cam.fresh_cloud(now)
             && let Some(c) = geometry::points_separation(caps, &f.obs.points)
         {
@@ -191,7 +193,7 @@ pub fn evaluate(
             }
         }
         Law::Iso15066(iso) => {
-            let pairs = link_pairs(now, cameras, caps, vel, status, iso);
+            let pairs = link_pairs(now, cameras, caps, vel, &per_link, status, iso);
             iso_evaluation(iso, cfg, pairs, separation_m, closest, commanded, floor)
         }
     }
@@ -204,29 +206,32 @@ fn link_pairs(
     cameras: &[CameraTrack],
     caps: &RobotCapsules,
     vel: &[LinkVelocity],
+    per_link: &[Option<fusion::Hit>],
     status: &RobotStatus,
     iso: &Iso15066,
 ) -> Vec<LinkPair> {
     let effective = (status.target_speed_fraction * status.speed_scaling).max(MIN_SPEED_FLOOR);
     let mut out = Vec::with_capacity(caps.links.len());
-    for (link, lv) in caps.links.iter().zip(vel) {
-        let single = RobotCapsules { links: vec![*link] };
+    for (li, (link, lv)) in caps.links.iter().zip(vel).enumerate() {
         let mut best: Option<(f64, [f64; 3], [f64; 3])> = None;
         let mut keep = |d: f64, r: [f64; 3], h: [f64; 3]| {
             if best.is_none_or(|b| d < b.0) {
                 best = Some((d, r, h));
             }
         };
-        for cam in cameras {
-            if let Some(f) = cam.fresh_skeleton(now)
-                && let Some(c) = geometry::min_separation(&single, &f.capsules)
-            {
-                keep(c.distance_m, c.robot_point, c.human_point);
-            }
-            if let Some(f) = cam.fresh_cloud(now)
-                && let Some(c) = geometry::points_separation(&single, &f.obs.points)
-            {
-                keep(c.distance_m, c.robot_point, c.point);
+        if let Some(hit) = per_link.get(li).copied().flatten()
+            && let Some((gap, cr, ch)) = fusion::axis_points(now, cameras, caps, &hit)
+        {
+            keep(gap, cr, ch);
+        }
+        if cameras.iter().any(|c| c.fresh_cloud(now).is_some()) {
+            let single = RobotCapsules { links: vec![*link] };
+            for cam in cameras {
+                if let Some(f) = cam.fresh_cloud(now)
+                    && let Some(c) = geometry::points_separation(&single, &f.obs.points)
+                {
+                    keep(c.distance_m, c.robot_point, c.point);
+                }
             }
         }
         let Some((d, rp, hp)) = best else { continue };

@@ -13,6 +13,7 @@
 pub mod config;
 mod controller;
 pub mod eval;
+pub mod fusion;
 pub mod input;
 pub mod law;
 pub mod merge;

@@ -412,4 +412,24 @@ proptest! {
             prop_assert!(fb <= fa, "separation {sb} allows {fb} > {fa} at {sa}");
         }
     }
+
+    #[test]
+    fn pruned_fusion_equals_the_exhaustive_minimum(
+        cells0 in prop::collection::vec(0usize..36, 0..6),
+        cells1 in prop::collection::vec(0usize..36, 0..6),
+    ) {
+        // The core's pruned search must find exactly what an exhaustive search finds.
+        let mut h = Harness::new();
+        h.input(robot());
+        for (cam, cells) in [(0, &cells0), (1, &cells1)] {
+            h.apply(&Op::See { cam, cells: cells.clone(), raised: false });
+            h.send_frame(cam);
+        }
+        let (_, oracle) = h.oracle();
+        let got = h.core.snapshot().min_separation_m;
+        match (got, oracle) {
+            (Some(a), Some(b)) => prop_assert!((a - b).abs() < 1e-12, "core {a} vs exhaustive {b}"),
+            (a, b) => prop_assert_eq!(a, b),
+        }
+    }
 }

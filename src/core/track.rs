@@ -11,6 +11,7 @@ use crate::geometry::{self, BodyCapsules, HumanModel, RobotCapsules, RobotGeomet
 use crate::kinematics::RobotModel;
 
 use super::config::CameraRequirement;
+use super::fusion::{Bound, body_bound};
 use super::input::{Body, CameraObservation, PointCloudObservation, RobotStatus};
 use super::state::Implausible;
 use super::time::Time;
@@ -33,6 +34,8 @@ pub struct SkeletonFrame {
     pub received: Time,
     /// Capsules of each body, precomputed once per frame.
     pub capsules: Vec<BodyCapsules>,
+    /// Bounding sphere of each body's capsules (for pruning the fusion search).
+    pub bounds: Vec<Option<Bound>>,
     /// Stale at or after this time.
     pub deadline: Time,
 }
@@ -206,11 +209,12 @@ impl CameraTrack {
                 }
             }
         }
-        let capsules = obs
+        let capsules: Vec<BodyCapsules> = obs
             .bodies
             .iter()
             .map(|b| geometry::body_capsules(human, obs.joint_set, b))
             .collect();
+        let bounds = capsules.iter().map(body_bound).collect();
         self.last_seq = Some(obs.seq);
         self.last_capture = Some(obs.t_capture);
         self.implausible = None;
@@ -220,6 +224,7 @@ impl CameraTrack {
             obs,
             received: now,
             capsules,
+            bounds,
             deadline,
         });
         FrameVerdict::Accepted
