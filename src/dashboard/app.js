@@ -698,8 +698,18 @@
       for (const p of [a, e]) { ctx.beginPath(); ctx.arc(p[0], p[1], 4, 0, 2 * Math.PI); ctx.fill(); }
       const d = isNum(cl.distance_m) ? cl.distance_m : s.min_separation_m;
       if (isNum(d)) {
+        // Label beyond the person's end of the pair, away from the robot, so it stays readable.
+        const dx = e[0] - a[0], dy = e[1] - a[1];
+        const l = Math.hypot(dx, dy) || 1;
+        const label = d.toFixed(2) + ' m';
         ctx.font = 'bold 12px system-ui, sans-serif';
-        ctx.fillText(d.toFixed(2) + ' m', (a[0] + e[0]) / 2 + 6, (a[1] + e[1]) / 2 - 4);
+        const tw = ctx.measureText(label).width;
+        const lx = Math.min(w - tw - 2, Math.max(2, e[0] + (dx / l) * 16 - tw / 2));
+        const ly = Math.min(h - 4, Math.max(12, e[1] + (dy / l) * 16 + 4));
+        ctx.fillStyle = 'rgba(255,255,255,0.8)';
+        ctx.fillRect(lx - 2, ly - 11, tw + 4, 14);
+        ctx.fillStyle = '#cf222e';
+        ctx.fillText(label, lx, ly);
       }
     }
     ctx.globalAlpha = 1;
