@@ -637,3 +637,76 @@ async fn a_flood_of_bad_input_does_not_starve_the_good_stream() {
     sim.stop().await;
     cancel.cancel();
 }
+
+#[tokio::test]
+async fn a_background_calibration_file_removes_the_empty_cell() {
+    use cellguard::protocol::sensor::{DepthEncoding, DepthHeader, encode_depth_frame};
+    use cellguard::sim::camera::render::DepthRenderer;
+    use cellguard::tasks::sensors::config::{CameraDepthRaw, PointCloudRaw};
+    // Calibration: two frames of the scenario's empty cell (floor only), as a depth-port capture.
+    let scenario = Scenario::builtin("hand_raise").unwrap();
+    let cam = &scenario.cameras[0];
+    let mut empty = scenario.clone();
+    empty.people.clear();
+    let depth = DepthRenderer::new(cam).render(&empty, 0.0);
+    let payload: Vec<u8> = depth.iter().flat_map(|d| d.to_le_bytes()).collect();
+    let header = DepthHeader {
+        v: 1,
+        kind: "depth".into(),
+        camera_id: "cam0".into(),
+        seq: 1,
+        t_capture_ns: 0,
+        width: cam.depth_size.0,
+        height: cam.depth_size.1,
+        encoding: Some(DepthEncoding::U16leMm),
+        intrinsics: Some(cam.intrinsics),
+        token: None,
+    };
+    let mut file = Vec::new();
+    encode_depth_frame(&header, &payload, &mut file);
+    encode_depth_frame(&header, &payload, &mut file);
+    let path = std::env::temp_dir().join(format!("cellguard-bg-{}.frames", std::process::id()));
+    std::fs::write(&path, &file).unwrap();
+
+    let sensors = SensorsConfigRaw {
+        pointcloud: Some(PointCloudRaw {
+            // The crop keeps the floor: only the background calibration may remove it.
+            crop_min_m: Some([-3.0, -3.0, -0.5]),
+            crop_max_m: Some([3.0, 3.0, 2.5]),
+            voxel_m: Some(0.03),
+            min_neighbors: Some(8),
+            self_filter_margin_m: Some(0.05),
+            ..Default::default()
+        }),
+        ..Default::default()
+    };
+    let mut cam0 = camera("cam0", "kinect_v2_25");
+    cam0.depth = Some(CameraDepthRaw {
+        background_file: Some(path.clone()),
+        background_tolerance_mm: Some(40),
+        pixel_centre: None,
+    });
+    let mut h = start(sensors, vec![cam0]).await;
+    let sim = SimCamera::start(SimCameraOptions {
+        scenario,
+        connect: h.skeleton,
+        depth: Some(h.depth),
+        camera_id: None,
+        token: None,
+    })
+    .unwrap();
+    let cloud = loop {
+        if let (_, Input::PointCloud(pc)) = h.next_input().await {
+            break pc;
+        }
+    };
+    assert!(cloud.points.len() > 50, "{} points", cloud.points.len());
+    for p in &cloud.points {
+        // Nothing of the floor (it fills the whole view) survives; the person at (0, -2.5)
+        // does, down to the feet.
+        assert!(p[0].abs() < 0.6 && (p[1] + 2.5).abs() < 0.6, "{p:?}");
+    }
+    sim.stop().await;
+    h.cancel.cancel();
+    let _ = std::fs::remove_file(path);
+}

@@ -783,6 +783,73 @@ mod tests {
     }
 
     #[test]
+    fn pointcloud_needs_its_safety_values_and_sane_boxes() {
+        let parse = |text: &str| {
+            let raw: SensorsConfigRaw = toml::from_str(text).unwrap();
+            let mut problems = Vec::new();
+            let ok = validate(&raw, "sensors", &mut problems);
+            (ok, problems)
+        };
+        let (ok, problems) = parse(
+            r#"
+            [pointcloud]
+            crop_min_m = [-2.0, -2.0, 0.05]
+            crop_max_m = [2.0, 2.0, 2.5]
+            voxel_m = 0.03
+            min_neighbors = 8
+            self_filter_margin_m = 0.05
+            static_boxes = [{ min_m = [0.0, 0.0, 0.0], max_m = [1.0, 1.0, 0.8] }]
+            "#,
+        );
+        assert!(problems.is_empty(), "{problems:?}");
+        let pc = ok.unwrap().pointcloud.unwrap();
+        assert_eq!(pc.static_boxes.len(), 1);
+        assert_eq!(pc.box_margin_m, 0.02);
+        let (ok, problems) = parse(
+            r#"
+            [pointcloud]
+            crop_min_m = [-2.0, -2.0, 0.05]
+            voxel_m = 0.0
+            static_boxes = [{ min_m = [1.0, 0.0, 0.0], max_m = [0.0, 1.0, 0.8] }]
+            "#,
+        );
+        assert!(ok.is_none());
+        let paths: Vec<_> = problems.iter().map(|p| p.key_path.as_str()).collect();
+        for want in [
+            "sensors.pointcloud.voxel_m",
+            "sensors.pointcloud.self_filter_margin_m",
+            "sensors.pointcloud.crop_max_m",
+            "sensors.pointcloud.min_neighbors",
+            "sensors.pointcloud.static_boxes[0]",
+        ] {
+            assert!(paths.contains(&want), "{want} not in {paths:?}");
+        }
+    }
+
+    #[test]
+    fn camera_depth_background_needs_a_tolerance() {
+        let (cams, problems) = parse_cameras(
+            r#"
+            [[cameras]]
+            id = "cam0"
+            joint_set = "k4abt_32"
+            timeout_ms = 200
+            pose = { x_m = 0.0, y_m = 0.0, z_m = 2.0, quaternion_wxyz = [1.0, 0.0, 0.0, 0.0] }
+            depth = { background_file = "/tmp/bg.frames", pixel_centre = "corner" }
+            "#,
+        );
+        assert!(cams.is_none());
+        let paths: Vec<_> = problems.iter().map(|p| p.key_path.as_str()).collect();
+        assert_eq!(
+            paths,
+            [
+                "cameras[0].depth.pixel_centre",
+                "cameras[0].depth.background_tolerance_mm"
+            ]
+        );
+    }
+
+    #[test]
     fn sensors_defaults_and_bad_addresses() {
         let mut problems = Vec::new();
         let s = validate(&SensorsConfigRaw::default(), "sensors", &mut problems).unwrap();
