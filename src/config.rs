@@ -301,6 +301,10 @@ impl Config {
                             timeout: c.timeout,
                         })
                         .collect(),
+                    cloud_self_filter_margin_m: sensors
+                        .pointcloud
+                        .as_ref()
+                        .map(|p| p.self_filter_margin_m),
                 },
                 safety,
                 robot,

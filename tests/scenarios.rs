@@ -33,6 +33,9 @@ struct Scenario {
     cameras: Vec<CameraSpec>,
     geometry: Option<GeometryConfigRaw>,
     robot: RobotSpec,
+    /// `[sensors.pointcloud] self_filter_margin_m` (default 0.05).
+    #[serde(default = "default_margin")]
+    cloud_self_filter_margin_m: f64,
     #[serde(default)]
     stream: Vec<StreamSpec>,
     #[serde(default)]
@@ -64,6 +67,10 @@ struct RobotSpec {
     /// Windows with no robot status at all.
     #[serde(default)]
     gaps: Vec<[u64; 2]>,
+}
+
+fn default_margin() -> f64 {
+    0.05
 }
 
 fn default_model() -> String {
@@ -167,6 +174,7 @@ fn core_config(
     cameras: &[CameraSpec],
     model: &RobotModel,
     geom: &GeometryConfig,
+    margin: f64,
 ) -> Result<CoreConfig, String> {
     let mut problems = Vec::new();
     let safety = config::validate(safety, "safety", &mut problems);
@@ -184,6 +192,7 @@ fn core_config(
                     timeout: Duration::from_millis(c.timeout_ms),
                 })
                 .collect(),
+            cloud_self_filter_margin_m: Some(margin),
         }),
         _ => Err(format!("{problems:?}")),
     }
@@ -392,7 +401,13 @@ fn run(sc: &Scenario) -> Result<String, String> {
             human: HumanModel::example(),
         },
     };
-    let cfg = core_config(&sc.safety, &sc.cameras, &model, &geom)?;
+    let cfg = core_config(
+        &sc.safety,
+        &sc.cameras,
+        &model,
+        &geom,
+        sc.cloud_self_filter_margin_m,
+    )?;
     let robot_caps = geometry::robot_capsules(&model, &geom.robot, &sc.robot.q);
 
     // Timeline.
@@ -567,7 +582,13 @@ fn event_input(
         "config" => {
             let safety = e.safety.as_ref().ok_or("config needs safety")?;
             let cameras = e.cameras.as_deref().unwrap_or(&sc.cameras);
-            Input::ConfigChanged(Box::new(core_config(safety, cameras, model, geom)?))
+            Input::ConfigChanged(Box::new(core_config(
+                safety,
+                cameras,
+                model,
+                geom,
+                sc.cloud_self_filter_margin_m,
+            )?))
         }
         "note" => return Ok(None),
         other => return Err(format!("unknown event kind {other:?}")),

@@ -262,6 +262,10 @@ pub struct CoreConfig {
     pub human: HumanModel,
     /// Configured cameras, in config order.
     pub cameras: Vec<CameraRequirement>,
+    /// Point clouds: points within this distance of a robot capsule's surface are the robot
+    /// itself (`[sensors.pointcloud] self_filter_margin_m`). `None`: no self-filter, every
+    /// point counts (a robot seen in the cloud then stops itself: safe, not useful).
+    pub cloud_self_filter_margin_m: Option<f64>,
 }
 
 fn need<T: Clone>(

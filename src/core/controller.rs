@@ -410,6 +410,7 @@ impl Controller {
                 Some(eval::evaluate(
                     now,
                     &self.cfg.safety,
+                    self.cfg.cloud_self_filter_margin_m,
                     &self.cameras,
                     caps,
                     st,

@@ -3,6 +3,8 @@
 
 use crate::geometry::{self, LinkCapsule, RobotCapsules};
 
+use crate::perception::pointcloud;
+
 use super::config::{Iso15066, Law, MIN_SPEED_FLOOR, SafetyConfig};
 use super::fusion;
 use super::input::RobotStatus;
@@ -119,12 +121,13 @@ fn point_velocity(link: &LinkCapsule, v: &LinkVelocity, p: [f64; 3]) -> [f64; 3]
 pub fn evaluate(
     now: Time,
     cfg: &SafetyConfig,
+    cloud_margin_m: Option<f64>,
     cameras: &[CameraTrack],
     robot: &(RobotCapsules, Vec<LinkVelocity>),
     status: &RobotStatus,
     commanded: f64,
 ) -> Evaluation {
-    let (caps, vel) = robot;
+    let caps = &robot.0;
     let iso = matches!(cfg.law, Law::Iso15066(_));
     let mut closest: Option<ClosestPair> = None;
     let mut consider = |c: ClosestPair| {
@@ -148,10 +151,19 @@ pub fn evaluate(
             distance_m: c.distance_m,
         });
     }
+    // Point clouds: the robot's own points are removed with the robot state of this cycle.
+    // Hazard: the robot hiding a person. Only points within the small margin of the robot's
+    // surface go; a robot that moved since the capture leaves points behind, which stop it
+    // (the safe direction).
     for cam in cameras {
-        if let Some(f) = cam.fresh_cloud(now)
-            && let Some(c) = geometry::points_separation(caps, &f.obs.points)
-        {
+        let Some(f) = cam.fresh_cloud(now) else {
+            continue;
+        };
+        let found = match cloud_margin_m {
+            Some(m) => pointcloud::self_filter_and_separation(&f.obs.points, caps, m),
+            None => geometry::points_separation(caps, &f.obs.points),
+        };
+        if let Some(c) = found {
             consider(ClosestPair {
                 camera: cam.req.id.clone(),
                 link: c.link.as_str().to_string(),
@@ -193,7 +205,7 @@ pub fn evaluate(
             }
         }
         Law::Iso15066(iso) => {
-            let pairs = link_pairs(now, cameras, caps, vel, &per_link, status, iso);
+            let pairs = link_pairs(now, cameras, robot, &per_link, cloud_margin_m, status, iso);
             iso_evaluation(iso, cfg, pairs, separation_m, closest, commanded, floor)
         }
     }
@@ -204,13 +216,32 @@ pub fn evaluate(
 fn link_pairs(
     now: Time,
     cameras: &[CameraTrack],
-    caps: &RobotCapsules,
-    vel: &[LinkVelocity],
+    robot: &(RobotCapsules, Vec<LinkVelocity>),
     per_link: &[Option<fusion::Hit>],
+    cloud_margin_m: Option<f64>,
     status: &RobotStatus,
     iso: &Iso15066,
 ) -> Vec<LinkPair> {
+    let (caps, vel) = robot;
     let effective = (status.target_speed_fraction * status.speed_scaling).max(MIN_SPEED_FLOOR);
+    // Self-filtered clouds, once per evaluation (the same rule as
+    // `perception::pointcloud::self_filter_and_separation`).
+    let clouds: Vec<Vec<[f32; 3]>> = cameras
+        .iter()
+        .filter_map(|c| c.fresh_cloud(now))
+        .map(|f| {
+            f.obs
+                .points
+                .iter()
+                .copied()
+                .filter(|p| {
+                    let x = [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])];
+                    cloud_margin_m
+                        .is_none_or(|m| caps.signed_distance(x).is_none_or(|(d, _)| d >= m))
+                })
+                .collect()
+        })
+        .collect();
     let mut out = Vec::with_capacity(caps.links.len());
     for (li, (link, lv)) in caps.links.iter().zip(vel).enumerate() {
         let mut best: Option<(f64, [f64; 3], [f64; 3])> = None;
@@ -224,12 +255,10 @@ fn link_pairs(
         {
             keep(gap, cr, ch);
         }
-        if cameras.iter().any(|c| c.fresh_cloud(now).is_some()) {
+        if !clouds.is_empty() {
             let single = RobotCapsules { links: vec![*link] };
-            for cam in cameras {
-                if let Some(f) = cam.fresh_cloud(now)
-                    && let Some(c) = geometry::points_separation(&single, &f.obs.points)
-                {
+            for pts in &clouds {
+                if let Some(c) = geometry::points_separation(&single, pts) {
                     keep(c.distance_m, c.robot_point, c.point);
                 }
             }

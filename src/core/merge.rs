@@ -130,5 +130,13 @@ pub fn most_restrictive(old: &CoreConfig, new: &CoreConfig) -> CoreConfig {
         geometry: old.geometry.clone(),
         human: old.human,
         cameras: cameras(&old.cameras, &new.cameras),
+        // A smaller self-filter margin keeps more points (tighter); no filter is tightest.
+        cloud_self_filter_margin_m: match (
+            old.cloud_self_filter_margin_m,
+            new.cloud_self_filter_margin_m,
+        ) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            _ => None,
+        },
     }
 }

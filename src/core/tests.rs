@@ -45,6 +45,7 @@ pub(crate) fn core_config(safety_toml: &str) -> CoreConfig {
             required: true,
             timeout: Duration::from_millis(100),
         }],
+        cloud_self_filter_margin_m: Some(0.05),
     }
 }
 

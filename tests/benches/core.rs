@@ -61,6 +61,7 @@ fn core_config(law: &str) -> CoreConfig {
             required: true,
             timeout: Duration::from_secs(100_000),
         }],
+        cloud_self_filter_margin_m: Some(0.05),
     }
 }
 
