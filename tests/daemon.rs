@@ -189,7 +189,7 @@ fn config_text(
     edit: impl FnOnce(String) -> String,
 ) -> String {
     let text = sim_config_text(DEMO_CONFIG, scenario, Some(ports)).expect("sim config");
-    let text = text.replace("127.0.0.1:9100", "127.0.0.1:0");
+    let text = set_key(&text, "http", "listen", "127.0.0.1:0".into());
     edit(text)
 }
 
@@ -351,14 +351,35 @@ const APPROACH: &str = "[
   { x_m = 0.0, y_m = -4.5, t_s = 8.0 },
   { x_m = 0.0, y_m = -1.5, speed_mps = 0.6 },
   { x_m = 0.0, y_m = -1.5, t_s = 18.0 },
-  { x_m = 0.0, y_m = -0.5, speed_mps = 0.5 },
-  { x_m = 0.0, y_m = -0.5, t_s = 25.0 },
+  { x_m = 0.0, y_m = -0.3, speed_mps = 0.5 },
+  { x_m = 0.0, y_m = -0.3, t_s = 25.0 },
   { x_m = 0.0, y_m = -4.5, speed_mps = 1.0 },
 ]";
 
+/// Sets `section.key = value` in a config text (`section` may be dotted: `safety.pose_stop`).
+fn set_key(text: &str, section: &str, key: &str, value: toml::Value) -> String {
+    let mut table: toml::Table = toml::from_str(text).expect("config is TOML");
+    let mut current = &mut table;
+    for part in section.split('.') {
+        current = current
+            .entry(part)
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            .as_table_mut()
+            .expect("section is a table");
+    }
+    current.insert(key.to_owned(), value);
+    toml::to_string(&table).expect("serialize")
+}
+
 async fn approach_slows_stops_and_resumes(law: &str) {
-    let cell = start_cell(scenario("approach", APPROACH, ""), |t| {
-        t.replace("law = \"zones\"", &format!("law = \"{law}\""))
+    let recordings = temp_dir(&format!("recordings-{law}"));
+    let _ = std::fs::remove_dir_all(&recordings);
+    let dir = recordings.display().to_string();
+    let law_owned = law.to_owned();
+    let cell = start_cell(scenario("approach", APPROACH, ""), move |t| {
+        let t = set_key(&t, "safety", "law", law_owned.into());
+        let t = set_key(&t, "recording", "enabled", true.into());
+        set_key(&t, "recording", "dir", dir.into())
     })
     .await;
     let mut status = cell.daemon.status.clone();
@@ -372,10 +393,29 @@ async fn approach_slows_stops_and_resumes(law: &str) {
         stopped.min_separation_m.is_some(),
         "stopped without a separation: {stopped:?}"
     );
+    assert_eq!(stopped.zones.law, law);
     robot_stops(&cell.sim, "still").await;
+    // The flight recorder wrote the inputs that led to the stop; the file parses as a recording
+    // of the running config.
+    let mut written = None;
+    until("a flight recording written", || {
+        written = std::fs::read_dir(&recordings).ok().and_then(|entries| {
+            entries
+                .flatten()
+                .map(|e| e.path())
+                .find(|p| p.extension().is_some_and(|x| x == "ndjson"))
+        });
+        written.is_some()
+    })
+    .await;
+    let text = std::fs::read_to_string(written.expect("recording")).expect("read recording");
+    let recording = cellguard::recording::Recording::parse(&text).expect("recording parses");
+    assert_eq!(recording.header.config_sha256, stopped.config.sha256);
+    assert!(!recording.events.is_empty());
     robot_until(&cell.sim, "moving again", moving).await;
     status_until(&mut status, "back to normal", |s| s.state == "normal").await;
     cell.stop().await;
+    let _ = std::fs::remove_dir_all(&recordings);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -397,9 +437,9 @@ const HAND: &str = "poses = [
 async fn hand_raise_latches_until_reset(token: Option<&str>) {
     let token_owned = token.map(str::to_owned);
     let cell = start_cell(scenario("hand", FAR, HAND), move |t| {
-        let t = t.replace("reset = \"auto\"", "reset = \"manual\"");
+        let t = set_key(&t, "safety.pose_stop", "reset", "manual".into());
         match token_owned {
-            Some(tok) => t.replace("[http]\n", &format!("[http]\nreset_token = \"{tok}\"\n")),
+            Some(tok) => set_key(&t, "http", "reset_token", tok.into()),
             None => t,
         }
     })
@@ -828,7 +868,7 @@ async fn the_daemon_process_reloads_on_sighup_and_the_robot_survives_sigkill() {
     // SIGHUP with an invalid file: the old config stays, the metric and the log say so.
     std::fs::write(
         &target,
-        good.replace("stop_distance_m = 0.5", "stop_distance_m = -3.0"),
+        set_key(&good, "safety.zones", "stop_distance_m", (-3.0).into()),
     )
     .expect("write");
     process.signal("HUP");
@@ -879,7 +919,7 @@ async fn the_daemon_process_reloads_on_sighup_and_the_robot_survives_sigkill() {
     // A valid tighter file applies at once: the person at 4.5 m is now inside the slow zone.
     std::fs::write(
         &target,
-        good.replace("slow_distance_m = 1.5", "slow_distance_m = 8.0"),
+        set_key(&good, "safety.zones", "slow_distance_m", 8.0.into()),
     )
     .expect("write");
     process.signal("HUP");
