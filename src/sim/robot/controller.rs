@@ -65,6 +65,8 @@ pub struct SimState {
     pub tcp_pose: [f64; 6],
     /// `actual_TCP_speed`.
     pub tcp_speed: [f64; 6],
+    /// `elbow_position`: origin of the forearm joint frame, m.
+    pub elbow_position: [f64; 3],
     /// `target_speed_fraction`: the speed slider.
     pub target_speed_fraction: f64,
     /// `speed_scaling`: slider times the pause ramp.
@@ -811,6 +813,7 @@ impl Controller {
             qdd: self.arm.qdd,
             move_target_q: self.arm.target_q,
             tcp_pose,
+            elbow_position: self.model.elbow_position(&self.arm.q),
             tcp_speed: tcp_speed_of(&self.model, &self.arm.q, &self.arm.qd),
             target_speed_fraction: self.slider,
             speed_scaling: self.slider * self.pause_factor,

@@ -276,6 +276,7 @@ fn realtime_state(s: &SimState) -> RealtimeState {
         v_robot: 48.0,
         v_actual: [48.0; 6],
         digital_outputs: s.digital_outputs,
+        elbow_position: s.elbow_position,
         program_state: f64::from(s.runtime_state),
         safety_status: f64::from(s.safety_mode),
         ..RealtimeState::default()
@@ -484,6 +485,7 @@ pub(super) fn output_value(s: &SimState, name: &str) -> Value {
         "joint_mode" => Value::Vector6Int32([joint_mode(s); 6]),
         "actual_digital_output_bits" => Value::Uint64(s.digital_outputs),
         "actual_tool_accelerometer" => Value::Vector3d([0.0, 0.0, 9.81]),
+        "elbow_position" => Value::Vector3d(s.elbow_position),
         "actual_main_voltage" | "actual_robot_voltage" => Value::Double(48.0),
         "actual_execution_time" => Value::Double(0.3),
         _ => {
