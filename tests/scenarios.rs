@@ -69,6 +69,10 @@ struct RobotSpec {
     gaps: Vec<[u64; 2]>,
 }
 
+fn default_profile_id() -> u64 {
+    1
+}
+
 fn default_margin() -> f64 {
     0.05
 }
@@ -130,6 +134,9 @@ struct StreamSpec {
     profile: Vec<[f64; 2]>,
     #[serde(default)]
     profile_azimuth_deg: f64,
+    /// Body id of the profile person (default 1).
+    #[serde(default = "default_profile_id")]
+    profile_body_id: u64,
     /// Windows in which this stream sends nothing.
     #[serde(default)]
     gaps: Vec<[u64; 2]>,
@@ -270,13 +277,14 @@ fn person_at(p: &Person, t: u64) -> Body {
 /// Places a standing person along the azimuth so that the separation equals `d` (bisection on
 /// the radial distance; separation grows with it once outside the robot).
 fn profile_body(
+    id: u64,
     d: f64,
     azimuth_deg: f64,
     robot: &geometry::RobotCapsules,
     human: &HumanModel,
 ) -> Body {
     let p = Person {
-        id: 1,
+        id,
         at: [0.0, 0.0],
         path: vec![],
         head_z: 1.7,
@@ -424,13 +432,21 @@ fn run(sc: &Scenario) -> Result<String, String> {
     }
     for (i, s) in sc.stream.iter().enumerate() {
         let mut t = s.from_ms;
-        let mut seq = 1;
         while t <= s.to_ms.unwrap_or(sc.end_ms) {
             if !in_windows(&s.gaps, t) {
-                timeline.push((t, 1, n, Timed::Frame { stream: i, seq }));
+                // Sequence numbers from the send time: several streams of one camera (one
+                // after the other) stay in order.
+                timeline.push((
+                    t,
+                    1,
+                    n,
+                    Timed::Frame {
+                        stream: i,
+                        seq: t + 1,
+                    },
+                ));
                 n += 1;
             }
-            seq += 1;
             t += s.period_ms;
         }
     }
@@ -484,6 +500,7 @@ fn run(sc: &Scenario) -> Result<String, String> {
                 } else {
                     let d = lerp_profile(&s.profile, *t_ms as f64);
                     vec![profile_body(
+                        s.profile_body_id,
                         d,
                         s.profile_azimuth_deg,
                         &robot_caps,
