@@ -31,5 +31,6 @@ fi
 # The interop test drives sim-robot with the real ur-rtde client (PyPI `ur-rtde`, wheels bundle Boost).
 if ! python3 -c 'import rtde_receive, rtde_io' >/dev/null 2>&1; then
   echo "installing PyPI ur-rtde"
-  python3 -m pip install --quiet ur-rtde
+  # A Debian system python refuses plain installs (PEP 668); a CI machine may override that.
+  python3 -m pip install --quiet ur-rtde || python3 -m pip install --quiet --break-system-packages ur-rtde
 fi
