@@ -118,6 +118,7 @@
   let dirty = true;
   let lastPlot = 0;
   let lastText = 0;
+  let lastStale = null;
   let windowS = 30;
   let sidePlane = 'xz';
   const stats = { messages: 0, stateEvents: 0, malformed: 0, opens: 0, errors: 0, renders: 0, plotRenders: 0 };
@@ -259,8 +260,9 @@
     renderHeader(stale, now);
     renderState(stale, now);
     renderViews(stale);
-    if (now - lastText > 200) {
+    if (now - lastText > 200 || stale !== lastStale) { // a change of staleness shows at once
       lastText = now;
+      lastStale = stale;
       renderHealth(stale);
       renderEvents();
     }

@@ -290,6 +290,11 @@ async function partDemo(context) {
     await stop(demo);
     await waitFor(page, () => document.getElementById('state').dataset.stale === 'true' && !document.getElementById('banner').hidden, null, 5000, 'stale state and banner after the demo exits');
     await assertNotGreenWhenStale(page, 'demo stopped');
+    const health = await page.evaluate(() => ({
+      cameraRowsBad: [...document.querySelectorAll('#cameras tbody tr')].every((r) => r.classList.contains('bad')),
+      robotLink: document.getElementById('robot-link').textContent,
+    }));
+    if (!health.cameraRowsBad || health.robotLink !== 'stale') fail('camera and robot health not marked stale: ' + JSON.stringify(health));
     await waitFor(page, () => document.getElementById('banner').dataset.kind === 'disconnected', null, 10000, 'the disconnected banner');
     await page.screenshot({ path: path.join(artifacts, 'dashboard-disconnected.png') });
     ok('demo: daemon stopped: "disconnected" banner, state stale and not green');
