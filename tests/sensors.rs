@@ -710,3 +710,29 @@ async fn a_background_calibration_file_removes_the_empty_cell() {
     h.cancel.cancel();
     let _ = std::fs::remove_file(path);
 }
+
+#[tokio::test]
+async fn heartbeats_are_counted_but_never_renew_freshness() {
+    let mut h = start(
+        SensorsConfigRaw::default(),
+        vec![camera("cam0", "kinect_v2_25")],
+    )
+    .await;
+    let mut s = TcpStream::connect(h.skeleton).await.unwrap();
+    for seq in 0..5 {
+        let hb = format!(r#"{{"v":1,"type":"heartbeat","camera_id":"cam0","seq":{seq}}}"#) + "\n";
+        s.write_all(hb.as_bytes()).await.unwrap();
+    }
+    // A frame after the heartbeats is the first (and only) input the controller sees.
+    s.write_all(good("cam0", 9).as_bytes()).await.unwrap();
+    let (_, input) = h.next_input().await;
+    assert!(
+        matches!(&input, Input::Camera(o) if o.seq == 9),
+        "{input:?}"
+    );
+    let snap = h.stats.camera("cam0", Time::ZERO).unwrap();
+    assert_eq!(snap.heartbeats_total, 5);
+    assert_eq!(snap.frames_total, 1);
+    assert!(h.rx.try_recv().is_err());
+    h.cancel.cancel();
+}

@@ -799,6 +799,27 @@ mod tests {
         assert_eq!(e.error.reason, RejectReason::BadDepthHeader);
     }
 
+    proptest::proptest! {
+        #[test]
+        fn arbitrary_bytes_never_panic_the_decoders(bytes in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..512)) {
+            let _ = decode_line(&bytes);
+            let _ = decode_depth_frame(&bytes, 1 << 16);
+            let mut framer = LineFramer::with_max(64);
+            let mut out = Vec::new();
+            framer.push(&bytes, &mut out);
+            proptest::prop_assert!(framer.buffered() <= 64);
+        }
+
+        #[test]
+        fn mutated_valid_lines_never_panic(cut in 0usize..300, byte in proptest::prelude::any::<u8>()) {
+            let mut line = GOOD.as_bytes().to_vec();
+            let at = cut % line.len();
+            line[at] = byte;
+            let _ = decode_line(&line);
+            let _ = decode_line(&line[..at]);
+        }
+    }
+
     #[test]
     fn reason_labels_are_unique_and_indexed() {
         for (i, r) in RejectReason::ALL.iter().enumerate() {
