@@ -736,3 +736,189 @@ async fn heartbeats_are_counted_but_never_renew_freshness() {
     assert!(h.rx.try_recv().is_err());
     h.cancel.cancel();
 }
+
+/// A skeleton line whose one body stands at `x` (every joint offset from it), fresh capture.
+fn at_x(camera: &str, seq: u64, x: f64) -> String {
+    let j: Vec<String> = (0..25).map(|i| format!("[{x},0.{i},2.0,0.9]")).collect();
+    skeleton(
+        camera,
+        seq,
+        wall_ns(),
+        "m",
+        "camera",
+        "kinect_v2_25",
+        &format!("[{}]", j.join(",")),
+    )
+}
+
+fn frames_total(h: &Harness) -> u64 {
+    h.stats.camera("cam0", Time::ZERO).unwrap().frames_total
+}
+
+/// A camera allowing `max` bit-identical repeats.
+fn freeze_camera(max: u64) -> CameraConfigRaw {
+    let mut c = camera("cam0", "kinect_v2_25");
+    c.max_identical_frames = Some(max);
+    c
+}
+
+#[tokio::test]
+async fn a_frozen_tracker_is_refused_after_the_limit_until_a_frame_differs() {
+    let mut h = start(SensorsConfigRaw::default(), vec![freeze_camera(3)]).await;
+    let mut s = TcpStream::connect(h.skeleton).await.unwrap();
+    // The same scene with new sequence numbers and fresh capture times: the first frame and
+    // its first 3 repeats are accepted, the 16 after them are refused as frozen.
+    for seq in 1..=20 {
+        s.write_all(good("cam0", seq).as_bytes()).await.unwrap();
+    }
+    h.wait_rejects("cam0", RejectReason::Frozen, 16).await;
+    assert_eq!(frames_total(&h), 4);
+    // Every delivered input predates the freeze verdict (latest wins, so some may have been
+    // superseded): nothing after seq 4 reached the controller.
+    while let Ok((_, input)) = h.rx.try_recv() {
+        assert!(
+            matches!(&input, Input::Camera(o) if o.seq <= 4),
+            "{input:?}"
+        );
+    }
+    // A frame that differs ends the freeze at once.
+    s.write_all(at_x("cam0", 21, 0.5).as_bytes()).await.unwrap();
+    let (_, input) = h.next_input().await;
+    assert!(
+        matches!(&input, Input::Camera(o) if o.seq == 21),
+        "{input:?}"
+    );
+    assert_eq!(frames_total(&h), 5);
+    // Freezing again takes a fresh run of repeats (the 4th repeat is refused).
+    for seq in 22..=25 {
+        s.write_all(at_x("cam0", seq, 0.5).as_bytes())
+            .await
+            .unwrap();
+    }
+    h.wait_rejects("cam0", RejectReason::Frozen, 17).await;
+    assert_eq!(frames_total(&h), 8);
+    // A reconnect does not renew a frozen camera: the run is per camera.
+    drop(s);
+    let mut s = TcpStream::connect(h.skeleton).await.unwrap();
+    s.write_all(at_x("cam0", 1, 0.5).as_bytes()).await.unwrap();
+    h.wait_rejects("cam0", RejectReason::Frozen, 18).await;
+    assert_eq!(frames_total(&h), 8);
+    h.cancel.cancel();
+}
+
+#[tokio::test]
+async fn a_moving_person_and_an_empty_cell_are_never_frozen() {
+    let mut h = start(SensorsConfigRaw::default(), vec![freeze_camera(2)]).await;
+    let mut s = TcpStream::connect(h.skeleton).await.unwrap();
+    // Someone moving by a tenth of a millimetre a frame.
+    for seq in 1..=20 {
+        let x = 0.5 + seq as f64 * 1e-4;
+        s.write_all(at_x("cam0", seq, x).as_bytes()).await.unwrap();
+    }
+    // The empty cell, identical frame after frame.
+    for seq in 21..=40 {
+        let empty = format!(
+            r#"{{"v":1,"type":"skeleton","camera_id":"cam0","seq":{seq},"t_capture_ns":{},"frame_id":"camera","units":"m","joint_set":"kinect_v2_25","bodies":[]}}"#,
+            wall_ns()
+        ) + "\n";
+        s.write_all(empty.as_bytes()).await.unwrap();
+    }
+    // The last input is the last empty frame: every one was accepted.
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+    loop {
+        let (_, input) = h.next_input().await;
+        if matches!(&input, Input::Camera(o) if o.seq == 40 && o.bodies.is_empty()) {
+            break;
+        }
+        assert!(tokio::time::Instant::now() < deadline, "{input:?}");
+    }
+    assert_eq!(frames_total(&h), 40);
+    assert_eq!(h.stats.rejected_count("cam0", RejectReason::Frozen), 0);
+    h.cancel.cancel();
+}
+
+#[tokio::test]
+async fn max_identical_frames_is_validated_with_its_key_path() {
+    let mut problems = Vec::new();
+    let cameras = vec![freeze_camera(1), {
+        let mut c = freeze_camera(2);
+        c.id = Some("cam1".into());
+        c
+    }];
+    assert!(validate_cameras(&cameras, "cameras", &mut problems).is_none());
+    let keys: Vec<_> = problems.iter().map(|p| p.key_path.as_str()).collect();
+    assert_eq!(keys, ["cameras[0].max_identical_frames"], "{problems:?}");
+    let mut problems = Vec::new();
+    let ok = validate_cameras(&[camera("cam0", "kinect_v2_25")], "cameras", &mut problems).unwrap();
+    assert_eq!(ok[0].max_identical_frames, 10);
+}
+
+#[tokio::test]
+async fn a_sim_camera_freeze_is_refused_as_frozen_while_a_still_person_is_not() {
+    // The person stands still throughout; the tracker freezes from 1.0 s to 2.5 s.
+    let scenario = Scenario::from_toml_str(
+        r#"
+        duration_s = 4
+        [[cameras]]
+        id = "cam0"
+        rate_hz = 30
+        joint_set = "kinect_v2_25"
+        pose = { x_m = 2.5, y_m = 1.0, z_m = 2.2, alpha_deg = 113.429, beta_deg = -37.403, gamma_deg = -165.254 }
+        events = [{ kind = "freeze", from_s = 1.0, to_s = 2.5 }]
+        [[people]]
+        id = 1
+        waypoints = [{ x_m = 0, y_m = -2.5, t_s = 0 }]
+        "#,
+        "still",
+    )
+    .unwrap();
+    let h = start(
+        SensorsConfigRaw::default(),
+        vec![camera("cam0", "kinect_v2_25")],
+    )
+    .await;
+    let Harness {
+        skeleton,
+        stats,
+        mut rx,
+        cancel,
+        ..
+    } = h;
+    tokio::spawn(async move { while rx.recv().await.is_some() {} });
+    let sim = SimCamera::start(SimCameraOptions {
+        scenario,
+        connect: skeleton,
+        depth: None,
+        camera_id: None,
+        token: None,
+    })
+    .unwrap();
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+    let frozen = || stats.rejected_count("cam0", RejectReason::Frozen);
+    while frozen() == 0 {
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "freeze never detected"
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    // Only the frozen frame and its 10 allowed repeats come from the freeze: more accepted
+    // frames mean the still person before it was not taken for a frozen tracker.
+    let accepted_at_detection = stats.camera("cam0", Time::ZERO).unwrap().frames_total;
+    assert!(accepted_at_detection > 11, "{accepted_at_detection}");
+    // After the freeze the (still) person is accepted again: without the simulated tracker
+    // jitter every frame would repeat the frozen one and stay refused.
+    while stats.camera("cam0", Time::ZERO).unwrap().frames_total < accepted_at_detection + 10 {
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "not accepted after the freeze"
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    // 1.5 s at 30 Hz is 45 frames, 11 of them accepted (the frozen one and 10 repeats); a
+    // loaded machine may send fewer, but the freeze is refused repeatedly.
+    let refused = frozen();
+    assert!(refused >= 5, "{refused} frozen");
+    sim.stop().await;
+    cancel.cancel();
+}

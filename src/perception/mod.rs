@@ -1,6 +1,6 @@
-//! Perception (pure): joint-set tables, camera extrinsics, skeleton validation, depth
-//! deprojection, and the point-cloud pipeline (crop, background, robot self-filter, outlier
-//! guard, separation).
+//! Perception (pure): joint-set tables, camera extrinsics, skeleton validation, frozen-tracker
+//! detection, depth deprojection, and the point-cloud pipeline (crop, background, robot
+//! self-filter, outlier guard, separation).
 //!
 //! Invariants: nothing here reads a clock, a socket or a file; every function takes its data
 //! and time as arguments. Data that cannot be trusted is refused with a
@@ -11,6 +11,7 @@
 
 pub mod depth;
 pub mod extrinsics;
+pub mod freeze;
 pub mod joints;
 pub mod pointcloud;
 pub mod skeleton;

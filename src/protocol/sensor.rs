@@ -69,11 +69,14 @@ pub enum RejectReason {
     BadDepthPayload,
     /// More concurrent connections than the configured maximum.
     TooManyConnections,
+    /// The tracker is stuck: more than the camera's `max_identical_frames` consecutive frames
+    /// with people in view whose joints are bit-identical to the previous frame's.
+    Frozen,
 }
 
 impl RejectReason {
     /// Every reason, in label order; the index is stable for counters.
-    pub const ALL: [RejectReason; 23] = [
+    pub const ALL: [RejectReason; 24] = [
         RejectReason::MalformedJson,
         RejectReason::UnsupportedVersion,
         RejectReason::UnknownType,
@@ -97,6 +100,7 @@ impl RejectReason {
         RejectReason::BadDepthHeader,
         RejectReason::BadDepthPayload,
         RejectReason::TooManyConnections,
+        RejectReason::Frozen,
     ];
 
     /// The metric label.
@@ -125,6 +129,7 @@ impl RejectReason {
             RejectReason::BadDepthHeader => "bad_depth_header",
             RejectReason::BadDepthPayload => "bad_depth_payload",
             RejectReason::TooManyConnections => "too_many_connections",
+            RejectReason::Frozen => "frozen",
         }
     }
 

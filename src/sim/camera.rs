@@ -351,7 +351,9 @@ impl Player {
     }
 }
 
-/// The skeleton frame a scenario camera sends at scenario time `t`.
+/// The skeleton frame a scenario camera sends at scenario time `t`, with the tracker jitter
+/// of [`scenario::jitter_m`] (so a frozen scene, sent at the same `t`, repeats bit-identically
+/// while a person standing still does not).
 pub fn skeleton_frame(
     scenario: &Scenario,
     camera: &SimCameraSpec,
@@ -366,7 +368,7 @@ pub fn skeleton_frame(
         .map(|(id, landmarks)| {
             wire_body(
                 *id,
-                landmarks,
+                &scenario::jittered(t, *id, landmarks),
                 camera.joint_set,
                 |p| {
                     if camera.camera_frame {

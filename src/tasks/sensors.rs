@@ -12,6 +12,10 @@
 //!   controller is one slot per camera and kind (latest wins), never a queue of frames.
 //! - Each connection is its own task, so a peer flooding bad input costs the others only its
 //!   share of the runtime; it can neither block nor starve them.
+//! - A camera whose accepted frames with people in view repeat bit-identically more than
+//!   `max_identical_frames` times in a row is a frozen tracker: its frames are refused as
+//!   `frozen` (so it goes stale) until one differs. The run is counted per camera across
+//!   connections, so reconnecting does not renew a frozen camera.
 //! - Time: every input is stamped with its receive time on the monotonic time line
 //!   (`origin.elapsed()`). `t_capture` is the receive time minus the measured capture latency,
 //!   clamped to `[0, timeout]`, when the camera's clock is `synchronized`; a camera clock ahead
@@ -35,6 +39,7 @@ use tokio_util::sync::CancellationToken;
 use tracing::{debug, info, warn};
 
 use crate::core::{CameraObservation, Input, PointCloudObservation, Time};
+use crate::perception::freeze::{FreezeDetector, FreezeVerdict};
 use crate::perception::skeleton::validate_skeleton;
 use crate::protocol::sensor::{
     DecodeError, DepthFrame, Line, LineFramer, RejectReason, SensorMessage, decode_depth_frame,
@@ -143,6 +148,8 @@ struct Shared {
     notify: Notify,
     connections: Arc<Semaphore>,
     log_limit: Mutex<BTreeMap<(String, RejectReason), (Time, u64)>>,
+    /// Frozen-tracker state per camera (skeleton frames only).
+    freeze: Mutex<BTreeMap<String, FreezeDetector>>,
 }
 
 impl Sensors {
@@ -177,6 +184,7 @@ impl Sensors {
             slots: Mutex::new(BTreeMap::new()),
             notify: Notify::new(),
             log_limit: Mutex::new(BTreeMap::new()),
+            freeze: Mutex::new(BTreeMap::new()),
         });
         Ok(Sensors {
             skeleton,
@@ -287,6 +295,30 @@ impl Shared {
             *entry = (now.max(Time::from_nanos(1)), 0);
         } else {
             entry.1 += 1;
+        }
+    }
+
+    /// Refuses a skeleton frame of a frozen tracker (see the module docs).
+    fn check_frozen(
+        &self,
+        camera: &CameraConfig,
+        bodies: &[crate::core::Body],
+    ) -> Result<(), DecodeError> {
+        let mut detectors = self.freeze.lock().unwrap_or_else(|p| p.into_inner());
+        let verdict = detectors
+            .entry(camera.id.clone())
+            .or_default()
+            .observe(bodies, camera.max_identical_frames);
+        match verdict {
+            FreezeVerdict::Changed | FreezeVerdict::Repeated(_) => Ok(()),
+            FreezeVerdict::Frozen(n) => Err(reject_error(
+                RejectReason::Frozen,
+                Some(camera.id.clone()),
+                &format!(
+                    "{n} consecutive frames with bit-identical joints (max_identical_frames {})",
+                    camera.max_identical_frames
+                ),
+            )),
         }
     }
 
@@ -581,6 +613,7 @@ impl Connection {
                 let bodies = validate_skeleton(&frame, &camera.spec)?;
                 let (t_capture, latency) = capture_time(&camera, now, wall_ns, frame.t_capture_ns)?;
                 let gap = self.check_seq(&frame.camera_id, frame.seq)?;
+                self.shared.check_frozen(&camera, &bodies)?;
                 self.shared
                     .stats
                     .accepted(&camera.id, false, now, latency, gap);

@@ -524,6 +524,41 @@ impl Person {
     }
 }
 
+/// Largest tracker jitter the simulated camera adds to each coordinate, metres.
+pub const JITTER_M: f64 = 0.001;
+
+/// Deterministic tracker jitter in `[-JITTER_M, JITTER_M]` for one coordinate of one
+/// landmark of one body at scene time `t` (a hash, no randomness, no clock). Real trackers
+/// never report a person bit-identically twice; the daemon treats a run of identical frames
+/// as a frozen tracker. Keyed on the scene time, so a `freeze` event (which repeats the scene
+/// at `from_s`) repeats the jitter too, bit-identically.
+pub fn jitter_m(t: f64, body_id: u64, landmark: usize, axis: usize) -> f64 {
+    let mut h = t.to_bits()
+        ^ body_id.wrapping_mul(0x9e37_79b9_7f4a_7c15)
+        ^ ((landmark as u64) << 8 | axis as u64).wrapping_mul(0xc2b2_ae3d_27d4_eb4f);
+    // splitmix64 finaliser.
+    h = (h ^ (h >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    h = (h ^ (h >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    h ^= h >> 31;
+    let unit = (h >> 11) as f64 / (1u64 << 53) as f64;
+    (unit * 2.0 - 1.0) * JITTER_M
+}
+
+/// Landmarks with [`jitter_m`] added to every coordinate.
+pub fn jittered(
+    t: f64,
+    body_id: u64,
+    landmarks: &[[f64; 3]; LANDMARKS.len()],
+) -> [[f64; 3]; LANDMARKS.len()] {
+    let mut out = *landmarks;
+    for (i, p) in out.iter_mut().enumerate() {
+        for (axis, v) in p.iter_mut().enumerate() {
+            *v += jitter_m(t, body_id, i, axis);
+        }
+    }
+    out
+}
+
 /// Maps landmarks to a joint set's wire order, in the given frame and units, conf 1.
 pub fn wire_body(
     id: u64,

@@ -14,6 +14,7 @@ use crate::config::ConfigProblem;
 use crate::core::JointSet;
 use crate::perception::depth::PixelCentre;
 use crate::perception::extrinsics::Extrinsics;
+use crate::perception::freeze::{DEFAULT_MAX_IDENTICAL_FRAMES, MIN_MAX_IDENTICAL_FRAMES};
 use crate::perception::joints::parse_joint_set;
 use crate::perception::pointcloud::{Aabb, CloudSettings};
 use crate::perception::skeleton::{SkeletonSpec, Units};
@@ -164,6 +165,9 @@ pub struct CameraConfigRaw {
     pub fov_deg: Option<[f64; 2]>,
     /// Depth settings of this camera.
     pub depth: Option<CameraDepthRaw>,
+    /// Consecutive bit-identical frames with people in view tolerated before the tracker is
+    /// taken to be frozen (frames refused as `frozen`); default 10, at least 2.
+    pub max_identical_frames: Option<u64>,
 }
 
 /// How capture timestamps are treated.
@@ -240,6 +244,8 @@ pub struct CameraConfig {
     pub fov_deg: [f64; 2],
     /// Depth settings.
     pub depth: CameraDepth,
+    /// More consecutive bit-identical frames with people in view than this = frozen tracker.
+    pub max_identical_frames: u32,
 }
 
 impl CameraConfig {
@@ -492,6 +498,22 @@ fn validate_camera(
             "each angle must be in (0, 180)".into(),
         );
     }
+    // A default is acceptable here (unlike the timeouts): the key tunes a check that is on
+    // either way, and the default is tight enough for a 30 Hz tracker.
+    let max_identical_frames = match raw.max_identical_frames {
+        None => DEFAULT_MAX_IDENTICAL_FRAMES,
+        Some(n) => match u32::try_from(n) {
+            Ok(n) if (MIN_MAX_IDENTICAL_FRAMES..=100_000).contains(&n) => n,
+            _ => {
+                problem(
+                    problems,
+                    format!("{key}.max_identical_frames"),
+                    format!("{n}: must be {MIN_MAX_IDENTICAL_FRAMES}..=100000"),
+                );
+                DEFAULT_MAX_IDENTICAL_FRAMES
+            }
+        },
+    };
     let depth_raw = raw.depth.clone().unwrap_or_default();
     let centre = match depth_raw.pixel_centre.as_deref() {
         None | Some("half") => PixelCentre::HalfPixel,
@@ -541,6 +563,7 @@ fn validate_camera(
         allowed_sources,
         clock,
         fov_deg,
+        max_identical_frames,
     })
 }
 
