@@ -548,6 +548,44 @@ async fn a_silent_or_garbled_camera_stops_the_robot_until_it_recovers() {
     cell.stop().await;
 }
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_frozen_camera_stops_the_robot_until_it_recovers() {
+    // A person standing still far away: only the simulated tracker jitter tells a live
+    // tracker from the frozen one (same scene, new seq, fresh capture time) from 10 to 13 s.
+    let events = "[{ kind = \"freeze\", from_s = 10.0, to_s = 13.0 }]";
+    let cell = start_cell(scenario_with_camera_events("frozen", FAR, events), |t| t).await;
+    let mut status = cell.daemon.status.clone();
+    robot_until(&cell.sim, "at full speed before the freeze", full_speed).await;
+    let s = status_until(&mut status, "in fault during the freeze", |s| {
+        s.state == "fault"
+    })
+    .await;
+    assert!(
+        s.cause.as_deref().is_some_and(|c| c.contains("camera")),
+        "fault cause {:?}",
+        s.cause
+    );
+    robot_stops(&cell.sim, "still during the freeze").await;
+    status_until(&mut status, "out of fault after the freeze", |s| {
+        s.state != "fault"
+    })
+    .await;
+    robot_until(&cell.sim, "moving after the freeze", moving).await;
+    let (code, body) = http_async(cell.daemon.http_addr, "GET", "/metrics", vec![]).await;
+    assert_eq!(code, 200);
+    let frozen = parse_prometheus(&body)
+        .iter()
+        .filter(|(n, l, _)| {
+            n == "cellguard_frames_rejected_total"
+                && l.contains("camera=\"cam0\"")
+                && l.contains("reason=\"frozen\"")
+        })
+        .map(|(_, _, v)| *v)
+        .sum::<f64>();
+    assert!(frozen > 0.0, "the freeze was not counted as frozen");
+    cell.stop().await;
+}
+
 /// A loopback TCP proxy that can cut every connection (a pulled cable) and restore service.
 struct Proxy {
     addr: SocketAddr,

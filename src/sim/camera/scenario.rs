@@ -834,6 +834,31 @@ mod tests {
         assert!(landmark_z(p, 6.0, Landmark::HandLeft) < head);
     }
 
+    #[test]
+    fn jitter_is_small_deterministic_and_differs_between_frames() {
+        let mut seen = Vec::new();
+        for k in 0..300 {
+            let t = f64::from(k) / 30.0;
+            for l in 0..LANDMARKS.len() {
+                for axis in 0..3 {
+                    let j = jitter_m(t, 1, l, axis);
+                    assert!(j.abs() <= JITTER_M, "{j}");
+                    assert_eq!(j.to_bits(), jitter_m(t, 1, l, axis).to_bits());
+                    seen.push(j);
+                }
+            }
+        }
+        // Spread over the whole range, not stuck at one value.
+        assert!(seen.iter().any(|j| *j > 0.8 * JITTER_M));
+        assert!(seen.iter().any(|j| *j < -0.8 * JITTER_M));
+        // A person standing still is never bit-identical between consecutive frames.
+        let still = [[0.0, -2.5, 1.0]; LANDMARKS.len()];
+        for k in 0..300 {
+            let (a, b) = (f64::from(k) / 30.0, f64::from(k + 1) / 30.0);
+            assert_ne!(jittered(a, 1, &still), jittered(b, 1, &still));
+        }
+    }
+
     fn landmark_z(p: &Person, t: f64, l: Landmark) -> f64 {
         p.landmarks_at(t)[LANDMARKS.iter().position(|x| *x == l).unwrap()][2]
     }
