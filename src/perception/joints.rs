@@ -5,34 +5,9 @@
 
 use crate::core::JointSet;
 
-/// Kinect v2 `JointType` names, index = wire position (thesis §2.6).
-pub const KINECT_V2_25: [&str; 25] = [
-    "spine_base",
-    "spine_mid",
-    "neck",
-    "head",
-    "shoulder_left",
-    "elbow_left",
-    "wrist_left",
-    "hand_left",
-    "shoulder_right",
-    "elbow_right",
-    "wrist_right",
-    "hand_right",
-    "hip_left",
-    "knee_left",
-    "ankle_left",
-    "foot_left",
-    "hip_right",
-    "knee_right",
-    "ankle_right",
-    "foot_right",
-    "spine_shoulder",
-    "hand_tip_left",
-    "thumb_left",
-    "hand_tip_right",
-    "thumb_right",
-];
+/// Joint names, index = wire position: one table for the whole crate, kept with the bone
+/// hierarchy in `geometry` (Kinect v2 `JointType`, thesis §2.6; `k4abt_joint_id_t`).
+pub use crate::geometry::{K4ABT_JOINTS as K4ABT_32, KINECT_V2_JOINTS as KINECT_V2_25};
 
 /// Kinect v2 parent of each joint (`None` for the root), from the SDK's body hierarchy.
 pub const KINECT_V2_25_PARENT: [Option<usize>; 25] = [
@@ -61,42 +36,6 @@ pub const KINECT_V2_25_PARENT: [Option<usize>; 25] = [
     Some(6),  // thumb_left
     Some(11), // hand_tip_right
     Some(10), // thumb_right
-];
-
-/// Azure Kinect body tracking (`k4abt_joint_id_t`) names, index = wire position.
-pub const K4ABT_32: [&str; 32] = [
-    "pelvis",
-    "spine_navel",
-    "spine_chest",
-    "neck",
-    "clavicle_left",
-    "shoulder_left",
-    "elbow_left",
-    "wrist_left",
-    "hand_left",
-    "handtip_left",
-    "thumb_left",
-    "clavicle_right",
-    "shoulder_right",
-    "elbow_right",
-    "wrist_right",
-    "hand_right",
-    "handtip_right",
-    "thumb_right",
-    "hip_left",
-    "knee_left",
-    "ankle_left",
-    "foot_left",
-    "hip_right",
-    "knee_right",
-    "ankle_right",
-    "foot_right",
-    "head",
-    "nose",
-    "eye_left",
-    "ear_left",
-    "eye_right",
-    "ear_right",
 ];
 
 /// k4abt parent of each joint (`None` for the root), from the SDK's joint hierarchy.
