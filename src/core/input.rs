@@ -125,6 +125,25 @@ pub struct RobotStatus {
     pub controller_time_s: f64,
 }
 
+impl RobotStatus {
+    /// A robot at rest at `q`, powered and running a program at full slider (RUNNING, NORMAL,
+    /// PLAYING): the robot side of synthetic recordings (scenario and tracker-export replays),
+    /// where only the people move.
+    pub fn at_rest(q: [f64; 6], tcp_pose: [f64; 6], controller_time_s: f64) -> RobotStatus {
+        RobotStatus {
+            q,
+            qd: [0.0; 6],
+            tcp_pose,
+            speed_scaling: 1.0,
+            target_speed_fraction: 1.0,
+            robot_mode: 7,
+            safety_mode: 1,
+            runtime_state: 2,
+            controller_time_s,
+        }
+    }
+}
+
 /// An input to the core.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Input {

@@ -158,17 +158,7 @@ pub fn convert(
         while t <= last_t {
             events.push(RecordedEvent::Input {
                 t_ns: t,
-                input: Input::RobotStatus(RobotStatus {
-                    q,
-                    qd: [0.0; 6],
-                    tcp_pose,
-                    speed_scaling: 1.0,
-                    target_speed_fraction: 1.0,
-                    robot_mode: 7,
-                    safety_mode: 1,
-                    runtime_state: 2,
-                    controller_time_s: t as f64 * 1e-9,
-                }),
+                input: Input::RobotStatus(RobotStatus::at_rest(q, tcp_pose, t as f64 * 1e-9)),
             });
             t += period_ns.max(1);
         }

@@ -597,17 +597,7 @@ pub fn scenario_recording(
         let s = k as f64 / options.robot_rate_hz;
         events.push(RecordedEvent::Input {
             t_ns: at(s),
-            input: Input::RobotStatus(RobotStatus {
-                q,
-                qd: [0.0; 6],
-                tcp_pose,
-                speed_scaling: 1.0,
-                target_speed_fraction: 1.0,
-                robot_mode: 7,
-                safety_mode: 1,
-                runtime_state: 2,
-                controller_time_s: s,
-            }),
+            input: Input::RobotStatus(RobotStatus::at_rest(q, tcp_pose, s)),
         });
     }
     events.sort_by_key(RecordedEvent::time);
