@@ -34,3 +34,9 @@ if ! python3 -c 'import rtde_receive, rtde_io' >/dev/null 2>&1; then
   # A Debian system python refuses plain installs (PEP 668); a CI machine may override that.
   python3 -m pip install --quiet ur-rtde || python3 -m pip install --quiet --break-system-packages ur-rtde
 fi
+
+# Further dependencies, one drop-in per test suite (each checks first, like the steps above).
+for dep in tests/deps.d/*.sh; do
+  [ -e "$dep" ] || continue
+  bash "$dep"
+done
