@@ -138,6 +138,10 @@ pub struct Metrics {
     pub camera_frame_age_seconds: Family<CameraLabels, GaugeF64>,
     /// `cellguard_camera_bodies{camera}`: bodies in the newest accepted frame.
     pub camera_bodies: Family<CameraLabels, Gauge>,
+    /// `cellguard_camera_clock_offset_seconds{camera}`: capture stamp minus receipt wall time of
+    /// the newest frame of a synchronised camera (negative by the latency; positive = camera
+    /// clock ahead, refused as `future_timestamp` beyond 10 ms).
+    pub camera_clock_offset_seconds: Family<CameraLabels, GaugeF64>,
     /// `cellguard_decision_latency_seconds`: frame received → resulting robot command written.
     pub decision_latency_seconds: Histogram,
     /// `cellguard_capture_latency_seconds`: camera capture → frame received.
@@ -222,6 +226,12 @@ impl Metrics {
             "camera_bodies",
             "Bodies in the newest accepted frame of each camera",
             camera_bodies.clone(),
+        );
+        let camera_clock_offset_seconds = Family::<CameraLabels, GaugeF64>::default();
+        registry.register(
+            "camera_clock_offset_seconds",
+            "Capture timestamp minus receipt wall time of the newest frame (synchronised cameras)",
+            camera_clock_offset_seconds.clone(),
         );
         let decision_latency_seconds = Histogram::new(DECISION_LATENCY_BUCKETS);
         registry.register(
@@ -324,6 +334,7 @@ impl Metrics {
             frames_rejected,
             camera_frame_age_seconds,
             camera_bodies,
+            camera_clock_offset_seconds,
             decision_latency_seconds,
             capture_latency_seconds,
             control_cycle_duration_seconds,
@@ -439,6 +450,12 @@ impl crate::tasks::sensors::SensorObserver for Metrics {
 
     fn frame_rejected(&self, camera: &str, reason: crate::protocol::sensor::RejectReason) {
         Metrics::frame_rejected(self, camera, reason.as_str());
+    }
+
+    fn clock_offset(&self, camera: &str, offset_s: f64) {
+        self.camera_clock_offset_seconds
+            .get_or_create(&camera_labels(camera))
+            .set(offset_s);
     }
 }
 

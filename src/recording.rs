@@ -490,6 +490,7 @@ mod tests {
     fn obs(seq: u64) -> Input {
         Input::Camera(CameraObservation {
             camera_id: "cam0".into(),
+            epoch: 0,
             seq,
             t_capture: Time::from_millis(seq),
             joint_set: JointSet::KinectV2_25,
@@ -526,6 +527,7 @@ mod tests {
         assert_eq!(r.len(), 10);
         let cloud = Input::PointCloud(crate::core::PointCloudObservation {
             camera_id: "cam0".into(),
+            epoch: 0,
             seq: 1,
             t_capture: Time::ZERO,
             points: vec![[0.0; 3]; 60],

@@ -738,6 +738,18 @@ fn missing_joints_skip_their_parts_and_low_confidence_is_flagged_and_inflated() 
         fore.radius,
         human.arm_radius_m + human.low_confidence_margin_m
     );
+    // The boundary: a joint exactly at the threshold (Kinect "inferred", k4abt LOW = 0.5) is a
+    // guess and gets the margin too; just above it does not.
+    if let Some(j) = person.joints[9].as_mut() {
+        j.confidence = human.low_confidence_below; // elbow_right inferred
+    }
+    let caps = body_capsules(&human, JointSet::KinectV2_25, &person);
+    assert_eq!(caps.low_confidence_joints, 2);
+    if let Some(j) = person.joints[9].as_mut() {
+        j.confidence = human.low_confidence_below + 1e-9;
+    }
+    let caps = body_capsules(&human, JointSet::KinectV2_25, &person);
+    assert_eq!(caps.low_confidence_joints, 1);
     // A joint list of the wrong length only loses what is absent.
     person.joints.truncate(20);
     let caps = body_capsules(&human, JointSet::KinectV2_25, &person);

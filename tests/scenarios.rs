@@ -140,6 +140,10 @@ struct StreamSpec {
     /// Windows in which this stream sends nothing.
     #[serde(default)]
     gaps: Vec<[u64; 2]>,
+    /// Sequence epoch (a restarted sender's new connection). A stream with an epoch above 0
+    /// numbers its frames from 0 at its start, as a restarted sender does.
+    #[serde(default)]
+    epoch: u64,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -148,6 +152,8 @@ struct EventSpec {
     t_ms: u64,
     kind: String,
     camera: Option<String>,
+    /// Sequence epoch of a frame (a restarted sender's new connection); default 0.
+    epoch: Option<u64>,
     seq: Option<u64>,
     capture_ms: Option<u64>,
     #[serde(default)]
@@ -442,7 +448,11 @@ fn run(sc: &Scenario) -> Result<String, String> {
                     n,
                     Timed::Frame {
                         stream: i,
-                        seq: t + 1,
+                        seq: if s.epoch > 0 {
+                            (t - s.from_ms) / s.period_ms.max(1)
+                        } else {
+                            t + 1
+                        },
                     },
                 ));
                 n += 1;
@@ -509,6 +519,7 @@ fn run(sc: &Scenario) -> Result<String, String> {
                 };
                 Input::Camera(CameraObservation {
                     camera_id: s.camera.clone(),
+                    epoch: s.epoch,
                     seq: *seq,
                     t_capture: Time::from_millis(t_ms.saturating_sub(s.latency_ms)),
                     joint_set: JointSet::KinectV2_25,
@@ -584,6 +595,7 @@ fn event_input(
             }
             Input::Camera(CameraObservation {
                 camera_id: e.camera.clone().ok_or("frame needs camera")?,
+                epoch: e.epoch.unwrap_or(0),
                 seq: e.seq.ok_or("frame needs seq")?,
                 t_capture: Time::from_millis(e.capture_ms.unwrap_or(e.t_ms)),
                 joint_set: JointSet::KinectV2_25,
@@ -592,6 +604,7 @@ fn event_input(
         }
         "cloud" => Input::PointCloud(PointCloudObservation {
             camera_id: e.camera.clone().ok_or("cloud needs camera")?,
+            epoch: e.epoch.unwrap_or(0),
             seq: e.seq.ok_or("cloud needs seq")?,
             t_capture: Time::from_millis(e.capture_ms.unwrap_or(e.t_ms)),
             points: e.points.clone(),

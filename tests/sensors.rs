@@ -922,3 +922,128 @@ async fn a_sim_camera_freeze_is_refused_as_frozen_while_a_still_person_is_not() 
     sim.stop().await;
     cancel.cancel();
 }
+
+#[tokio::test]
+async fn rejects_capture_stamps_from_the_future() {
+    // A camera clock 1 s ahead of ours: its latency (the age of its data) is unknowable.
+    let ahead = wall_ns() + 1_000_000_000;
+    let line = skeleton("cam0", 2, ahead, "m", "camera", "kinect_v2_25", &joints(25));
+    row(line.as_bytes(), "cam0", RejectReason::FutureTimestamp).await;
+}
+
+#[tokio::test]
+async fn a_capture_stamp_within_the_clock_tolerance_counts_as_zero_latency() {
+    let mut h = start(
+        SensorsConfigRaw::default(),
+        vec![camera("cam0", "kinect_v2_25")],
+    )
+    .await;
+    let mut s = TcpStream::connect(h.skeleton).await.unwrap();
+    let line = skeleton(
+        "cam0",
+        1,
+        wall_ns() + 2_000_000,
+        "m",
+        "camera",
+        "kinect_v2_25",
+        &joints(25),
+    );
+    s.write_all(line.as_bytes()).await.unwrap();
+    let (t, input) = h.next_input().await;
+    let Input::Camera(obs) = input else {
+        panic!("expected a camera observation, got {input:?}");
+    };
+    assert_eq!(obs.t_capture, t, "a stamp slightly ahead is zero latency");
+    assert_eq!(
+        h.stats
+            .rejected_count("cam0", RejectReason::FutureTimestamp),
+        0
+    );
+    h.cancel.cancel();
+}
+
+#[tokio::test]
+async fn every_connection_starts_a_new_sequence_epoch() {
+    let mut h = start(
+        SensorsConfigRaw::default(),
+        vec![camera("cam0", "kinect_v2_25")],
+    )
+    .await;
+    let mut first = TcpStream::connect(h.skeleton).await.unwrap();
+    first.write_all(good("cam0", 500).as_bytes()).await.unwrap();
+    let (_, a) = h.next_input().await;
+    let Input::Camera(a) = a else { panic!("{a:?}") };
+    drop(first);
+    // The restarted sender begins again at seq 0 with a hello.
+    let mut second = TcpStream::connect(h.skeleton).await.unwrap();
+    second
+        .write_all(b"{\"v\":1,\"type\":\"hello\",\"camera_id\":\"cam0\"}\n")
+        .await
+        .unwrap();
+    second.write_all(good("cam0", 0).as_bytes()).await.unwrap();
+    let (_, b) = h.next_input().await;
+    let Input::Camera(b) = b else { panic!("{b:?}") };
+    assert_eq!((a.seq, b.seq), (500, 0));
+    assert!(b.epoch > a.epoch, "epochs {} then {}", a.epoch, b.epoch);
+    h.cancel.cancel();
+}
+
+#[tokio::test]
+async fn the_clock_offset_gauge_follows_the_capture_stamps() {
+    let mut problems = Vec::new();
+    let sensors = validate(
+        &SensorsConfigRaw {
+            skeleton_listen: Some("127.0.0.1:0".into()),
+            depth_listen: Some("127.0.0.1:0".into()),
+            ..SensorsConfigRaw::default()
+        },
+        "sensors",
+        &mut problems,
+    )
+    .unwrap();
+    let cameras =
+        validate_cameras(&[camera("cam0", "kinect_v2_25")], "cameras", &mut problems).unwrap();
+    let metrics = Arc::new(cellguard::metrics::Metrics::new());
+    let task = Sensors::bind(SensorsOptions {
+        sensors,
+        cameras,
+        origin: tokio::time::Instant::now(),
+        observer: Some(metrics.clone()),
+        depth: None,
+    })
+    .await
+    .unwrap();
+    let addr = task.skeleton_addr();
+    let (tx, mut rx) = mpsc::channel(8);
+    let cancel = CancellationToken::new();
+    tokio::spawn(task.run(tx, |t, i| (t, i), cancel.clone()));
+    let mut s = TcpStream::connect(addr).await.unwrap();
+    // Captured 300 ms before sending: the offset reads about -0.3 s.
+    let line = skeleton(
+        "cam0",
+        1,
+        wall_ns() - 300_000_000,
+        "m",
+        "camera",
+        "kinect_v2_25",
+        &joints(25),
+    );
+    s.write_all(line.as_bytes()).await.unwrap();
+    tokio::time::timeout(Duration::from_secs(10), rx.recv())
+        .await
+        .unwrap()
+        .unwrap();
+    let offset = metrics
+        .camera_clock_offset_seconds
+        .get_or_create(&cellguard::metrics::CameraLabels {
+            camera: "cam0".into(),
+        })
+        .get();
+    assert!((-0.5..=-0.3).contains(&offset), "offset {offset}");
+    assert!(
+        metrics
+            .encode()
+            .contains("cellguard_camera_clock_offset_seconds{camera=\"cam0\"}")
+    );
+    cancel.cancel();
+}

@@ -110,7 +110,8 @@ pub struct PoseStopRaw {
     /// Optional thesis rule: any hand joint above this absolute height (world z) also counts.
     pub absolute_hand_height_m: Option<f64>,
     /// Joints below this tracking confidence are ignored by the pose rule (default 0.5: Kinect
-    /// "inferred" joints do not raise a hand). Operational knob: the pose stop is an extra stop,
+    /// "inferred" and k4abt LOW joints, at exactly 0.5, do raise a hand: a stop request is never
+    /// discarded for being a guess). Operational knob: the pose stop is an extra stop,
     /// never the protection against collisions.
     pub min_confidence: Option<f64>,
 }

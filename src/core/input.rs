@@ -77,7 +77,12 @@ pub struct Body {
 pub struct CameraObservation {
     /// Configured camera id.
     pub camera_id: String,
-    /// Sequence number from the camera.
+    /// Sequence epoch: the shell starts a new one for every sender connection, so a restarted
+    /// sender's `seq` is judged afresh. Older epochs are out of order. (0 in recordings made
+    /// before epochs existed.)
+    #[serde(default)]
+    pub epoch: u64,
+    /// Sequence number from the camera (increasing within an epoch).
     pub seq: u64,
     /// Capture time mapped onto the shell's monotonic time line.
     pub t_capture: Time,
@@ -94,7 +99,12 @@ pub struct CameraObservation {
 pub struct PointCloudObservation {
     /// Configured camera id.
     pub camera_id: String,
-    /// Sequence number from the camera.
+    /// Sequence epoch: the shell starts a new one for every sender connection, so a restarted
+    /// sender's `seq` is judged afresh. Older epochs are out of order. (0 in recordings made
+    /// before epochs existed.)
+    #[serde(default)]
+    pub epoch: u64,
+    /// Sequence number from the camera (increasing within an epoch).
     pub seq: u64,
     /// Capture time mapped onto the shell's monotonic time line.
     pub t_capture: Time,

@@ -177,7 +177,7 @@ pub(super) fn build(v: View<'_>) -> CoreSnapshot {
             age_ms: c.age(now).map(ms),
             bodies: c.fresh_skeleton(now).map_or(0, |f| f.obs.bodies.len()),
             points: c.fresh_cloud(now).map_or(0, |f| f.obs.points.len()),
-            last_seq: c.last_seq,
+            last_seq: c.skeleton_order.last_seq.or(c.cloud_order.last_seq),
             frames_accepted: c.accepted,
             frames_out_of_order: c.out_of_order,
             implausible: c.implausible.map(|i| i.as_str().to_string()),

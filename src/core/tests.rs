@@ -76,6 +76,7 @@ pub(crate) fn standing(id: u64, x: f64, y: f64, hand_raised: bool) -> Body {
 pub(crate) fn frame(seq: u64, t: Time, bodies: Vec<Body>) -> Input {
     Input::Camera(CameraObservation {
         camera_id: "cam0".into(),
+        epoch: 0,
         seq,
         t_capture: t,
         joint_set: JointSet::KinectV2_25,

@@ -60,14 +60,43 @@ pub struct CameraTrack {
     pub cloud: Option<CloudFrame>,
     /// Set by an implausible frame, cleared by the next plausible one.
     pub implausible: Option<Implausible>,
-    /// Highest sequence number accepted (frames at or below it are replays or reorders).
-    pub last_seq: Option<u64>,
-    /// Latest capture time accepted.
-    pub last_capture: Option<Time>,
+    /// Ordering state of the skeleton stream.
+    pub skeleton_order: StreamOrder,
+    /// Ordering state of the depth stream (its own connection, epoch and `seq`).
+    pub cloud_order: StreamOrder,
     /// Frames accepted / ignored (out of order) counters.
     pub accepted: u64,
     /// Frames dropped as out of order or duplicate.
     pub out_of_order: u64,
+}
+
+/// What a stream has accepted so far: frames at or below it are replays or reorders.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StreamOrder {
+    /// Sequence epoch of the newest accepted frame (a new sender connection starts a new one).
+    pub epoch: u64,
+    /// Highest sequence number accepted in that epoch.
+    pub last_seq: Option<u64>,
+    /// Latest capture time accepted (over every epoch: time never goes back).
+    pub last_capture: Option<Time>,
+}
+
+impl StreamOrder {
+    /// Whether a frame `(epoch, seq, t_capture)` is older than or equal to what was accepted.
+    /// Hazard: a replayed or reordered frame renewing freshness with an old picture. A newer
+    /// epoch (a restarted sender) restarts the `seq` check, but never the capture-time check.
+    fn is_older(&self, epoch: u64, seq: u64, t_capture: Time) -> bool {
+        let older_epoch = epoch < self.epoch;
+        let older_seq = epoch == self.epoch && self.last_seq.is_some_and(|s| seq <= s);
+        let older_time = self.last_capture.is_some_and(|t| t_capture < t);
+        older_epoch || older_seq || older_time
+    }
+
+    fn accept(&mut self, epoch: u64, seq: u64, t_capture: Time) {
+        self.epoch = epoch;
+        self.last_seq = Some(seq);
+        self.last_capture = Some(t_capture);
+    }
 }
 
 /// Outcome of offering a frame to a camera track.
@@ -142,8 +171,8 @@ impl CameraTrack {
             skeleton: None,
             cloud: None,
             implausible: None,
-            last_seq: None,
-            last_capture: None,
+            skeleton_order: StreamOrder::default(),
+            cloud_order: StreamOrder::default(),
             accepted: 0,
             out_of_order: 0,
         }
@@ -155,13 +184,21 @@ impl CameraTrack {
         t_capture.min(now).saturating_add(self.req.timeout)
     }
 
-    fn check_order(&mut self, seq: u64, t_capture: Time, now: Time) -> Result<(), FrameVerdict> {
+    fn check_order(
+        &mut self,
+        cloud: bool,
+        (epoch, seq, t_capture): (u64, u64, Time),
+        now: Time,
+    ) -> Result<(), FrameVerdict> {
         if t_capture > now.saturating_add(self.req.timeout) {
             return Err(FrameVerdict::Implausible(Implausible::FutureTimestamp));
         }
-        let older_seq = self.last_seq.is_some_and(|s| seq <= s);
-        let older_time = self.last_capture.is_some_and(|t| t_capture < t);
-        if older_seq || older_time {
+        let order = if cloud {
+            &self.cloud_order
+        } else {
+            &self.skeleton_order
+        };
+        if order.is_older(epoch, seq, t_capture) {
             self.out_of_order += 1;
             return Err(FrameVerdict::OutOfOrder);
         }
@@ -184,7 +221,7 @@ impl CameraTrack {
         human: &HumanModel,
         max_human_speed_mps: f64,
     ) -> FrameVerdict {
-        if let Err(v) = self.check_order(obs.seq, obs.t_capture, now) {
+        if let Err(v) = self.check_order(false, (obs.epoch, obs.seq, obs.t_capture), now) {
             return match v {
                 FrameVerdict::Implausible(why) => self.reject(why),
                 other => other,
@@ -215,8 +252,8 @@ impl CameraTrack {
             .map(|b| geometry::body_capsules(human, obs.joint_set, b))
             .collect();
         let bounds = capsules.iter().map(body_bound).collect();
-        self.last_seq = Some(obs.seq);
-        self.last_capture = Some(obs.t_capture);
+        self.skeleton_order
+            .accept(obs.epoch, obs.seq, obs.t_capture);
         self.implausible = None;
         self.accepted += 1;
         let deadline = self.deadline(obs.t_capture, now);
@@ -232,7 +269,7 @@ impl CameraTrack {
 
     /// Offers a point-cloud frame.
     pub fn offer_cloud(&mut self, obs: PointCloudObservation, now: Time) -> FrameVerdict {
-        if let Err(v) = self.check_order(obs.seq, obs.t_capture, now) {
+        if let Err(v) = self.check_order(true, (obs.epoch, obs.seq, obs.t_capture), now) {
             return match v {
                 FrameVerdict::Implausible(why) => self.reject(why),
                 other => other,
@@ -244,8 +281,7 @@ impl CameraTrack {
                 return self.reject(why);
             }
         }
-        self.last_seq = Some(obs.seq);
-        self.last_capture = Some(obs.t_capture);
+        self.cloud_order.accept(obs.epoch, obs.seq, obs.t_capture);
         self.implausible = None;
         self.accepted += 1;
         let deadline = self.deadline(obs.t_capture, now);
@@ -424,5 +460,28 @@ impl RobotTrack {
     /// Whether the state is fresh at `now`.
     pub fn is_fresh(&self, now: Time, timeout: Duration) -> bool {
         self.deadline(timeout).is_some_and(|d| now < d)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_new_epoch_restarts_the_seq_check_but_never_the_clock() {
+        let mut o = StreamOrder::default();
+        let t = Time::from_millis;
+        assert!(!o.is_older(1, 900, t(10)));
+        o.accept(1, 900, t(10));
+        // Same epoch: a replay or reorder.
+        assert!(o.is_older(1, 900, t(20)));
+        assert!(o.is_older(1, 5, t(20)));
+        // A restarted sender at seq 0 on a new connection: accepted at once (not after 900).
+        assert!(!o.is_older(2, 0, t(20)));
+        o.accept(2, 0, t(20));
+        // The old connection's late frames are now out of order, whatever their seq.
+        assert!(o.is_older(1, 901, t(30)));
+        // A new epoch never makes an older capture time acceptable.
+        assert!(o.is_older(3, 0, t(15)));
     }
 }

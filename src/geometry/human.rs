@@ -2,8 +2,8 @@
 //! and Azure Kinect k4abt 32 hierarchies), spheres at the head and hands, radii per body region
 //! from the validated `[geometry.human]` config section.
 //!
-//! Low-confidence joints (occluded or inferred) are still a person: their parts are kept,
-//! inflated by a configured margin and flagged. A joint the tracker did not report (`None`), or
+//! Low-confidence joints (occluded or inferred, confidence at or below the threshold) are still
+//! a person: their parts are kept, inflated by a configured margin and flagged. A joint the tracker did not report (`None`), or
 //! one with non-finite coordinates, has no parts; the count is in
 //! [`BodyCapsules::missing_joints`] and the safety core decides what missing data means.
 
@@ -519,7 +519,8 @@ pub struct HumanModel {
     pub leg_radius_m: f64,
     /// Foot radius (m).
     pub foot_radius_m: f64,
-    /// A joint whose confidence is below this is low-confidence (in `[0, 1]`).
+    /// A joint whose confidence is at or below this is low-confidence (in `[0, 1]`; 0.5 makes
+    /// Kinect "inferred" and k4abt LOW joints low-confidence).
     pub low_confidence_below: f64,
     /// Extra radius (m) for every part that rests on a low-confidence joint.
     pub low_confidence_margin_m: f64,
@@ -663,10 +664,12 @@ fn joint(body: &Body, i: usize, model: &HumanModel) -> Option<([f64; 3], bool)> 
     if !j.position.iter().all(|v| v.is_finite()) {
         return None;
     }
-    // NaN confidence is not "high": `!(c >= t)` flags it.
-    let low = matches!(
+    // At or below the threshold is low: Kinect "inferred" and k4abt LOW joints sit exactly at
+    // 0.5 and are guesses, so they get the margin. NaN confidence is not "high": `!(c > t)`
+    // flags it.
+    let low = !matches!(
         j.confidence.partial_cmp(&model.low_confidence_below),
-        None | Some(std::cmp::Ordering::Less)
+        Some(std::cmp::Ordering::Greater)
     );
     Some((j.position, low))
 }

@@ -61,6 +61,9 @@ pub enum RejectReason {
     SeqNotIncreasing,
     /// The capture time is older than the camera timeout at receipt.
     TooOld,
+    /// The capture time is later than the receipt wall time plus the clock tolerance: the
+    /// camera's clock is ahead of ours, so its latency cannot be measured.
+    FutureTimestamp,
     /// A depth frame whose length prefix exceeds the limit.
     FrameTooLarge,
     /// A depth header that is not valid (JSON, size, encoding, intrinsics).
@@ -76,7 +79,7 @@ pub enum RejectReason {
 
 impl RejectReason {
     /// Every reason, in label order; the index is stable for counters.
-    pub const ALL: [RejectReason; 24] = [
+    pub const ALL: [RejectReason; 25] = [
         RejectReason::MalformedJson,
         RejectReason::UnsupportedVersion,
         RejectReason::UnknownType,
@@ -101,6 +104,7 @@ impl RejectReason {
         RejectReason::BadDepthPayload,
         RejectReason::TooManyConnections,
         RejectReason::Frozen,
+        RejectReason::FutureTimestamp,
     ];
 
     /// The metric label.
@@ -130,6 +134,7 @@ impl RejectReason {
             RejectReason::BadDepthPayload => "bad_depth_payload",
             RejectReason::TooManyConnections => "too_many_connections",
             RejectReason::Frozen => "frozen",
+            RejectReason::FutureTimestamp => "future_timestamp",
         }
     }
 

@@ -140,6 +140,7 @@ pub fn convert(
             t_ns,
             input: Input::Camera(CameraObservation {
                 camera_id: camera.id.clone(),
+                epoch: 0,
                 seq,
                 t_capture: Time::from_nanos(t_ns),
                 joint_set: camera.joint_set(),

@@ -578,6 +578,7 @@ pub fn scenario_recording(
                 t_ns,
                 input: Input::Camera(CameraObservation {
                     camera_id: camera.id.clone(),
+                    epoch: 0,
                     seq,
                     t_capture: Time::from_nanos(t_ns),
                     joint_set: camera.joint_set,

@@ -18,9 +18,12 @@
 //!   connections, so reconnecting does not renew a frozen camera.
 //! - Time: every input is stamped with its receive time on the monotonic time line
 //!   (`origin.elapsed()`). `t_capture` is the receive time minus the measured capture latency,
-//!   clamped to `[0, timeout]`, when the camera's clock is `synchronized`; a camera clock ahead
-//!   of ours can therefore never make data look fresher than its receipt. With
-//!   `unsynchronized`, `t_capture` is the receive time.
+//!   clamped to `[0, timeout]`, when the camera's clock is `synchronized`; a capture stamp more
+//!   than `FUTURE_TOLERANCE` in our future is refused (`future_timestamp`), so a camera clock
+//!   ahead of ours can never make data look fresher than its receipt. With `unsynchronized`,
+//!   `t_capture` is the receive time.
+//! - Every connection starts a new sequence epoch of its camera's stream (a restarted sender
+//!   is judged afresh by the core, not ignored until its `seq` passes the old maximum).
 
 pub mod cloud;
 pub mod config;
@@ -150,6 +153,8 @@ struct Shared {
     log_limit: Mutex<BTreeMap<(String, RejectReason), (Time, u64)>>,
     /// Frozen-tracker state per camera (skeleton frames only).
     freeze: Mutex<BTreeMap<String, FreezeDetector>>,
+    /// Last sequence epoch handed out per (camera, depth stream).
+    epochs: Mutex<BTreeMap<(String, bool), u64>>,
 }
 
 impl Sensors {
@@ -185,6 +190,7 @@ impl Sensors {
             notify: Notify::new(),
             log_limit: Mutex::new(BTreeMap::new()),
             freeze: Mutex::new(BTreeMap::new()),
+            epochs: Mutex::new(BTreeMap::new()),
         });
         Ok(Sensors {
             skeleton,
@@ -322,6 +328,23 @@ impl Shared {
         }
     }
 
+    /// The next sequence epoch of a camera's skeleton or depth stream (see `Connection::epoch`).
+    fn next_epoch(&self, camera: &str, depth: bool) -> u64 {
+        let mut epochs = self.epochs.lock().unwrap_or_else(|p| p.into_inner());
+        let e = epochs.entry((camera.to_owned(), depth)).or_insert(0);
+        *e += 1;
+        *e
+    }
+
+    /// Reports the capture stamp's offset from the receipt wall time (synchronised clocks).
+    fn clock_offset(&self, camera: &CameraConfig, wall_ns: u64, t_capture_ns: u64) {
+        if camera.clock == CaptureClock::Synchronized
+            && let Some(o) = &self.stats.observer()
+        {
+            o.clock_offset(&camera.id, clock_offset_s(wall_ns, t_capture_ns));
+        }
+    }
+
     /// Puts an accepted input in its latest-wins slot.
     fn deliver(&self, camera: &str, depth: bool, now: Time, input: Input) {
         let mut slots = self.slots.lock().unwrap_or_else(|p| p.into_inner());
@@ -417,6 +440,8 @@ struct Connection {
     camera: Option<String>,
     authenticated: bool,
     last_seq: BTreeMap<String, u64>,
+    /// This connection's sequence epoch, taken at its first frame.
+    epoch: Option<u64>,
     close_now: bool,
 }
 
@@ -429,6 +454,7 @@ impl Connection {
             camera: None,
             authenticated,
             last_seq: BTreeMap::new(),
+            epoch: None,
             close_now: false,
         }
     }
@@ -576,6 +602,16 @@ impl Connection {
         Ok(gap)
     }
 
+    /// The sequence epoch of this connection's frames. Every connection (a sender that
+    /// restarted sends its hello on a new one) starts a new epoch, so the core judges its `seq`
+    /// afresh instead of ignoring it until it passes the old sender's maximum; frames of an
+    /// older connection of the same camera then count as out of order.
+    fn epoch(&mut self, camera: &str, depth: bool) -> u64 {
+        *self
+            .epoch
+            .get_or_insert_with(|| self.shared.next_epoch(camera, depth))
+    }
+
     fn handle_message(
         &mut self,
         msg: SensorMessage,
@@ -611,14 +647,18 @@ impl Connection {
             SensorMessage::Skeleton(frame) => {
                 let camera = self.admit(&frame.camera_id)?;
                 let bodies = validate_skeleton(&frame, &camera.spec)?;
+                self.shared
+                    .clock_offset(&camera, wall_ns, frame.t_capture_ns);
                 let (t_capture, latency) = capture_time(&camera, now, wall_ns, frame.t_capture_ns)?;
                 let gap = self.check_seq(&frame.camera_id, frame.seq)?;
                 self.shared.check_frozen(&camera, &bodies)?;
                 self.shared
                     .stats
                     .accepted(&camera.id, false, now, latency, gap);
+                let epoch = self.epoch(&camera.id, false);
                 let input = Input::Camera(CameraObservation {
                     camera_id: camera.id.clone(),
+                    epoch,
                     seq: frame.seq,
                     t_capture,
                     joint_set: camera.joint_set(),
@@ -683,6 +723,8 @@ impl Connection {
             return Ok(());
         }
         let camera = self.admit(&header.camera_id)?;
+        self.shared
+            .clock_offset(&camera, wall_ns, header.t_capture_ns);
         let (t_capture, latency) = capture_time(&camera, now, wall_ns, header.t_capture_ns)?;
         let Some(processor) = &self.shared.depth else {
             // Depth is validated and counted, but without a configured pipeline it is not an
@@ -698,8 +740,10 @@ impl Connection {
         self.shared
             .stats
             .accepted(&camera.id, true, now, latency, gap);
+        let epoch = self.epoch(&camera.id, true);
         let input = Input::PointCloud(PointCloudObservation {
             camera_id: camera.id.clone(),
+            epoch,
             seq: header.seq,
             t_capture,
             points,
@@ -715,6 +759,17 @@ fn wall_clock_ns() -> u64 {
         .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
 }
 
+/// How far a synchronised camera's capture stamp may lie in our future before the frame is
+/// refused (`future_timestamp`). Chrony keeps LAN hosts within a millisecond; more than this
+/// means the camera clock is ahead, and then its latency (the age of its data) is unknowable.
+pub const FUTURE_TOLERANCE: Duration = Duration::from_millis(10);
+
+/// Capture stamp minus receipt wall time, seconds: negative by the capture latency when the
+/// clocks agree, positive when the camera clock is ahead (`cellguard_camera_clock_offset_seconds`).
+fn clock_offset_s(wall_ns: u64, t_capture_ns: u64) -> f64 {
+    (i128::from(t_capture_ns) - i128::from(wall_ns)) as f64 * 1e-9
+}
+
 /// Maps a sender's capture time onto the monotonic time line (see the module docs).
 fn capture_time(
     camera: &CameraConfig,
@@ -725,7 +780,21 @@ fn capture_time(
     match camera.clock {
         CaptureClock::Unsynchronized => Ok((now, None)),
         CaptureClock::Synchronized => {
-            // A capture time in our future (camera clock ahead) counts as zero latency.
+            // Hazard: a camera clock ahead of ours hides the age of its data (a buffered
+            // tracker's frame would read as captured at receipt). Beyond the tolerance the
+            // frame is refused; within it, it counts as zero latency.
+            let ahead = Duration::from_nanos(t_capture_ns.saturating_sub(wall_ns));
+            if ahead > FUTURE_TOLERANCE {
+                return Err(reject_error(
+                    RejectReason::FutureTimestamp,
+                    Some(camera.id.clone()),
+                    &format!(
+                        "captured {} ms after receipt (camera clock ahead), tolerance {} ms",
+                        ahead.as_millis(),
+                        FUTURE_TOLERANCE.as_millis()
+                    ),
+                ));
+            }
             let latency = Duration::from_nanos(wall_ns.saturating_sub(t_capture_ns));
             if latency > camera.timeout {
                 return Err(reject_error(

@@ -115,6 +115,7 @@ fn bench_step(c: &mut Criterion, law: &str, n_bodies: usize) {
         let now = Time::from_millis(10 + seq);
         let obs = CameraObservation {
             camera_id: "cam0".into(),
+            epoch: 0,
             seq,
             t_capture: now,
             joint_set: JointSet::KinectV2_25,

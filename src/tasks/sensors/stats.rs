@@ -21,6 +21,9 @@ pub trait SensorObserver: Send + Sync + std::fmt::Debug {
     fn frame_accepted(&self, camera: &str, capture_latency: Option<Duration>, seq_gap: u64);
     /// A rejected input, labelled by reason.
     fn frame_rejected(&self, camera: &str, reason: RejectReason);
+    /// A synchronised camera's capture stamp minus the receipt wall time, seconds (negative by
+    /// the latency when the clocks agree; positive when the camera clock is ahead).
+    fn clock_offset(&self, _camera: &str, _offset_s: f64) {}
 }
 
 /// Counters of one camera (lock-free).
@@ -112,6 +115,11 @@ impl SensorStats {
             Some(c) => (c, camera),
             None => (self.ensure(UNKNOWN_CAMERA), UNKNOWN_CAMERA),
         }
+    }
+
+    /// The observer hook, if any.
+    pub fn observer(&self) -> Option<Arc<dyn SensorObserver>> {
+        self.observer.clone()
     }
 
     /// Counts a reject. Cameras that are not configured are counted as `unknown`.
