@@ -7,7 +7,6 @@
 //! [`ConfigError`] with its full key path. There are no defaults for safety limits; operational
 //! knobs (HTTP address, log level, recording directory) have documented defaults.
 
-use std::fmt;
 use std::io::Write;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -18,36 +17,13 @@ use serde::de::DeserializeOwned;
 use sha2::{Digest, Sha256};
 
 use crate::cli::{CheckConfigArgs, Outcome};
+pub use crate::config_problem::ConfigProblem;
+use crate::config_problem::seconds_in;
 use crate::core::{CameraRequirement, CoreConfig, SafetyConfig, SafetyConfigRaw};
 use crate::geometry::{GeometryConfig, GeometryConfigRaw};
 use crate::kinematics::RobotModel;
 use crate::tasks::robot::{RobotLinkConfig, RobotLinkConfigRaw};
 use crate::tasks::sensors::{CameraConfig, CameraConfigRaw, SensorsConfig, SensorsConfigRaw};
-
-/// One problem found while validating a config, with the TOML key path it concerns.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ConfigProblem {
-    /// Dotted key path, e.g. `cameras[0].timeout_ms`.
-    pub key_path: String,
-    /// Lowercase description of what is wrong.
-    pub message: String,
-}
-
-impl ConfigProblem {
-    /// A problem at `key_path`.
-    pub fn new(key_path: impl Into<String>, message: impl Into<String>) -> ConfigProblem {
-        ConfigProblem {
-            key_path: key_path.into(),
-            message: message.into(),
-        }
-    }
-}
-
-impl fmt::Display for ConfigProblem {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: {}", self.key_path, self.message)
-    }
-}
 
 /// Why a config could not be used: every problem found, at once.
 #[derive(Debug, thiserror::Error)]
@@ -540,14 +516,14 @@ fn validate_recording(
     path: &str,
     problems: &mut Vec<ConfigProblem>,
 ) -> Option<RecordingConfig> {
-    let window = seconds(
+    let window = seconds_in(
         raw.window_s.unwrap_or(30.0),
         1.0,
         600.0,
         &format!("{path}.window_s"),
         problems,
     );
-    let min_interval = seconds(
+    let min_interval = seconds_in(
         raw.min_interval_s.unwrap_or(5.0),
         0.0,
         3600.0,
@@ -594,24 +570,6 @@ fn validate_logging(
         level,
         format: raw.format.unwrap_or(LogFormat::Auto),
     })
-}
-
-/// Checks a seconds value is finite and in `[min, max]`, and converts it.
-pub fn seconds(
-    value: f64,
-    min: f64,
-    max: f64,
-    key_path: &str,
-    problems: &mut Vec<ConfigProblem>,
-) -> Option<Duration> {
-    if !value.is_finite() || value < min || value > max {
-        problems.push(ConfigProblem::new(
-            key_path,
-            format!("{value} is outside [{min}, {max}] seconds"),
-        ));
-        return None;
-    }
-    Some(Duration::from_secs_f64(value))
 }
 
 /// `cellguard check-config`.

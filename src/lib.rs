@@ -22,6 +22,7 @@
 pub mod app;
 pub mod cli;
 pub mod config;
+pub mod config_problem;
 pub mod core;
 pub mod geometry;
 pub mod kinematics;

@@ -9,7 +9,9 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::ConfigProblem;
+use crate::config_problem::{
+    self, ConfigProblem, finite_above, finite_at_least, key_path, millis_positive, required,
+};
 use crate::geometry::{HumanModel, RobotGeometry};
 use crate::kinematics::RobotModel;
 
@@ -269,19 +271,16 @@ pub struct CoreConfig {
     pub cloud_self_filter_margin_m: Option<f64>,
 }
 
+/// Why a missing `[safety]` key is an error (house style: no defaults for safety limits).
+const MISSING: &str = "missing (safety limits have no default)";
+
 fn need<T: Clone>(
     v: &Option<T>,
     path: &str,
     key: &str,
     problems: &mut Vec<ConfigProblem>,
 ) -> Option<T> {
-    if v.is_none() {
-        problems.push(ConfigProblem {
-            key_path: format!("{path}.{key}"),
-            message: "missing (safety limits have no default)".to_string(),
-        });
-    }
-    v.clone()
+    required(v.clone(), &key_path(path, key), MISSING, problems)
 }
 
 fn check(
@@ -291,44 +290,52 @@ fn check(
     message: &str,
     problems: &mut Vec<ConfigProblem>,
 ) -> bool {
-    if !ok {
-        problems.push(ConfigProblem {
-            key_path: format!("{path}.{key}"),
-            message: message.to_string(),
-        });
-    }
-    ok
+    config_problem::check(ok, &key_path(path, key), message, problems)
 }
 
-/// A finite value `>= lo` (or `> lo` when `strict`).
-fn num(
+/// A required finite value `>= lo`.
+fn at_least(
     v: &Option<f64>,
     path: &str,
     key: &str,
     lo: f64,
-    strict: bool,
     problems: &mut Vec<ConfigProblem>,
 ) -> Option<f64> {
     let x = need(v, path, key, problems)?;
-    let ok = x.is_finite() && if strict { x > lo } else { x >= lo };
-    let msg = if strict {
-        format!("must be a finite number > {lo}")
-    } else {
-        format!("must be a finite number >= {lo}")
-    };
-    check(ok, path, key, &msg, problems).then_some(x)
+    finite_at_least(x, lo, &key_path(path, key), problems)
 }
 
+/// A required finite value `> lo`.
+fn above(
+    v: &Option<f64>,
+    path: &str,
+    key: &str,
+    lo: f64,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<f64> {
+    let x = need(v, path, key, problems)?;
+    finite_above(x, lo, &key_path(path, key), problems)
+}
+
+/// A required milliseconds value (0 allowed).
 fn millis(
     v: &Option<u64>,
     path: &str,
     key: &str,
-    positive: bool,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<Duration> {
+    need(v, path, key, problems).map(Duration::from_millis)
+}
+
+/// A required milliseconds value `> 0`.
+fn positive_millis(
+    v: &Option<u64>,
+    path: &str,
+    key: &str,
     problems: &mut Vec<ConfigProblem>,
 ) -> Option<Duration> {
     let x = need(v, path, key, problems)?;
-    check(!positive || x > 0, path, key, "must be > 0", problems)
-        .then_some(Duration::from_millis(x))
+    millis_positive(x, &key_path(path, key), problems)
 }
 
 /// Validates `[safety]`, pushing every problem with its full key path (`path` is the section
@@ -340,35 +347,26 @@ pub fn validate(
 ) -> Option<SafetyConfig> {
     let before = problems.len();
     let law_name = need(&raw.law, path, "law", problems);
-    let hyst = num(
+    let hyst = at_least(
         &raw.resume_hysteresis_m,
         path,
         "resume_hysteresis_m",
         0.0,
-        false,
         problems,
     );
-    let delay = millis(
-        &raw.resume_delay_ms,
-        path,
-        "resume_delay_ms",
-        false,
-        problems,
-    );
-    let ramp = num(
+    let delay = millis(&raw.resume_delay_ms, path, "resume_delay_ms", problems);
+    let ramp = above(
         &raw.speed_ramp_per_s,
         path,
         "speed_ramp_per_s",
         0.0,
-        true,
         problems,
     );
-    let floor = num(
+    let floor = at_least(
         &raw.min_speed_fraction,
         path,
         "min_speed_fraction",
         MIN_SPEED_FLOOR,
-        false,
         problems,
     )
     .filter(|f| {
@@ -380,27 +378,24 @@ pub fn validate(
             problems,
         )
     });
-    let decel = num(
+    let decel = above(
         &raw.stop_deceleration_rad_s2,
         path,
         "stop_deceleration_rad_s2",
         0.0,
-        true,
         problems,
     );
-    let robot_timeout = millis(
+    let robot_timeout = positive_millis(
         &raw.robot_state_timeout_ms,
         path,
         "robot_state_timeout_ms",
-        true,
         problems,
     );
-    let max_human = num(
+    let max_human = above(
         &raw.max_human_speed_mps,
         path,
         "max_human_speed_mps",
         0.0,
-        true,
         problems,
     );
 
@@ -466,22 +461,8 @@ pub fn validate(
 }
 
 fn validate_zones(raw: &ZonesRaw, path: &str, problems: &mut Vec<ConfigProblem>) -> Option<Zones> {
-    let stop = num(
-        &raw.stop_distance_m,
-        path,
-        "stop_distance_m",
-        0.0,
-        false,
-        problems,
-    );
-    let slow = num(
-        &raw.slow_distance_m,
-        path,
-        "slow_distance_m",
-        0.0,
-        false,
-        problems,
-    );
+    let stop = at_least(&raw.stop_distance_m, path, "stop_distance_m", 0.0, problems);
+    let slow = at_least(&raw.slow_distance_m, path, "slow_distance_m", 0.0, problems);
     let (stop, slow) = (stop?, slow?);
     check(
         slow >= stop,
@@ -501,60 +482,42 @@ fn validate_iso(
     path: &str,
     problems: &mut Vec<ConfigProblem>,
 ) -> Option<Iso15066> {
-    let vh = num(
-        &raw.human_speed_mps,
-        path,
-        "human_speed_mps",
-        0.0,
-        true,
-        problems,
-    );
-    let tr = millis(
-        &raw.reaction_time_ms,
-        path,
-        "reaction_time_ms",
-        true,
-        problems,
-    );
-    let c = num(
+    let vh = above(&raw.human_speed_mps, path, "human_speed_mps", 0.0, problems);
+    let tr = positive_millis(&raw.reaction_time_ms, path, "reaction_time_ms", problems);
+    let c = at_least(
         &raw.intrusion_distance_m,
         path,
         "intrusion_distance_m",
         0.0,
-        false,
         problems,
     );
-    let zd = num(
+    let zd = at_least(
         &raw.human_uncertainty_m,
         path,
         "human_uncertainty_m",
         0.0,
-        false,
         problems,
     );
-    let zr = num(
+    let zr = at_least(
         &raw.robot_uncertainty_m,
         path,
         "robot_uncertainty_m",
         0.0,
-        false,
         problems,
     );
-    let vr = num(
+    let vr = at_least(
         &raw.assumed_robot_speed_mps,
         path,
         "assumed_robot_speed_mps",
         0.0,
-        false,
         problems,
     );
     let stopping = match need(&raw.stopping, path, "stopping", problems).as_deref() {
-        Some("deceleration") => num(
+        Some("deceleration") => above(
             &raw.stopping_deceleration_mps2,
             path,
             "stopping_deceleration_mps2",
             0.0,
-            true,
             problems,
         )
         .map(|a| StoppingModel::Deceleration {
@@ -608,9 +571,9 @@ fn validate_table(
     let mut ok = true;
     for (i, r) in rows.iter().enumerate() {
         let p = format!("{path}.stopping_table[{i}]");
-        let v = num(&r.speed_mps, &p, "speed_mps", 0.0, true, problems);
-        let t = millis(&r.time_ms, &p, "time_ms", false, problems);
-        let d = num(&r.distance_m, &p, "distance_m", 0.0, false, problems);
+        let v = above(&r.speed_mps, &p, "speed_mps", 0.0, problems);
+        let t = millis(&r.time_ms, &p, "time_ms", problems);
+        let d = at_least(&r.distance_m, &p, "distance_m", 0.0, problems);
         match (v, t, d) {
             (Some(v), Some(t), Some(d)) => {
                 if let Some(prev) = out.last().copied() {
@@ -651,15 +614,14 @@ fn validate_pose(
     if !enabled {
         return Some(None);
     }
-    let margin = num(
+    let margin = at_least(
         &raw.hand_above_head_margin_m,
         path,
         "hand_above_head_margin_m",
         0.0,
-        false,
         problems,
     );
-    let hold = millis(&raw.hold_time_ms, path, "hold_time_ms", false, problems);
+    let hold = millis(&raw.hold_time_ms, path, "hold_time_ms", problems);
     let reset = match need(&raw.reset, path, "reset", problems).as_deref() {
         Some("manual") => Some(ResetPolicy::Manual),
         Some("auto") => Some(ResetPolicy::Auto),

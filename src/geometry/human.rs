@@ -9,8 +9,8 @@
 
 use serde::Deserialize;
 
-use super::robot::{length, required};
-use crate::config::ConfigProblem;
+use super::robot::{length, positive_length, required};
+use crate::config_problem::ConfigProblem;
 use crate::core::{Body, JointSet};
 
 /// Body region of a part; each region has its own radius.
@@ -559,18 +559,17 @@ impl HumanModel {
         problems: &mut Vec<ConfigProblem>,
     ) -> Option<HumanModel> {
         let p = problems;
-        let torso = length(raw.torso_radius_m, path, "torso_radius_m", true, p);
-        let neck = length(raw.neck_radius_m, path, "neck_radius_m", true, p);
-        let head = length(raw.head_radius_m, path, "head_radius_m", true, p);
-        let arm = length(raw.arm_radius_m, path, "arm_radius_m", true, p);
-        let hand = length(raw.hand_radius_m, path, "hand_radius_m", true, p);
-        let leg = length(raw.leg_radius_m, path, "leg_radius_m", true, p);
-        let foot = length(raw.foot_radius_m, path, "foot_radius_m", true, p);
+        let torso = positive_length(raw.torso_radius_m, path, "torso_radius_m", p);
+        let neck = positive_length(raw.neck_radius_m, path, "neck_radius_m", p);
+        let head = positive_length(raw.head_radius_m, path, "head_radius_m", p);
+        let arm = positive_length(raw.arm_radius_m, path, "arm_radius_m", p);
+        let hand = positive_length(raw.hand_radius_m, path, "hand_radius_m", p);
+        let leg = positive_length(raw.leg_radius_m, path, "leg_radius_m", p);
+        let foot = positive_length(raw.foot_radius_m, path, "foot_radius_m", p);
         let margin = length(
             raw.low_confidence_margin_m,
             path,
             "low_confidence_margin_m",
-            false,
             p,
         );
         let below = required(raw.low_confidence_below, path, "low_confidence_below", p);

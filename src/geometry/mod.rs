@@ -28,7 +28,7 @@ pub use robot::{
 
 use serde::Deserialize;
 
-use crate::config::ConfigProblem;
+use crate::config_problem::ConfigProblem;
 
 /// The whole `[geometry]` section: `[geometry.robot]` and `[geometry.human]`.
 #[derive(Debug, Clone, Deserialize)]

@@ -10,7 +10,9 @@
 use nalgebra::{Isometry3, Point3, Vector3};
 use serde::Deserialize;
 
-use crate::config::ConfigProblem;
+use crate::config_problem::{
+    self, ConfigProblem, key_path, length_at_most, positive_length_at_most, vector_within,
+};
 use crate::kinematics::{RobotModel, euler_xyz_intrinsic};
 
 /// A robot link, as named in status JSON and metrics.
@@ -177,40 +179,38 @@ pub struct RobotGeometryRaw {
 /// Largest radius or offset accepted (m): anything larger is a unit mistake (mm for m).
 const MAX_LENGTH_M: f64 = 5.0;
 
-pub(crate) fn required<T: Copy>(
+/// Why a missing geometry key is an error.
+const MISSING: &str = "missing (no default for safety geometry)";
+
+pub(crate) fn required<T>(
     value: Option<T>,
     path: &str,
     key: &str,
     problems: &mut Vec<ConfigProblem>,
 ) -> Option<T> {
-    if value.is_none() {
-        problems.push(ConfigProblem {
-            key_path: format!("{path}.{key}"),
-            message: "missing (no default for safety geometry)".into(),
-        });
-    }
-    value
+    config_problem::required(value, &key_path(path, key), MISSING, problems)
 }
 
-/// A required length in `[0, MAX_LENGTH_M]`; `positive` also refuses 0.
+/// A required length in `[0, MAX_LENGTH_M]`.
 pub(crate) fn length(
     value: Option<f64>,
     path: &str,
     key: &str,
-    positive: bool,
     problems: &mut Vec<ConfigProblem>,
 ) -> Option<f64> {
     let v = required(value, path, key, problems)?;
-    let ok = (0.0..=MAX_LENGTH_M).contains(&v) && (!positive || v > 0.0);
-    if !ok {
-        let what = if positive { "> 0" } else { ">= 0" };
-        problems.push(ConfigProblem {
-            key_path: format!("{path}.{key}"),
-            message: format!("must be a finite length {what} and <= {MAX_LENGTH_M} m, got {v}"),
-        });
-        return None;
-    }
-    Some(v)
+    length_at_most(v, MAX_LENGTH_M, &key_path(path, key), problems)
+}
+
+/// A required length in `(0, MAX_LENGTH_M]`.
+pub(crate) fn positive_length(
+    value: Option<f64>,
+    path: &str,
+    key: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<f64> {
+    let v = required(value, path, key, problems)?;
+    positive_length_at_most(v, MAX_LENGTH_M, &key_path(path, key), problems)
 }
 
 fn vector(
@@ -221,14 +221,7 @@ fn vector(
     problems: &mut Vec<ConfigProblem>,
 ) -> Option<[f64; 3]> {
     let v = required(value, path, key, problems)?;
-    if v.iter().any(|x| !x.is_finite() || x.abs() > limit) {
-        problems.push(ConfigProblem {
-            key_path: format!("{path}.{key}"),
-            message: format!("every component must be finite and within +-{limit}"),
-        });
-        return None;
-    }
-    Some(v)
+    vector_within(v, limit, &key_path(path, key), problems)
 }
 
 impl RobotGeometry {
@@ -242,17 +235,17 @@ impl RobotGeometry {
         let p = problems;
         let base_position = vector(raw.base_position_m, path, "base_position_m", 100.0, p);
         let base_euler = vector(raw.base_euler_xyz_deg, path, "base_euler_xyz_deg", 360.0, p);
-        let base = length(raw.base_radius_m, path, "base_radius_m", true, p);
-        let shoulder = length(raw.shoulder_radius_m, path, "shoulder_radius_m", true, p);
-        let upper = length(raw.upper_arm_radius_m, path, "upper_arm_radius_m", true, p);
-        let fore = length(raw.forearm_radius_m, path, "forearm_radius_m", true, p);
-        let w1 = length(raw.wrist_1_radius_m, path, "wrist_1_radius_m", true, p);
-        let w2 = length(raw.wrist_2_radius_m, path, "wrist_2_radius_m", true, p);
-        let w3 = length(raw.wrist_3_radius_m, path, "wrist_3_radius_m", true, p);
-        let upper_off = length(raw.upper_arm_offset_m, path, "upper_arm_offset_m", false, p);
-        let fore_off = length(raw.forearm_offset_m, path, "forearm_offset_m", false, p);
+        let base = positive_length(raw.base_radius_m, path, "base_radius_m", p);
+        let shoulder = positive_length(raw.shoulder_radius_m, path, "shoulder_radius_m", p);
+        let upper = positive_length(raw.upper_arm_radius_m, path, "upper_arm_radius_m", p);
+        let fore = positive_length(raw.forearm_radius_m, path, "forearm_radius_m", p);
+        let w1 = positive_length(raw.wrist_1_radius_m, path, "wrist_1_radius_m", p);
+        let w2 = positive_length(raw.wrist_2_radius_m, path, "wrist_2_radius_m", p);
+        let w3 = positive_length(raw.wrist_3_radius_m, path, "wrist_3_radius_m", p);
+        let upper_off = length(raw.upper_arm_offset_m, path, "upper_arm_offset_m", p);
+        let fore_off = length(raw.forearm_offset_m, path, "forearm_offset_m", p);
         let tool_tip = vector(raw.tool_tip_m, path, "tool_tip_m", MAX_LENGTH_M, p);
-        let tool_radius = length(raw.tool_radius_m, path, "tool_radius_m", false, p);
+        let tool_radius = length(raw.tool_radius_m, path, "tool_radius_m", p);
         let [x, y, z] = base_position?;
         let [a, b, g] = base_euler?;
         let deg = std::f64::consts::PI / 180.0;

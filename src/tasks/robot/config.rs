@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use serde::Deserialize;
 
-use crate::config::ConfigProblem;
+use crate::config_problem::{ConfigProblem, in_zero_to, required};
 use crate::kinematics::RobotModel;
 
 /// Standard dashboard port.
@@ -184,29 +184,20 @@ impl WatchdogAction {
 /// the watchdog needs a margin of at least two heartbeats.
 pub const MAX_WATCHDOG_FREQUENCY_HZ: f64 = 50.0;
 
+/// A required value in `(0, max]`.
 fn positive(
     value: Option<f64>,
     path: String,
     max: f64,
     problems: &mut Vec<ConfigProblem>,
 ) -> Option<f64> {
-    match value {
-        None => {
-            problems.push(ConfigProblem::new(
-                path,
-                "missing (no default for a safety limit)",
-            ));
-            None
-        }
-        Some(v) if !(v.is_finite() && v > 0.0 && v <= max) => {
-            problems.push(ConfigProblem::new(
-                path,
-                format!("must be a number in (0, {max}]"),
-            ));
-            None
-        }
-        Some(v) => Some(v),
-    }
+    let v = required(
+        value,
+        &path,
+        "missing (no default for a safety limit)",
+        problems,
+    )?;
+    in_zero_to(v, max, &path, problems)
 }
 
 /// Validates `[robot]`; pushes every problem with its full key path.

@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use serde::Deserialize;
 
-use crate::config::ConfigProblem;
+use crate::config_problem::ConfigProblem;
 use crate::core::JointSet;
 use crate::perception::depth::PixelCentre;
 use crate::perception::extrinsics::Extrinsics;
