@@ -2,7 +2,7 @@
 //!
 //! # Layout, in reading order
 //! Pure layers (no sockets, clocks, threads, randomness or `HashMap` iteration; enforced by
-//! `tests/tidy.rs`):
+//! `tests/integration/tidy.rs`):
 //! - [`kinematics`]: UR family DH models, forward and inverse kinematics, transforms.
 //! - [`geometry`]: robot and human capsule models, minimum separation with witness points.
 //! - [`perception`]: joint sets, depth deprojection, background and self filtering.

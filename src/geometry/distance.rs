@@ -4,7 +4,7 @@
 //!
 //! Written out rather than delegated to parry3d because parry3d 0.31 is f32 and dynamically
 //! dispatched; these are a few dozen flops, deterministic, and property-tested against parry3d
-//! and brute-force sampling (`tests/kinematics.rs`).
+//! and brute-force sampling (`tests/integration/kinematics.rs`).
 
 use super::human::BodyCapsules;
 use super::robot::{RobotCapsules, RobotLink};

@@ -7,9 +7,7 @@ use std::process::Command;
 
 use cellguard::config::Config;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+use crate::util::{root, temp_dir};
 
 fn config_files() -> Vec<PathBuf> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(root().join("config"))
@@ -127,7 +125,7 @@ fn every_problem_of_a_broken_file_is_reported_at_once() {
 
 #[test]
 fn check_config_exits_64_and_prints_key_paths_for_an_invalid_file() {
-    let dir = tempdir("check-config");
+    let dir = temp_dir("check-config");
     let bad = dir.join("bad.toml");
     std::fs::write(
         &bad,
@@ -156,12 +154,6 @@ fn check_config_exits_64_and_prints_key_paths_for_an_invalid_file() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
-fn tempdir(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("cellguard-{tag}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("create temp dir");
-    dir
-}
-
 fn systemd_analyze() -> PathBuf {
     for dir in ["/usr/bin", "/bin", "/usr/local/bin"] {
         let candidate = Path::new(dir).join("systemd-analyze");
@@ -187,7 +179,7 @@ fn unit_for_verify(dir: &Path) -> PathBuf {
 #[test]
 fn systemd_unit_passes_verify() {
     let tool = systemd_analyze();
-    let dir = tempdir("unit-verify");
+    let dir = temp_dir("unit-verify");
     let unit = unit_for_verify(&dir);
     let output = Command::new(tool)
         .arg("verify")

@@ -8,7 +8,7 @@
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{SocketAddr, TcpStream};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command as Process, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -24,6 +24,8 @@ use cellguard::sim::camera::{Scenario, SimCamera, SimCameraHandle, SimCameraOpti
 use cellguard::sim::robot::{SimPorts, SimRobot, SimRobotHandle, SimRobotOptions, SimState};
 use cellguard::tasks::http::Status;
 use cellguard::telemetry::LogHandle;
+
+use crate::util::temp_dir;
 
 /// Deadline for any one awaited condition.
 const WAIT: Duration = Duration::from_secs(40);
@@ -820,12 +822,6 @@ async fn scrape(addr: SocketAddr) -> Vec<(String, String, f64)> {
     let (code, body) = http_async(addr, "GET", "/metrics", vec![]).await;
     assert_eq!(code, 200);
     parse_prometheus(&body)
-}
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("cellguard-e2e-{tag}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    dir
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

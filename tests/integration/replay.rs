@@ -2,24 +2,15 @@
 //! after run, scenario recordings drive the core through the states the scenario is meant to
 //! exercise, and a live recording made over loopback sockets replays.
 
-use std::path::PathBuf;
 use std::process::Command;
 
 use cellguard::recording::{Recording, replay};
 use cellguard::sim::camera::{Scenario, ScenarioRecordingOptions, scenario_recording};
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+use crate::util::{root, temp_dir};
 
 fn demo_config() -> String {
     std::fs::read_to_string(root().join("config/demo.toml")).unwrap()
-}
-
-fn tmp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("cellguard-replay-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
 }
 
 fn states(transcript: &str) -> Vec<String> {
@@ -57,7 +48,7 @@ fn demo_scenario_replays_byte_identically_and_visits_every_state() {
         &ScenarioRecordingOptions::default(),
     )
     .unwrap();
-    let dir = tmp_dir("demo");
+    let dir = temp_dir("demo");
     let path = dir.join("demo.ndjson");
     rec.write(&path).unwrap();
     let first = run_replay(&path);
@@ -155,7 +146,7 @@ fn a_k4abt_export_is_detected_converted_and_replayed() {
     let config = demo_config().replace("joint_set = \"kinect_v2_25\"", "joint_set = \"k4abt_32\"");
     let parsed = cellguard::config::Config::from_toml_str(&config).unwrap();
     let pose = parsed.cameras[0].spec.extrinsics;
-    let dir = tmp_dir("k4abt");
+    let dir = temp_dir("k4abt");
     let export = dir.join("export.json");
     std::fs::write(&export, k4abt_export(&pose)).unwrap();
     let config_path = dir.join("cell.toml");

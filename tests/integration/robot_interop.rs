@@ -2,8 +2,8 @@
 //! (`tests/interop/ur_rtde_interop.py`), for a 3.x (125 Hz) and a 5.x (500 Hz) controller.
 //!
 //! ur-rtde's receive and IO interfaces always connect to the standard RTDE port 30004, so this
-//! file runs the simulator on the standard ports; it holds a single test so that nothing else
-//! in this binary binds them concurrently (every other test uses ephemeral ports).
+//! module runs the simulator on the standard ports; it holds a single test so that nothing else
+//! in the test binary binds them concurrently (every other test uses ephemeral ports).
 
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};

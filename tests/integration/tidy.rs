@@ -4,6 +4,8 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
+use crate::util::root;
+
 /// Layers that must stay pure (sans-IO, deterministic).
 const PURE_DIRS: &[&str] = &[
     "src/core",
@@ -45,10 +47,6 @@ fn rust_files(dir: &Path) -> Vec<PathBuf> {
     }
     out.sort();
     out
-}
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
 #[test]
