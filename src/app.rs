@@ -117,6 +117,12 @@ impl Daemon {
 
         // Listeners first: a bind error ends the start with exit 1 before anything runs.
         let http_addr = http_listen.unwrap_or(config.http.listen);
+        // The same rule as `http.reset_token`'s validation, for an overridden address.
+        if !http_addr.ip().is_loopback() && config.http.reset_token.is_none() {
+            anyhow::bail!(
+                "http listen address {http_addr} is not loopback and http.reset_token is not set"
+            );
+        }
         let http_listener = tokio::net::TcpListener::bind(http_addr)
             .await
             .with_context(|| format!("cannot listen on {http_addr} (http.listen)"))?;
@@ -593,6 +599,14 @@ pub fn run_demo(args: &DemoArgs) -> anyhow::Result<Outcome> {
         })
     };
     let config = demo_config(None)?;
+    if let Some(http) = args.http
+        && !http.ip().is_loopback()
+        && config.http.reset_token.is_none()
+    {
+        return Ok(Outcome::Usage(format!(
+            "--http {http}: not a loopback address, and the demo config has no http.reset_token (anyone who reaches the port could acknowledge a stop)"
+        )));
+    }
     let log = telemetry::init(&config.logging);
     let sim = SimRobot::start(SimRobotOptions {
         model: config.robot_model_name.clone(),

@@ -93,7 +93,8 @@ pub struct Config {
 pub struct HttpConfig {
     /// Listen address (restart-only). Default `127.0.0.1:9100`.
     pub listen: SocketAddr,
-    /// Bearer token `POST /api/reset` requires; `None` lets anyone who reaches the port reset.
+    /// Bearer token `POST /api/reset` requires; `None` (allowed only on a loopback `listen`)
+    /// lets any local client that passes the origin and content-type checks reset.
     pub reset_token: Option<String>,
 }
 
@@ -505,8 +506,19 @@ fn validate_http(
         Some(token) => Some(token.to_owned()),
         None => None,
     };
+    let listen = listen?;
+    // Hazard (F9): anyone on the network acknowledging a stop. Off loopback the reset is only
+    // as private as its token; `check-config` and `run` refuse the file (exit 64).
+    if reset_token.is_none() && raw.reset_token.is_none() && !listen.ip().is_loopback() {
+        problems.push(ConfigProblem::new(
+            format!("{path}.reset_token"),
+            format!(
+                "required when listen ({listen}) is not a loopback address: without it anyone who reaches the port can acknowledge a stop"
+            ),
+        ));
+    }
     Some(HttpConfig {
-        listen: listen?,
+        listen,
         reset_token,
     })
 }
@@ -681,6 +693,27 @@ mod tests {
         let lines = problems("[http]\nlisten = \n");
         assert_eq!(lines.len(), 1, "{lines:?}");
         assert!(lines[0].starts_with("line 2, column"), "{lines:?}");
+    }
+
+    #[test]
+    fn a_non_loopback_listen_needs_a_reset_token() {
+        for listen in ["0.0.0.0:9100", "192.168.1.20:9100", "[::]:9100"] {
+            let text = EXAMPLE.replace("127.0.0.1:9100", listen);
+            let lines = problems(&text);
+            assert!(
+                lines
+                    .iter()
+                    .any(|l| l.starts_with("http.reset_token: required when listen")),
+                "{listen}: {lines:?}"
+            );
+            let with_token = text.replace(
+                "# reset_token = \"change-me-operator-token\"",
+                "reset_token = \"a-long-operator-token\"",
+            );
+            assert_eq!(problems(&with_token), Vec::<String>::new(), "{listen}");
+        }
+        let loopback = EXAMPLE.replace("127.0.0.1:9100", "[::1]:9100");
+        assert_eq!(problems(&loopback), Vec::<String>::new());
     }
 
     #[test]

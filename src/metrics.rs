@@ -102,6 +102,13 @@ pub struct ReloadLabels {
     pub result: String,
 }
 
+/// Label set `{result}` of the reset counters.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct ResetLabels {
+    /// How the attempt ended (`accepted`, `refused`, `forbidden`, `unauthorized`, ...).
+    pub result: String,
+}
+
 /// Label set of `cellguard_build_info`.
 #[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
 pub struct BuildLabels {
@@ -164,8 +171,11 @@ pub struct Metrics {
     pub config_last_reload_success_timestamp_seconds: GaugeF64,
     /// `cellguard_config_info{sha256}`: 1 for the running config.
     pub config_info: Family<ConfigLabels, Gauge>,
-    /// `cellguard_http_reset_requests_total{result}` is not worth a family: rejected resets.
+    /// `cellguard_reset_rejected_total`: `POST /api/reset` refused for a missing or wrong token
+    /// (kept for existing alert rules; `http_reset_requests` has every outcome).
     pub reset_rejected: Counter,
+    /// `cellguard_http_reset_requests_total{result}`: every `POST /api/reset`, by outcome.
+    pub http_reset_requests: Family<ResetLabels, Counter>,
     /// `cellguard_recordings_written_total`.
     pub recordings_written: Counter,
 }
@@ -311,6 +321,12 @@ impl Metrics {
             "POST /api/reset requests rejected for a missing or wrong token",
             reset_rejected.clone(),
         );
+        let http_reset_requests = Family::<ResetLabels, Counter>::default();
+        registry.register(
+            "http_reset_requests",
+            "POST /api/reset requests by outcome (forbidden: wrong origin or content type; unauthorized: token; unavailable: controller busy; accepted/refused: the core's answer; queued: no answer in time)",
+            http_reset_requests.clone(),
+        );
         let recordings_written = Counter::default();
         registry.register(
             "recordings_written",
@@ -347,6 +363,7 @@ impl Metrics {
             config_last_reload_success_timestamp_seconds,
             config_info,
             reset_rejected,
+            http_reset_requests,
             recordings_written,
         }
     }
@@ -421,6 +438,15 @@ impl Metrics {
             .inc();
         self.config_last_reload_successful
             .set(i64::from(result == ReloadResult::Success));
+    }
+
+    /// Counts one `POST /api/reset` with its outcome.
+    pub fn http_reset(&self, result: &str) {
+        self.http_reset_requests
+            .get_or_create(&ResetLabels {
+                result: result.to_owned(),
+            })
+            .inc();
     }
 
     /// Marks `sha256` as the running config (and no other).

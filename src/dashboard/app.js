@@ -750,15 +750,17 @@
   }
 
   async function sendReset(token) {
-    const headers = {};
+    // cellguard refuses a reset that is not declared JSON (a cross-site form cannot send it
+    // without a preflight) or whose Origin is not this page's host.
+    const headers = { 'Content-Type': 'application/json' };
     if (token) headers.Authorization = 'Bearer ' + token;
     const abort = new AbortController();
     const timer = setTimeout(() => abort.abort(), 5000);
     showResult('sending reset…', 'muted', '');
     try {
-      const r = await fetch('api/reset', { method: 'POST', headers, signal: abort.signal, cache: 'no-store' });
+      const r = await fetch('api/reset', { method: 'POST', headers, body: '{}', signal: abort.signal, cache: 'no-store' });
       const body = (await r.text()).slice(0, 200);
-      if (r.status === 401 || r.status === 403) {
+      if (r.status === 401) {
         storeToken(null);
         showResult(token ? 'token rejected' : 'a token is required', 'bad', r.status);
         askToken(token ? 'Token rejected, try again' : 'Token required');

@@ -531,23 +531,145 @@ pub struct ResetResponse {
     pub error: Option<String>,
 }
 
-async fn reset(State(state): State<HttpState>, headers: HeaderMap) -> Response {
+/// Why a `POST /api/reset` was refused before it reached the core.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ResetRefusal {
+    /// `Origin` names another site than the `Host` the request was sent to (a form or script on
+    /// another page), or the browser says the request is cross-site.
+    CrossOrigin,
+    /// The body is not declared `application/json` (an HTML form can only send
+    /// `application/x-www-form-urlencoded`, `multipart/form-data` or `text/plain` without a
+    /// CORS preflight, which cellguard never grants).
+    ContentType,
+}
+
+impl ResetRefusal {
+    /// The message in the response and the log.
+    pub fn message(self) -> &'static str {
+        match self {
+            ResetRefusal::CrossOrigin => {
+                "cross-origin request refused (Origin does not match Host)"
+            }
+            ResetRefusal::ContentType => "Content-Type must be application/json",
+        }
+    }
+}
+
+/// The browser-side checks of `POST /api/reset` (F9): the request must come from the page it
+/// is sent to, and carry a JSON content type. Hazard: any web page open on the cell PC
+/// acknowledging a stop with an auto-submitted form. A client that sends no `Origin` (curl, a
+/// PLC, a script) passes the origin check; it still needs the content type and the token.
+pub fn check_reset_request(
+    headers: &HeaderMap,
+    uri_authority: Option<&str>,
+) -> Result<(), ResetRefusal> {
+    // Fetch metadata, when the browser sends it, is the most direct signal.
+    if let Some(site) = headers.get("sec-fetch-site") {
+        let site = site.to_str().unwrap_or("");
+        if !(site.eq_ignore_ascii_case("same-origin") || site.eq_ignore_ascii_case("none")) {
+            return Err(ResetRefusal::CrossOrigin);
+        }
+    }
+    if let Some(origin) = headers.get(header::ORIGIN) {
+        let host = headers
+            .get(header::HOST)
+            .and_then(|h| h.to_str().ok())
+            .or(uri_authority);
+        let matches = match (origin.to_str().ok(), host) {
+            (Some(origin), Some(host)) => origin_matches_host(origin, host),
+            _ => false,
+        };
+        if !matches {
+            return Err(ResetRefusal::CrossOrigin);
+        }
+    }
+    let json = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.split(';').next())
+        .is_some_and(|media| media.trim().eq_ignore_ascii_case("application/json"));
+    if !json {
+        return Err(ResetRefusal::ContentType);
+    }
+    Ok(())
+}
+
+/// Whether `origin` (`scheme://host[:port]`, as browsers send it) names `host` (the `Host`
+/// header, `host[:port]`). Default ports are spelled either way; `null` matches nothing.
+fn origin_matches_host(origin: &str, host: &str) -> bool {
+    let (scheme, authority) = match origin.split_once("://") {
+        Some((scheme, rest)) if !rest.contains('/') => (scheme.to_ascii_lowercase(), rest),
+        _ => return false,
+    };
+    let default_port = match scheme.as_str() {
+        "http" => ":80",
+        "https" => ":443",
+        _ => return false,
+    };
+    let normalize = |a: &str| {
+        let a = a.trim().to_ascii_lowercase();
+        match a.strip_suffix(default_port) {
+            Some(bare) => bare.to_owned(),
+            None => a,
+        }
+    };
+    !authority.is_empty() && normalize(authority) == normalize(host)
+}
+
+fn reset_refused(state: &HttpState, code: StatusCode, error: &str) -> Response {
+    let status = Arc::clone(&state.status.borrow());
+    json(
+        code,
+        &ResetResponse {
+            accepted: false,
+            state: status.state.clone(),
+            cause: status.cause.clone(),
+            error: Some(error.to_owned()),
+        },
+    )
+}
+
+async fn reset(State(state): State<HttpState>, request: HttpRequest) -> Response {
+    let headers = request.headers();
+    // The peer address is the source of the reset in the log (who acknowledged the stop).
+    let peer = request
+        .extensions()
+        .get::<axum::extract::ConnectInfo<SocketAddr>>()
+        .map_or_else(|| "unknown".to_owned(), |c| c.0.to_string());
+    let origin = headers
+        .get(header::ORIGIN)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("none")
+        .to_owned();
+    if let Err(refusal) =
+        check_reset_request(headers, request.uri().authority().map(|a| a.as_str()))
+    {
+        state.metrics.http_reset("forbidden");
+        tracing::warn!(
+            source = %peer,
+            origin = %origin,
+            result = "forbidden",
+            reason = refusal.message(),
+            "operator reset refused over http"
+        );
+        return reset_refused(&state, StatusCode::FORBIDDEN, refusal.message());
+    }
     let expected = state.reset_token.borrow().clone();
     if let Some(expected) = expected {
-        let presented = bearer_token(&headers);
+        let presented = bearer_token(headers);
         let ok = presented.is_some_and(|token| token_matches(token, &expected));
         if !ok {
             state.metrics.reset_rejected.inc();
-            tracing::warn!("operator reset refused: missing or wrong bearer token");
-            let status = Arc::clone(&state.status.borrow());
-            let mut response = json(
+            state.metrics.http_reset("unauthorized");
+            tracing::warn!(
+                source = %peer,
+                result = "unauthorized",
+                "operator reset refused over http: missing or wrong bearer token"
+            );
+            let mut response = reset_refused(
+                &state,
                 StatusCode::UNAUTHORIZED,
-                &ResetResponse {
-                    accepted: false,
-                    state: status.state.clone(),
-                    cause: status.cause.clone(),
-                    error: Some("missing or wrong bearer token".to_owned()),
-                },
+                "missing or wrong bearer token",
             );
             response.headers_mut().insert(
                 header::WWW_AUTHENTICATE,
@@ -559,18 +681,16 @@ async fn reset(State(state): State<HttpState>, headers: HeaderMap) -> Response {
     let mut rx = state.status.clone();
     rx.borrow_and_update();
     if state.requests.try_send(Request::OperatorReset).is_err() {
-        let status = Arc::clone(&state.status.borrow());
-        return json(
+        state.metrics.http_reset("unavailable");
+        tracing::warn!(source = %peer, result = "unavailable", "operator reset over http not queued: controller busy or stopped");
+        return reset_refused(
+            &state,
             StatusCode::SERVICE_UNAVAILABLE,
-            &ResetResponse {
-                accepted: false,
-                state: status.state.clone(),
-                cause: status.cause.clone(),
-                error: Some("controller busy or stopped".to_owned()),
-            },
+            "controller busy or stopped",
         );
     }
-    tracing::info!("operator reset requested over http");
+    state.metrics.http_reset("queued");
+    tracing::info!(source = %peer, result = "queued", "operator reset requested over http");
     // Report the state after the core has seen the reset: wait for the next two snapshots (the
     // one in flight may predate the reset), bounded so a wedged controller cannot hang us.
     let _ = tokio::time::timeout(Duration::from_millis(500), async {
@@ -623,6 +743,95 @@ mod tests {
         assert!(!token_matches("s3cre", "s3cret"));
         assert!(!token_matches("s3cret ", "s3cret"));
         assert!(!token_matches("", "s3cret"));
+    }
+
+    fn headers(pairs: &[(&'static str, &'static str)]) -> HeaderMap {
+        let mut map = HeaderMap::new();
+        for (k, v) in pairs {
+            map.insert(*k, HeaderValue::from_static(v));
+        }
+        map
+    }
+
+    #[test]
+    fn origin_must_name_the_host_the_request_was_sent_to() {
+        assert!(origin_matches_host(
+            "http://127.0.0.1:9100",
+            "127.0.0.1:9100"
+        ));
+        assert!(origin_matches_host("HTTP://Cell-PC:9100", "cell-pc:9100"));
+        assert!(origin_matches_host("http://cell-pc", "cell-pc:80"));
+        assert!(origin_matches_host("https://cell-pc:443", "cell-pc"));
+        assert!(!origin_matches_host(
+            "http://127.0.0.1:9101",
+            "127.0.0.1:9100"
+        ));
+        assert!(!origin_matches_host(
+            "http://evil.example",
+            "127.0.0.1:9100"
+        ));
+        assert!(!origin_matches_host("null", "127.0.0.1:9100"));
+        assert!(!origin_matches_host(
+            "http://127.0.0.1:9100/x",
+            "127.0.0.1:9100"
+        ));
+        assert!(!origin_matches_host("file://", ""));
+    }
+
+    #[test]
+    fn reset_needs_a_json_content_type_and_a_matching_origin() {
+        let json = ("content-type", "application/json");
+        let host = ("host", "127.0.0.1:9100");
+        assert_eq!(check_reset_request(&headers(&[json, host]), None), Ok(()));
+        assert_eq!(
+            check_reset_request(
+                &headers(&[
+                    ("content-type", "application/json; charset=utf-8"),
+                    host,
+                    ("origin", "http://127.0.0.1:9100"),
+                    ("sec-fetch-site", "same-origin")
+                ]),
+                None
+            ),
+            Ok(())
+        );
+        assert_eq!(
+            check_reset_request(&headers(&[host]), None),
+            Err(ResetRefusal::ContentType)
+        );
+        assert_eq!(
+            check_reset_request(
+                &headers(&[("content-type", "application/x-www-form-urlencoded"), host]),
+                None
+            ),
+            Err(ResetRefusal::ContentType)
+        );
+        assert_eq!(
+            check_reset_request(
+                &headers(&[json, host, ("origin", "http://evil.example")]),
+                None
+            ),
+            Err(ResetRefusal::CrossOrigin)
+        );
+        assert_eq!(
+            check_reset_request(
+                &headers(&[json, host, ("sec-fetch-site", "cross-site")]),
+                None
+            ),
+            Err(ResetRefusal::CrossOrigin)
+        );
+        // No Host header (HTTP/2): the request's authority stands in.
+        assert_eq!(
+            check_reset_request(
+                &headers(&[json, ("origin", "http://127.0.0.1:9100")]),
+                Some("127.0.0.1:9100")
+            ),
+            Ok(())
+        );
+        assert_eq!(
+            check_reset_request(&headers(&[json, ("origin", "http://127.0.0.1:9100")]), None),
+            Err(ResetRefusal::CrossOrigin)
+        );
     }
 
     #[test]

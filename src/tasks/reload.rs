@@ -136,7 +136,22 @@ impl Reloader {
             }
         }
         systemd::reloading();
-        match Config::load(&self.path) {
+        let loaded = Config::load(&self.path).and_then(|new| {
+            // `http.listen` changes only at a restart, so the running address is the exposed
+            // one: a file moving to loopback and dropping the token in one save must not leave
+            // the running listener without a token.
+            let listen = running.config.http.listen;
+            if new.http.reset_token.is_none() && !listen.ip().is_loopback() {
+                return Err(crate::config::ConfigError::Invalid {
+                    problems: vec![crate::config::ConfigProblem::new(
+                        "http.reset_token",
+                        format!("required while the running http.listen ({listen}) is not loopback; a listen change needs a restart"),
+                    )],
+                });
+            }
+            Ok(new)
+        });
+        match loaded {
             Ok(new) => {
                 let restart_required = running.config.restart_only_changes(&new);
                 let sha256 = new.sha256.clone();

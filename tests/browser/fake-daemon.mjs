@@ -215,6 +215,15 @@ const server = http.createServer((req, res) => {
     streams.add(res);
     req.on('close', () => streams.delete(res));
   } else if (req.method === 'POST' && url.pathname === '/api/reset') {
+    // The same browser-side checks as cellguard (src/tasks/http.rs), so the dashboard test
+    // fails if the page stops sending them.
+    const ctype = (req.headers['content-type'] || '').split(';')[0].trim().toLowerCase();
+    const origin = req.headers.origin;
+    if (ctype !== 'application/json' || (origin !== undefined && origin.replace(/^https?:\/\//, '') !== req.headers.host)) {
+      res.writeHead(403, { 'content-type': 'application/json' });
+      res.end('{"accepted":false,"error":"cross-origin or not application/json"}');
+      return;
+    }
     if (token && req.headers.authorization !== 'Bearer ' + token) {
       res.writeHead(401, { 'content-type': 'application/json', 'www-authenticate': 'Bearer' });
       res.end('{"error":"unauthorized"}');

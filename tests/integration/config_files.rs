@@ -154,6 +154,44 @@ fn check_config_exits_64_and_prints_key_paths_for_an_invalid_file() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+/// F9: a reset reachable from the network without a token is refused by both `check-config`
+/// and `run` (exit 64, nothing started), and by `demo --http` on a non-loopback address.
+#[test]
+fn a_non_loopback_listen_without_a_token_exits_64_in_check_config_run_and_demo() {
+    let dir = temp_dir("open-listen");
+    let open = dir.join("open.toml");
+    std::fs::write(
+        &open,
+        example_text().replace("listen = \"127.0.0.1:9100\"", "listen = \"0.0.0.0:9100\""),
+    )
+    .expect("write");
+    for args in [&["check-config"][..], &["run", "--config"][..]] {
+        let output = Command::new(env!("CARGO_BIN_EXE_cellguard"))
+            .args(args)
+            .arg(&open)
+            .output()
+            .expect("run cellguard");
+        assert_eq!(output.status.code(), Some(64), "{args:?}: {output:?}");
+        let printed = format!(
+            "{}{}",
+            String::from_utf8_lossy(&output.stdout),
+            String::from_utf8_lossy(&output.stderr)
+        );
+        assert!(
+            printed.contains(
+                "http.reset_token: required when listen (0.0.0.0:9100) is not a loopback address"
+            ),
+            "{args:?}: {printed}"
+        );
+    }
+    let output = Command::new(env!("CARGO_BIN_EXE_cellguard"))
+        .args(["demo", "--http", "0.0.0.0:0", "--duration", "1"])
+        .output()
+        .expect("run cellguard");
+    assert_eq!(output.status.code(), Some(64), "{output:?}");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
 fn systemd_analyze() -> PathBuf {
     for dir in ["/usr/bin", "/bin", "/usr/local/bin"] {
         let candidate = Path::new(dir).join("systemd-analyze");

@@ -286,6 +286,16 @@ async fn http_async(
     .expect("http thread")
 }
 
+/// The content type `POST /api/reset` requires.
+fn json_content() -> Vec<(&'static str, String)> {
+    vec![("Content-Type", "application/json".to_owned())]
+}
+
+fn with_json(mut headers: Vec<(&'static str, String)>) -> Vec<(&'static str, String)> {
+    headers.extend(json_content());
+    headers
+}
+
 /// Parses Prometheus text exposition strictly enough to catch a malformed line: comments are
 /// `# HELP name text` or `# TYPE name type`; samples are `name{labels} value`.
 fn parse_prometheus(text: &str) -> Vec<(String, String, f64)> {
@@ -461,14 +471,40 @@ async fn hand_raise_latches_until_reset(token: Option<&str>) {
     .await;
     assert_eq!(cell.daemon.status.borrow().state, "pose_stop");
     let addr = cell.daemon.http_addr;
+    // F9: what an auto-submitted form on another page sends, and a reset without the JSON
+    // content type: both 403 and the robot stays stopped.
+    let (code, body) = http_async(
+        addr,
+        "POST",
+        "/api/reset",
+        vec![
+            ("Origin", "http://attacker.example".to_owned()),
+            (
+                "Content-Type",
+                "application/x-www-form-urlencoded".to_owned(),
+            ),
+        ],
+    )
+    .await;
+    assert_eq!(code, 403, "cross-origin form post: {body}");
+    let (code, body) = http_async(addr, "POST", "/api/reset", vec![]).await;
+    assert_eq!(code, 403, "reset without a content type: {body}");
+    robot_never(
+        &cell.sim,
+        Duration::from_secs(2),
+        "moved after a forbidden reset",
+        moving,
+    )
+    .await;
+    assert_eq!(cell.daemon.status.borrow().state, "pose_stop");
     if let Some(token) = token {
-        let (code, _) = http_async(addr, "POST", "/api/reset", vec![]).await;
+        let (code, _) = http_async(addr, "POST", "/api/reset", json_content()).await;
         assert_eq!(code, 401, "reset without the token was not refused");
         let (code, _) = http_async(
             addr,
             "POST",
             "/api/reset",
-            vec![("Authorization", "Bearer wrong-token-x".to_owned())],
+            with_json(vec![("Authorization", "Bearer wrong-token-x".to_owned())]),
         )
         .await;
         assert_eq!(code, 401, "reset with a wrong token was not refused");
@@ -483,12 +519,12 @@ async fn hand_raise_latches_until_reset(token: Option<&str>) {
             addr,
             "POST",
             "/api/reset",
-            vec![("Authorization", format!("Bearer {token}"))],
+            with_json(vec![("Authorization", format!("Bearer {token}"))]),
         )
         .await;
         assert_eq!(code, 200, "{body}");
     } else {
-        let (code, body) = http_async(addr, "POST", "/api/reset", vec![]).await;
+        let (code, body) = http_async(addr, "POST", "/api/reset", json_content()).await;
         assert_eq!(code, 200, "{body}");
     }
     robot_until(&cell.sim, "moving after the reset", moving).await;

@@ -111,12 +111,27 @@ async fn get(h: &Harness, uri: &str) -> (StatusCode, String, Option<String>) {
 }
 
 async fn post_reset(h: &Harness, auth: Option<&str>) -> (StatusCode, ResetResponse) {
-    let mut request = Request::post("/api/reset");
+    let mut headers = vec![
+        (header::CONTENT_TYPE, "application/json"),
+        (header::HOST, "127.0.0.1:9100"),
+    ];
     if let Some(auth) = auth {
-        request = request.header(header::AUTHORIZATION, auth);
+        headers.push((header::AUTHORIZATION, auth));
+    }
+    post_reset_with(h, &headers, "{}").await
+}
+
+async fn post_reset_with(
+    h: &Harness,
+    headers: &[(header::HeaderName, &str)],
+    body: &'static str,
+) -> (StatusCode, ResetResponse) {
+    let mut request = Request::post("/api/reset");
+    for (name, value) in headers {
+        request = request.header(name, *value);
     }
     let response = router(h.state.clone())
-        .oneshot(request.body(Body::empty()).expect("request"))
+        .oneshot(request.body(Body::from(body)).expect("request"))
         .await
         .expect("infallible");
     let code = response.status();
@@ -310,6 +325,74 @@ async fn reset_with_a_configured_token_needs_exactly_that_bearer_token() {
         h.requests_rx.try_recv(),
         Ok(ControlRequest::OperatorReset)
     ));
+}
+
+/// What an auto-submitted HTML form on another site sends (a "simple" request: no preflight).
+#[tokio::test]
+async fn a_cross_origin_form_post_is_forbidden_and_never_reaches_the_core() {
+    let mut h = harness();
+    let form = [
+        (header::CONTENT_TYPE, "application/x-www-form-urlencoded"),
+        (header::HOST, "127.0.0.1:9100"),
+        (header::ORIGIN, "http://attacker.example"),
+    ];
+    let (code, response) = post_reset_with(&h, &form, "a=1").await;
+    assert_eq!(code, StatusCode::FORBIDDEN);
+    assert!(!response.accepted);
+    // The same form with a JSON content type is still another origin.
+    let json_elsewhere = [
+        (header::CONTENT_TYPE, "application/json"),
+        (header::HOST, "127.0.0.1:9100"),
+        (header::ORIGIN, "http://attacker.example"),
+    ];
+    let (code, _) = post_reset_with(&h, &json_elsewhere, "{}").await;
+    assert_eq!(code, StatusCode::FORBIDDEN);
+    // text/plain from this origin (what a form with enctype=text/plain sends).
+    let text_plain = [
+        (header::CONTENT_TYPE, "text/plain"),
+        (header::HOST, "127.0.0.1:9100"),
+        (header::ORIGIN, "http://127.0.0.1:9100"),
+    ];
+    let (code, response) = post_reset_with(&h, &text_plain, "{}").await;
+    assert_eq!(code, StatusCode::FORBIDDEN);
+    assert_eq!(
+        response.error.as_deref(),
+        Some("Content-Type must be application/json")
+    );
+    // No content type at all (a bare `curl -X POST`).
+    let (code, _) = post_reset_with(&h, &[(header::HOST, "127.0.0.1:9100")], "").await;
+    assert_eq!(code, StatusCode::FORBIDDEN);
+    assert!(
+        h.requests_rx.try_recv().is_err(),
+        "a forbidden reset reached the core"
+    );
+    let text = h.state.metrics.encode();
+    assert!(
+        text.contains("cellguard_http_reset_requests_total{result=\"forbidden\"} 4"),
+        "{text}"
+    );
+    // The dashboard's own request: same origin, JSON.
+    let dashboard = [
+        (header::CONTENT_TYPE, "application/json"),
+        (header::HOST, "127.0.0.1:9100"),
+        (header::ORIGIN, "http://127.0.0.1:9100"),
+        (
+            header::HeaderName::from_static("sec-fetch-site"),
+            "same-origin",
+        ),
+    ];
+    let (code, response) = post_reset_with(&h, &dashboard, "{}").await;
+    assert_eq!(code, StatusCode::OK);
+    assert!(response.accepted);
+    assert!(matches!(
+        h.requests_rx.try_recv(),
+        Ok(ControlRequest::OperatorReset)
+    ));
+    let text = h.state.metrics.encode();
+    assert!(
+        text.contains("cellguard_http_reset_requests_total{result=\"queued\"} 1"),
+        "{text}"
+    );
 }
 
 #[tokio::test]
