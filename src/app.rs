@@ -95,12 +95,12 @@ impl Daemon {
             systemd_watchdog,
         } = options;
         let clock = Clock::start();
-        let metrics = Arc::new(Metrics::new());
+        let metrics = Arc::new(Metrics::for_cell(&config.cell));
         for camera in &config.cameras {
             metrics.declare_camera(&camera.id);
         }
         metrics.config_reloaded(ReloadResult::Success);
-        metrics.set_config_sha256(&config.sha256);
+        metrics.set_config_info(&config.sha256, config.config_version);
 
         let config_state = ConfigState::initial(
             config,
@@ -569,6 +569,19 @@ pub fn sim_config_text(
     toml::to_string(&table).context("serializing the demo config")
 }
 
+/// `text` with `[cell] id` set to `id` (the demo's `--cell-id`).
+fn with_cell_id(text: &str, id: &str) -> anyhow::Result<String> {
+    let mut table: toml::Table = toml::from_str(text).context("demo config is not TOML")?;
+    let cell = table
+        .entry("cell")
+        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    let Some(cell) = cell.as_table_mut() else {
+        anyhow::bail!("demo config: [cell] is not a table");
+    };
+    cell.insert("id".into(), id.into());
+    toml::to_string(&table).context("re-encoding the demo config")
+}
+
 /// The demo's default HTTP address (the spec's default port), when `--http` is not given.
 pub const DEMO_HTTP: &str = "127.0.0.1:9100";
 
@@ -590,7 +603,10 @@ pub fn run_demo(args: &DemoArgs) -> anyhow::Result<Outcome> {
         None => None,
     };
     let demo_config = |robot: Option<&SimPorts>| -> anyhow::Result<Config> {
-        let text = sim_config_text(DEMO_CONFIG, &scenario, robot)?;
+        let mut text = sim_config_text(DEMO_CONFIG, &scenario, robot)?;
+        if let Some(id) = &args.cell_id {
+            text = with_cell_id(&text, id)?;
+        }
         Config::from_toml_str(&text).map_err(|err| {
             anyhow::anyhow!(
                 "the demo config is invalid: {}",

@@ -17,7 +17,7 @@ pub const EXIT_USAGE: u8 = 64;
 
 /// cellguard: safety controller for collaborative robot cells.
 #[derive(Debug, Parser)]
-#[command(name = "cellguard", version, about)]
+#[command(name = "cellguard", version = crate::build_info::VERSION_LINE, about)]
 pub struct Cli {
     /// The subcommand to run.
     #[command(subcommand)]
@@ -64,6 +64,10 @@ pub struct DemoArgs {
     /// Exit by itself after this many seconds (robot stopped first).
     #[arg(long)]
     pub duration: Option<f64>,
+    /// Cell id to export on `cellguard_build_info` (`[cell] id`; default `demo`), so several
+    /// demos can stand in for a fleet behind one Prometheus.
+    #[arg(long)]
+    pub cell_id: Option<String>,
 }
 
 /// `cellguard sim-robot`.

@@ -82,6 +82,10 @@ pub struct Config {
     pub recording: RecordingConfig,
     /// `[logging]`.
     pub logging: LoggingConfig,
+    /// `[cell]`: which cell of the fleet this daemon guards.
+    pub cell: CellConfig,
+    /// `config_version` as written (1 when absent, the first versioned format).
+    pub config_version: u32,
     /// sha256 of the source text, hex.
     pub sha256: String,
     /// The source text (embedded in recordings).
@@ -120,6 +124,41 @@ pub struct LoggingConfig {
     pub level: String,
     /// Output format.
     pub format: LogFormat,
+}
+
+/// `[cell]`: the identity of this cell in a fleet, exported on `cellguard_build_info` and
+/// `cellguard_config_info` so one Prometheus can scrape every cell and a dashboard can pick one.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CellConfig {
+    /// `id`: the `cell` label. Default [`DEFAULT_CELL_ID`].
+    pub id: String,
+    /// `labels`: further labels (site, line, ...), sorted by name.
+    pub labels: Vec<(String, String)>,
+}
+
+/// The cell id when `[cell]` does not set one: visible in Grafana as a cell nobody named.
+pub const DEFAULT_CELL_ID: &str = "unnamed";
+
+/// Label names `[cell.labels]` may not use: the info metrics' own labels and Prometheus'
+/// target labels, which a scrape would overwrite or rename.
+const RESERVED_LABELS: &[&str] = &[
+    "cell",
+    "version",
+    "git_commit",
+    "sha256",
+    "config_version",
+    "instance",
+    "job",
+];
+
+/// `[cell]` as written.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CellRaw {
+    /// `id`.
+    pub id: Option<String>,
+    /// `labels`: a table of string values.
+    pub labels: Option<std::collections::BTreeMap<String, String>>,
 }
 
 /// Log output format.
@@ -185,7 +224,11 @@ const SECTIONS: &[(&str, bool)] = &[
     ("http", false),
     ("recording", false),
     ("logging", false),
+    ("cell", false),
 ];
+
+/// Top-level keys that are plain values rather than sections.
+const TOP_LEVEL_KEYS: &[&str] = &["config_version"];
 
 impl Config {
     /// Parses and validates `text`; pure (no file, clock or environment access).
@@ -198,8 +241,11 @@ impl Config {
                 return Err(ConfigError::Invalid { problems });
             }
         };
+        let config_version = validate_config_version(&table, &mut problems);
         for key in table.keys() {
-            if !SECTIONS.iter().any(|(name, _)| name == key) {
+            if !SECTIONS.iter().any(|(name, _)| name == key)
+                && !TOP_LEVEL_KEYS.contains(&key.as_str())
+            {
                 let known: Vec<&str> = SECTIONS.iter().map(|(name, _)| *name).collect();
                 problems.push(ConfigProblem::new(
                     key.as_str(),
@@ -242,6 +288,16 @@ impl Config {
         let recording =
             recording_raw.and_then(|raw| validate_recording(&raw, "recording", &mut problems));
         let logging = logging_raw.and_then(|raw| validate_logging(&raw, "logging", &mut problems));
+        let cell_raw: Option<CellRaw> = section(&table, "cell", &mut problems);
+        let cell = cell_raw.and_then(|raw| validate_cell(&raw, "cell", &mut problems));
+        if let Some(version) = config_version {
+            check_key_versions(
+                &table,
+                version,
+                crate::build_info::KEYS_INTRODUCED,
+                &mut problems,
+            );
+        }
 
         match (
             robot,
@@ -253,6 +309,8 @@ impl Config {
             http,
             recording,
             logging,
+            cell,
+            config_version,
         ) {
             (
                 Some(robot),
@@ -264,6 +322,8 @@ impl Config {
                 Some(http),
                 Some(recording),
                 Some(logging),
+                Some(cell),
+                Some(config_version),
             ) if problems.is_empty() => Ok(Config {
                 core: CoreConfig {
                     safety: safety.clone(),
@@ -293,6 +353,8 @@ impl Config {
                 http,
                 recording,
                 logging,
+                cell,
+                config_version,
                 sha256: sha256_hex(text.as_bytes()),
                 source: text.to_owned(),
             }),
@@ -301,6 +363,10 @@ impl Config {
                     // A validator returned None without saying why: still refuse the file.
                     problems.push(ConfigProblem::new("", "invalid config"));
                 }
+                let declared = table
+                    .get("config_version")
+                    .and_then(toml::Value::as_integer);
+                annotate_unknown_keys(declared, &mut problems);
                 Err(ConfigError::Invalid { problems })
             }
         }
@@ -390,8 +456,157 @@ impl Config {
         if self.logging.format != new.logging.format {
             changed.push("logging.format".to_owned());
         }
+        // The cell identity is on cellguard_build_info, an info metric fixed at start.
+        if self.cell != new.cell {
+            changed.push("cell".to_owned());
+        }
         changed
     }
+}
+
+/// `config_version`: absent reads as 1 (the first versioned format, which every file written
+/// before the key existed follows). A newer version than this binary reads is refused, since
+/// keys may have changed meaning; unknown-key problems then say which version they may come from.
+fn validate_config_version(table: &toml::Table, problems: &mut Vec<ConfigProblem>) -> Option<u32> {
+    use crate::build_info::{CONFIG_VERSION, VERSION};
+    let Some(value) = table.get("config_version") else {
+        return Some(1);
+    };
+    let Some(version) = value
+        .as_integer()
+        .and_then(|v| u32::try_from(v).ok())
+        .filter(|v| *v >= 1)
+    else {
+        problems.push(ConfigProblem::new(
+            "config_version",
+            format!("must be an integer >= 1 (this cellguard reads 1..={CONFIG_VERSION})"),
+        ));
+        return None;
+    };
+    if version > CONFIG_VERSION {
+        problems.push(ConfigProblem::new(
+            "config_version",
+            format!(
+                "{version} is newer than this cellguard {VERSION} reads (up to {CONFIG_VERSION}): \
+                 upgrade cellguard, or follow CHANGELOG.md \"Config changes\" back to {CONFIG_VERSION}"
+            ),
+        ));
+        return None;
+    }
+    Some(version)
+}
+
+/// Keys of `table` that a newer config format introduced than the file declares: each is a
+/// problem that names the version and release, so a file cannot silently claim an older
+/// format (and pass an older cellguard's review) while relying on newer keys.
+fn check_key_versions(
+    table: &toml::Table,
+    declared: u32,
+    introduced: &[(&str, u32)],
+    problems: &mut Vec<ConfigProblem>,
+) {
+    for (key, version) in introduced {
+        if *version <= declared {
+            continue;
+        }
+        let mut node = Some(table);
+        let mut found = false;
+        let parts: Vec<&str> = key.split('.').collect();
+        for (i, part) in parts.iter().enumerate() {
+            let Some(value) = node.and_then(|t| t.get(*part)) else {
+                break;
+            };
+            if i + 1 == parts.len() {
+                found = true;
+            }
+            node = value.as_table();
+        }
+        if found {
+            let release = crate::build_info::release_of_config_version(*version)
+                .map_or_else(String::new, |r| format!(" (cellguard {r})"));
+            problems.push(ConfigProblem::new(
+                *key,
+                format!(
+                    "introduced in config_version {version}{release}, but the file declares \
+                     config_version = {declared}: raise it to {version}"
+                ),
+            ));
+        }
+    }
+}
+
+/// Adds to every unknown-key problem the hint that a newer config format than this binary's
+/// may have introduced the key (the file declares one, or it is simply from a newer release).
+fn annotate_unknown_keys(text_version: Option<i64>, problems: &mut [ConfigProblem]) {
+    use crate::build_info::{CONFIG_VERSION, VERSION};
+    let hint = match text_version {
+        Some(v) if v > i64::from(CONFIG_VERSION) => format!(
+            " (the file declares config_version {v}; this cellguard {VERSION} reads up to \
+             {CONFIG_VERSION}, so the key was likely introduced in config_version {v})"
+        ),
+        _ => return,
+    };
+    for problem in problems.iter_mut() {
+        if problem.message.contains("unknown field")
+            || problem.message.starts_with("unknown section")
+        {
+            problem.message.push_str(&hint);
+        }
+    }
+}
+
+fn validate_cell(
+    raw: &CellRaw,
+    path: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<CellConfig> {
+    let id = raw.id.clone().unwrap_or_else(|| DEFAULT_CELL_ID.to_owned());
+    let id_ok = !id.is_empty()
+        && id.len() <= 64
+        && id
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
+    if !id_ok {
+        problems.push(ConfigProblem::new(
+            format!("{path}.id"),
+            format!("{id:?}: 1 to 64 characters of A-Z a-z 0-9 - _ ."),
+        ));
+    }
+    let mut labels = Vec::new();
+    for (name, value) in raw.labels.iter().flatten() {
+        let key = format!("{path}.labels.{name}");
+        let name_ok = name
+            .chars()
+            .next()
+            .is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+            && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+            && !name.starts_with("__");
+        if !name_ok {
+            problems.push(ConfigProblem::new(
+                key,
+                "not a Prometheus label name ([a-zA-Z_][a-zA-Z0-9_]*, no leading __)",
+            ));
+        } else if RESERVED_LABELS.contains(&name.as_str()) {
+            problems.push(ConfigProblem::new(
+                key,
+                format!(
+                    "reserved label name (used by cellguard or Prometheus: {})",
+                    RESERVED_LABELS.join(", ")
+                ),
+            ));
+        } else if value.len() > 128 {
+            problems.push(ConfigProblem::new(key, "value longer than 128 characters"));
+        } else {
+            labels.push((name.clone(), value.clone()));
+        }
+    }
+    if labels.len() > 8 {
+        problems.push(ConfigProblem::new(
+            format!("{path}.labels"),
+            "at most 8 labels (each becomes a label on the info metrics)",
+        ));
+    }
+    id_ok.then_some(CellConfig { id, labels })
 }
 
 /// Deserializes `table[name]`, which must be present (its absence was already reported).
@@ -729,5 +944,134 @@ mod tests {
             old.restart_only_changes(&new),
             vec!["http.listen".to_owned()]
         );
+    }
+
+    #[test]
+    fn cell_identity_is_read_and_checked() {
+        let config =
+            Config::from_toml_str(EXAMPLE).unwrap_or_else(|e| panic!("{:?}", e.problem_lines()));
+        assert_eq!(config.cell.id, "cell-01");
+        assert_eq!(config.config_version, 1);
+        let text = EXAMPLE.replace(
+            "id = \"cell-01\"",
+            "id = \"press 7\"\nlabels = { line = \"B\", job = \"x\", \"9bad\" = \"y\" }",
+        );
+        let lines = problems(&text);
+        for prefix in [
+            "cell.id: ",
+            "cell.labels.job: reserved",
+            "cell.labels.9bad: not a",
+        ] {
+            assert!(
+                lines.iter().any(|l| l.starts_with(prefix)),
+                "{prefix}: {lines:?}"
+            );
+        }
+        let text = EXAMPLE.replace(
+            "id = \"cell-01\"",
+            "labels = { site = \"p2\", line = \"B\" }",
+        );
+        let config =
+            Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{:?}", e.problem_lines()));
+        assert_eq!(config.cell.id, DEFAULT_CELL_ID);
+        assert_eq!(
+            config.cell.labels,
+            vec![
+                ("line".to_owned(), "B".to_owned()),
+                ("site".to_owned(), "p2".to_owned())
+            ]
+        );
+    }
+
+    #[test]
+    fn cell_changes_need_a_restart() {
+        let old =
+            Config::from_toml_str(EXAMPLE).unwrap_or_else(|e| panic!("{:?}", e.problem_lines()));
+        let new = Config::from_toml_str(&EXAMPLE.replace("cell-01", "cell-02"))
+            .unwrap_or_else(|e| panic!("{:?}", e.problem_lines()));
+        assert_eq!(old.restart_only_changes(&new), vec!["cell".to_owned()]);
+    }
+
+    #[test]
+    fn a_newer_config_version_is_refused_and_unknown_keys_name_it() {
+        let newer = crate::build_info::CONFIG_VERSION + 1;
+        let text = EXAMPLE
+            .replace("config_version = 1", &format!("config_version = {newer}"))
+            .replace("window_s = 30", "window_s = 30\nrotate_daily = true");
+        let lines = problems(&text);
+        assert!(
+            lines
+                .iter()
+                .any(|l| l.starts_with(&format!("config_version: {newer} is newer"))),
+            "{lines:?}"
+        );
+        let unknown = lines
+            .iter()
+            .find(|l| l.starts_with("recording: unknown field `rotate_daily`"))
+            .unwrap_or_else(|| panic!("{lines:?}"));
+        assert!(
+            unknown.contains(&format!("likely introduced in config_version {newer}")),
+            "{unknown}"
+        );
+        // Without a newer declared version an unknown key is just unknown (a typo).
+        let lines = problems(&EXAMPLE.replace("window_s = 30", "window_s = 30\nrotate_daily = 1"));
+        assert!(
+            lines
+                .iter()
+                .any(|l| l.starts_with("recording: unknown field") && !l.contains("introduced")),
+            "{lines:?}"
+        );
+        for bad in ["0", "\"1\"", "-3", "1.5"] {
+            let lines = problems(
+                &EXAMPLE.replace("config_version = 1", &format!("config_version = {bad}")),
+            );
+            assert!(
+                lines
+                    .iter()
+                    .any(|l| l.starts_with("config_version: must be an integer")),
+                "{bad}: {lines:?}"
+            );
+        }
+        let lines = problems(&EXAMPLE.replace("config_version = 1", ""));
+        assert!(
+            lines.is_empty(),
+            "absent config_version reads as 1: {lines:?}"
+        );
+    }
+
+    #[test]
+    fn keys_newer_than_the_declared_version_name_the_version_that_introduced_them() {
+        let table: toml::Table = toml::from_str(EXAMPLE).unwrap_or_else(|e| panic!("{e}"));
+        let mut found = Vec::new();
+        check_key_versions(
+            &table,
+            1,
+            &[
+                ("cell", 2),
+                ("recording.window_s", 3),
+                ("recording.not_there", 2),
+                ("http.listen", 1),
+            ],
+            &mut found,
+        );
+        let lines: Vec<String> = found.iter().map(ToString::to_string).collect();
+        assert_eq!(lines.len(), 2, "{lines:?}");
+        assert!(
+            lines[0].starts_with("cell: introduced in config_version 2"),
+            "{lines:?}"
+        );
+        assert!(
+            lines[1].starts_with("recording.window_s: introduced in config_version 3")
+                && lines[1].ends_with("raise it to 3"),
+            "{lines:?}"
+        );
+        let mut none = Vec::new();
+        check_key_versions(
+            &table,
+            3,
+            &[("cell", 2), ("recording.window_s", 3)],
+            &mut none,
+        );
+        assert!(none.is_empty(), "{none:?}");
     }
 }

@@ -16,7 +16,10 @@ use prometheus_client::metrics::counter::Counter;
 use prometheus_client::metrics::family::Family;
 use prometheus_client::metrics::gauge::Gauge;
 use prometheus_client::metrics::histogram::Histogram;
+use prometheus_client::metrics::info::Info;
 use prometheus_client::registry::Registry;
+
+use crate::config::CellConfig;
 
 /// The safety state names of product spec §6, in the order the `cellguard_state` family lists them.
 pub const STATE_NAMES: [&str; 6] = [
@@ -109,19 +112,9 @@ pub struct ResetLabels {
     pub result: String,
 }
 
-/// Label set of `cellguard_build_info`.
-#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
-pub struct BuildLabels {
-    /// Crate version.
-    pub version: String,
-}
-
-/// Label set of `cellguard_config_info`.
-#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
-pub struct ConfigLabels {
-    /// sha256 of the running config file.
-    pub sha256: String,
-}
+/// Label set of `cellguard_build_info` and `cellguard_config_info`: fixed names first, then the
+/// `[cell.labels]` of the config. A plain list because the cell labels are chosen by the user.
+pub type InfoLabels = Vec<(String, String)>;
 
 type GaugeF64 = Gauge<f64, AtomicU64>;
 
@@ -169,8 +162,10 @@ pub struct Metrics {
     pub config_last_reload_successful: Gauge,
     /// `cellguard_config_last_reload_success_timestamp_seconds`: wall clock of the last good load.
     pub config_last_reload_success_timestamp_seconds: GaugeF64,
-    /// `cellguard_config_info{sha256}`: 1 for the running config.
-    pub config_info: Family<ConfigLabels, Gauge>,
+    /// `cellguard_config_info{cell,sha256,config_version,...}`: 1 for the running config.
+    pub config_info: Family<InfoLabels, Gauge>,
+    /// The cell identity, repeated on `cellguard_config_info` at every (re)load.
+    cell: CellConfig,
     /// `cellguard_reset_rejected_total`: `POST /api/reset` refused for a missing or wrong token
     /// (kept for existing alert rules; `http_reset_requests` has every outcome).
     pub reset_rejected: Counter,
@@ -181,8 +176,17 @@ pub struct Metrics {
 }
 
 impl Metrics {
-    /// A fresh registry with every metric registered (zeroes, NaN separation).
+    /// A fresh registry for an unnamed cell (tests and tools that have no config).
     pub fn new() -> Metrics {
+        Metrics::for_cell(&CellConfig {
+            id: crate::config::DEFAULT_CELL_ID.to_owned(),
+            labels: Vec::new(),
+        })
+    }
+
+    /// A fresh registry with every metric registered (zeroes, NaN separation), and
+    /// `cellguard_build_info` carrying `cell`'s identity.
+    pub fn for_cell(cell: &CellConfig) -> Metrics {
         let mut registry = Registry::with_prefix("cellguard");
         let state = Family::<StateLabels, Gauge>::default();
         registry.register(
@@ -309,10 +313,10 @@ impl Metrics {
             "Unix time of the last successful config (re)load",
             config_last_reload_success_timestamp_seconds.clone(),
         );
-        let config_info = Family::<ConfigLabels, Gauge>::default();
+        let config_info = Family::<InfoLabels, Gauge>::default();
         registry.register(
             "config_info",
-            "1 for the sha256 of the running config",
+            "1 for the running config: its sha256 and config_version, and the cell",
             config_info.clone(),
         );
         let reset_rejected = Counter::default();
@@ -333,13 +337,23 @@ impl Metrics {
             "Flight recordings written to disk",
             recordings_written.clone(),
         );
-        let build_info = Family::<BuildLabels, Gauge>::default();
-        registry.register("build", "Build information", build_info.clone());
-        build_info
-            .get_or_create(&BuildLabels {
-                version: env!("CARGO_PKG_VERSION").to_owned(),
-            })
-            .set(1);
+        // An info metric: the registry appends `_info`, giving the documented
+        // `cellguard_build_info`, and the value is always 1. Fixed for the life of the process,
+        // which is why `[cell]` is a restart-only key.
+        let mut build_labels = vec![
+            ("cell".to_owned(), cell.id.clone()),
+            ("version".to_owned(), crate::build_info::VERSION.to_owned()),
+            (
+                "git_commit".to_owned(),
+                crate::build_info::GIT_COMMIT.to_owned(),
+            ),
+        ];
+        build_labels.extend(cell.labels.iter().cloned());
+        registry.register(
+            "build",
+            "Build and cell identity: version, git commit, cell id and the cell's labels",
+            Info::new(build_labels),
+        );
         Metrics {
             registry,
             state,
@@ -362,6 +376,7 @@ impl Metrics {
             config_last_reload_successful,
             config_last_reload_success_timestamp_seconds,
             config_info,
+            cell: cell.clone(),
             reset_rejected,
             http_reset_requests,
             recordings_written,
@@ -449,14 +464,17 @@ impl Metrics {
             .inc();
     }
 
-    /// Marks `sha256` as the running config (and no other).
-    pub fn set_config_sha256(&self, sha256: &str) {
+    /// Marks the config with `sha256` and format `config_version` as the running one (and no
+    /// other), labelled with this process's cell.
+    pub fn set_config_info(&self, sha256: &str, config_version: u32) {
+        let mut labels = vec![
+            ("cell".to_owned(), self.cell.id.clone()),
+            ("sha256".to_owned(), sha256.to_owned()),
+            ("config_version".to_owned(), config_version.to_string()),
+        ];
+        labels.extend(self.cell.labels.iter().cloned());
         self.config_info.clear();
-        self.config_info
-            .get_or_create(&ConfigLabels {
-                sha256: sha256.to_owned(),
-            })
-            .set(1);
+        self.config_info.get_or_create(&labels).set(1);
     }
 }
 
@@ -531,6 +549,35 @@ mod tests {
         ] {
             assert!(text.contains(name), "missing {name:?} in:\n{text}");
         }
+    }
+
+    #[test]
+    fn build_and_config_info_carry_the_cell_identity() {
+        let metrics = Metrics::for_cell(&CellConfig {
+            id: "press-7".to_owned(),
+            labels: vec![("line".to_owned(), "B".to_owned())],
+        });
+        metrics.set_config_info("abc", 1);
+        metrics.set_config_info("def", 1);
+        let text = metrics.encode();
+        assert!(text.contains("# TYPE cellguard_build_info gauge"), "{text}");
+        let build = format!(
+            "cellguard_build_info{{cell=\"press-7\",version=\"{}\",git_commit=\"{}\",line=\"B\"}} 1",
+            crate::build_info::VERSION,
+            crate::build_info::GIT_COMMIT
+        );
+        assert!(text.contains(&build), "missing {build:?} in:\n{text}");
+        assert!(
+            text.contains(
+                "cellguard_config_info{cell=\"press-7\",sha256=\"def\",config_version=\"1\",line=\"B\"} 1"
+            ),
+            "{text}"
+        );
+        assert!(
+            !text.contains("sha256=\"abc\""),
+            "old config still exported:\n{text}"
+        );
+        assert!(!text.contains("cellguard_build{"), "{text}");
     }
 
     #[test]

@@ -155,6 +155,7 @@ impl Reloader {
             Ok(new) => {
                 let restart_required = running.config.restart_only_changes(&new);
                 let sha256 = new.sha256.clone();
+                let config_version = new.config_version;
                 let level = new.logging.level.clone();
                 let token = new.http.reset_token.clone();
                 let state = ConfigState {
@@ -170,7 +171,7 @@ impl Reloader {
                 self.token_tx.send_replace(token);
                 self.log.set_level(&level);
                 self.metrics.config_reloaded(ReloadResult::Success);
-                self.metrics.set_config_sha256(&sha256);
+                self.metrics.set_config_info(&sha256, config_version);
                 self.metrics
                     .config_last_reload_success_timestamp_seconds
                     .set(unix_seconds_now());

@@ -344,3 +344,29 @@ fn the_examples_optional_tables_validate_when_enabled() {
         Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{}", e.problem_lines().join("\n")));
     assert!(config.sensors.pointcloud.is_some());
 }
+
+#[test]
+fn version_prints_the_crate_version_and_the_git_commit() {
+    let output = Command::new(env!("CARGO_BIN_EXE_cellguard"))
+        .arg("--version")
+        .output()
+        .expect("run cellguard");
+    assert_eq!(output.status.code(), Some(0), "{output:?}");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let prefix = format!("cellguard {} (commit ", env!("CARGO_PKG_VERSION"));
+    assert!(stdout.starts_with(&prefix), "{stdout}");
+    // Built from a checkout, the commit is HEAD's; outside one, build.rs says `unknown`.
+    let head = Command::new("git")
+        .args(["rev-parse", "--short=12", "HEAD"])
+        .current_dir(root())
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned());
+    let expected = head.unwrap_or_else(|| "unknown".to_owned());
+    assert!(
+        stdout[prefix.len()..].starts_with(&expected),
+        "expected commit {expected}: {stdout}"
+    );
+    assert!(stdout.trim_end().ends_with("config_version 1)"), "{stdout}");
+}
