@@ -88,6 +88,25 @@ pub struct SimRobotArgs {
     /// Initial joint angles in radians, q1,..,q6.
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
     pub q0: Option<Vec<f64>>,
+    /// Loopback test-control port (one command per line; docs/robot-link.md). Default: off, or
+    /// port base + 5 with --port-base. 0 lets the OS choose (printed in the ready line).
+    #[arg(long)]
+    pub control_port: Option<u16>,
+    /// Start in e-Series local control: the dashboard refuses commands, scripts are dropped.
+    #[arg(long)]
+    pub local_control: bool,
+    /// Refuse dashboard `pause` (`Failed to execute: pause`).
+    #[arg(long)]
+    pub refuse_pause: bool,
+    /// Accept bytes on the script ports and discard them.
+    #[arg(long)]
+    pub discard_scripts: bool,
+    /// Never answer IN_USE: several RTDE clients may write the same input (a fieldbus next to one).
+    #[arg(long)]
+    pub shared_inputs: bool,
+    /// Initial actual_digital_input_bits (standard 0-7, configurable 8-15, tool 16-17).
+    #[arg(long, default_value_t = 0)]
+    pub digital_inputs: u64,
 }
 
 /// `cellguard sim-camera`.

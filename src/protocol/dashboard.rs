@@ -8,6 +8,10 @@ use crate::protocol::rtde::{robot_mode, safety_mode};
 
 /// The greeting a dashboard server sends on connect.
 pub const GREETING: &str = "Connected: Universal Robots Dashboard Server";
+/// What an e-Series controller in *local control* answers to a dashboard command that acts
+/// (`play`, `pause`, `stop`, `load`, power …); queries still answer
+/// (UniversalRobots/Universal_Robots_ROS2_Driver#181, integrator review gap #4).
+pub const LOCAL_CONTROL_REFUSAL: &str = "Command is not allowed due to safety reasons, please switch robot to Remote Control mode and reconnect to port 29999";
 /// Longest line accepted; longer input is a protocol error (protects the server's buffer).
 pub const MAX_LINE_LEN: usize = 4096;
 
@@ -168,6 +172,15 @@ impl Command {
     /// The reply when the command could not be executed (`Failed to execute: play`).
     pub fn failure_reply(&self) -> String {
         format!("Failed to execute: {}", self.as_line().trim_end())
+    }
+}
+
+/// Reads an `is in remote control` reply (`true|false`, PolyScope 5.6+).
+pub fn parse_remote_control_reply(line: &str) -> Option<bool> {
+    match line.trim() {
+        "true" => Some(true),
+        "false" => Some(false),
+        _ => None,
     }
 }
 

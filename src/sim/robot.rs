@@ -8,6 +8,7 @@
 //! [`SimRobotHandle`] reports the bound ports, exposes the state for tests ([`SimRobotHandle::state`])
 //! and shuts everything down (closing every connection) on [`SimRobotHandle::shutdown`] or drop.
 
+pub mod control;
 pub mod controller;
 pub mod model;
 pub mod motion;
@@ -22,6 +23,7 @@ use std::sync::atomic::AtomicU64;
 use anyhow::Context as _;
 use tokio::sync::{broadcast, oneshot, watch};
 
+pub use control::{ControlCommand, Faults, InputBank};
 pub use controller::{PAUSE_RAMP_S, PROGRAM_STOP_DECELERATION, SimState, Watchdog, WatchdogAction};
 pub use motion::Limits;
 
@@ -65,6 +67,13 @@ pub struct SimRobotOptions {
     /// Highest RTDE protocol version accepted (2; 1 imitates an old controller, for the
     /// client's fallback).
     pub rtde_protocol_max: u16,
+    /// Fault modes at start (changeable later through the control interface).
+    pub faults: Faults,
+    /// `actual_digital_input_bits` at start.
+    pub digital_inputs: u64,
+    /// Port of the loopback test-control interface: `Some(0)` for one chosen by the OS,
+    /// `None` for none (bound on the same address as the robot ports).
+    pub control_port: Option<u16>,
 }
 
 impl Default for SimRobotOptions {
@@ -81,6 +90,9 @@ impl Default for SimRobotOptions {
             ports: PortSpec::Ephemeral,
             q0: DEFAULT_Q0,
             rtde_protocol_max: 2,
+            faults: Faults::default(),
+            digital_inputs: 0,
+            control_port: Some(0),
         }
     }
 }
@@ -98,6 +110,8 @@ pub struct SimPorts {
     pub realtime: SocketAddr,
     /// RTDE (30004).
     pub rtde: SocketAddr,
+    /// The test-control interface, when bound.
+    pub control: Option<SocketAddr>,
 }
 
 /// Entry point of the simulator.
@@ -149,14 +163,31 @@ impl SimRobot {
             .iter()
             .map(|l| l.local_addr())
             .collect::<Result<_, _>>()?;
+        let control_listener = match opts.control_port {
+            Some(port) => {
+                let addr = SocketAddr::new(opts.bind, port);
+                let l = std::net::TcpListener::bind(addr)
+                    .with_context(|| format!("binding the control port {addr}"))?;
+                l.set_nonblocking(true)?;
+                Some(l)
+            }
+            None => None,
+        };
+        let control_addr = control_listener
+            .as_ref()
+            .map(|l| l.local_addr())
+            .transpose()?;
         let sim_ports = SimPorts {
             dashboard: addrs[0],
             primary: addrs[1],
             secondary: addrs[2],
             realtime: addrs[3],
             rtde: addrs[4],
+            control: control_addr,
         };
         let mut controller = controller::Controller::new(model, version, opts.q0);
+        controller.set_faults(opts.faults);
+        controller.set_digital_inputs(opts.digital_inputs);
         let (state_tx, _) = watch::channel(Arc::new(controller.snapshot()));
         let shared = Arc::new(net::Shared {
             controller: std::sync::Mutex::new(controller),
@@ -185,7 +216,9 @@ impl SimRobot {
                         net::Port::Realtime,
                         net::Port::Rtde,
                     ];
-                    for (listener, kind) in listeners.into_iter().zip(kinds) {
+                    let control = control_listener.map(|l| (l, net::Port::Control));
+                    let all = listeners.into_iter().zip(kinds).chain(control);
+                    for (listener, kind) in all {
                         match tokio::net::TcpListener::from_std(listener) {
                             Ok(l) => {
                                 tokio::spawn(net::accept_loop(l, kind, thread_shared.clone()));
@@ -272,6 +305,40 @@ impl SimRobotHandle {
         self.shared.lock().protective_stop();
     }
 
+    /// Runs one line of the control language (`control.rs`, `docs/robot-link.md`), exactly as
+    /// the control port would; returns the reply (`ok…` or `error: …`). Takes effect with the
+    /// next controller tick.
+    pub fn control(&self, line: &str) -> String {
+        self.shared.control(line)
+    }
+
+    /// Sets the fault modes.
+    pub fn set_faults(&self, faults: Faults) {
+        self.shared.lock().set_faults(faults);
+    }
+
+    /// The fault modes in force.
+    pub fn faults(&self) -> Faults {
+        self.shared.lock().faults()
+    }
+
+    /// Sets one digital input (`bank` standard 0-7, configurable 0-7, tool 0-1); an
+    /// out-of-range `n` is ignored and logged.
+    pub fn set_digital_input(&self, bank: InputBank, n: u32, on: bool) {
+        let reply = self
+            .shared
+            .lock()
+            .control(&ControlCommand::Input(bank, n, on));
+        if reply != "ok" {
+            tracing::warn!(?bank, n, %reply, "sim-robot: digital input not set");
+        }
+    }
+
+    /// Sets the whole `actual_digital_input_bits` word.
+    pub fn set_digital_inputs(&self, bits: u64) {
+        self.shared.lock().set_digital_inputs(bits);
+    }
+
     /// Stops the simulator and closes every connection.
     pub fn shutdown(mut self) {
         self.stop();
@@ -325,12 +392,24 @@ pub fn run_cli(args: &SimRobotArgs) -> anyhow::Result<Outcome> {
         ports: args.port_base.map_or(PortSpec::Standard, PortSpec::Base),
         q0,
         rtde_protocol_max: 2,
+        faults: Faults {
+            local_control: args.local_control,
+            refuse_pause: args.refuse_pause,
+            discard_scripts: args.discard_scripts,
+            shared_inputs: args.shared_inputs,
+        },
+        digital_inputs: args.digital_inputs,
+        control_port: match (args.control_port, args.port_base) {
+            (Some(p), _) => Some(p),
+            (None, Some(base)) => base.checked_add(5),
+            (None, None) => None,
+        },
     };
     let handle = SimRobot::start(opts)?;
     let p = handle.ports();
     writeln!(
         std::io::stdout().lock(),
-        "sim-robot ready: model {} controller {} ({} Hz) dashboard {} primary {} secondary {} realtime {} rtde {}",
+        "sim-robot ready: model {} controller {} ({} Hz) dashboard {} primary {} secondary {} realtime {} rtde {} control {}",
         args.model,
         controller_version,
         handle.tick_hz(),
@@ -338,7 +417,9 @@ pub fn run_cli(args: &SimRobotArgs) -> anyhow::Result<Outcome> {
         p.primary,
         p.secondary,
         p.realtime,
-        p.rtde
+        p.rtde,
+        p.control
+            .map_or_else(|| "off".to_owned(), |a| a.to_string())
     )?;
     std::io::stdout().lock().flush()?;
     let runtime = tokio::runtime::Builder::new_current_thread()

@@ -655,3 +655,256 @@ async fn client_falls_back_to_protocol_v1_at_125_hz() {
     let (_, ok) = sim.wait_for(WAIT, |s| s.target_speed_fraction == 0.5).await;
     assert!(ok, "inputs work on protocol v1");
 }
+
+// ---- simulator fault modes and the control interface (issue 10) ----
+
+/// A line client for the dashboard or the control port.
+struct Lines {
+    lines: tokio::io::Lines<BufReader<tokio::net::tcp::OwnedReadHalf>>,
+    wr: tokio::net::tcp::OwnedWriteHalf,
+}
+
+impl Lines {
+    async fn connect(addr: std::net::SocketAddr) -> Lines {
+        let (rd, wr) = TcpStream::connect(addr).await.unwrap().into_split();
+        Lines {
+            lines: BufReader::new(rd).lines(),
+            wr,
+        }
+    }
+    async fn next(&mut self) -> String {
+        tokio::time::timeout(WAIT, self.lines.next_line())
+            .await
+            .unwrap()
+            .unwrap()
+            .unwrap()
+    }
+    async fn ask(&mut self, line: &str) -> String {
+        self.wr
+            .write_all(format!("{line}\n").as_bytes())
+            .await
+            .unwrap();
+        self.next().await
+    }
+}
+
+const MOVE: &str =
+    "def foreign():\n  movej([0.8, -1.57, 1.57, -1.57, -1.57, 0.0], a=1.4, v=0.5)\nend\n";
+
+#[tokio::test]
+async fn local_control_refuses_dashboard_and_drops_scripts_but_the_pendant_still_runs() {
+    let sim = sim("5.11.0.108249");
+    let mut control = Lines::connect(sim.ports().control.unwrap()).await;
+    assert_eq!(control.ask("remote off").await, "ok");
+    let mut dash = Lines::connect(sim.ports().dashboard).await;
+    assert_eq!(dash.next().await, cellguard::protocol::dashboard::GREETING);
+    for cmd in ["play", "pause", "stop", "power off", "load a.urp"] {
+        assert_eq!(
+            dash.ask(cmd).await,
+            cellguard::protocol::dashboard::LOCAL_CONTROL_REFUSAL,
+            "{cmd}"
+        );
+    }
+    assert_eq!(dash.ask("is in remote control").await, "false");
+    assert_eq!(dash.ask("robotmode").await, "Robotmode: RUNNING");
+
+    // A script on the secondary port is accepted at TCP level and dropped.
+    let mut secondary = TcpStream::connect(sim.ports().secondary).await.unwrap();
+    secondary.write_all(MOVE.as_bytes()).await.unwrap();
+    let (s, ok) = sim.wait_for(WAIT, |s| s.scripts_discarded == 1).await;
+    assert!(ok, "script dropped: {s:?}");
+    assert_eq!(s.runtime_state, runtime_state::STOPPED);
+
+    // The pendant (local operator) can start a program.
+    let reply = control
+        .ask(&format!("program {}", MOVE.replace('\n', "\\n")))
+        .await;
+    assert_eq!(reply, "ok");
+    let (s, ok) = sim
+        .wait_for(WAIT, |s| {
+            s.runtime_state == runtime_state::PLAYING && s.qd[0] > 0.1
+        })
+        .await;
+    assert!(ok, "foreign program moves: {s:?}");
+    assert_eq!(s.program.as_deref(), Some("foreign"));
+    assert_eq!(dash.ask("programState").await, "PLAYING foreign");
+    assert!(control.ask("state").await.contains("remote=false"));
+
+    // Back in remote control the dashboard acts again.
+    assert_eq!(control.ask("remote on").await, "ok");
+    assert_eq!(dash.ask("is in remote control").await, "true");
+    assert_eq!(dash.ask("pause").await, "Pausing program");
+    assert!(control.ask("fly away").await.starts_with("error: "));
+}
+
+#[tokio::test]
+async fn refused_pause_discarded_scripts_and_cb3_remote_query() {
+    let sim = sim("5.11.0.108249");
+    sim.set_faults(cellguard::sim::robot::Faults {
+        refuse_pause: true,
+        discard_scripts: true,
+        ..Default::default()
+    });
+    let mut secondary = TcpStream::connect(sim.ports().secondary).await.unwrap();
+    secondary.write_all(MOVE.as_bytes()).await.unwrap();
+    let (s, ok) = sim.wait_for(WAIT, |s| s.scripts_discarded == 1).await;
+    assert!(ok && s.runtime_state == runtime_state::STOPPED, "{s:?}");
+    // A pendant Play of a foreign program, then a refused pause.
+    assert_eq!(
+        sim.control(&format!("program {}", MOVE.replace('\n', "\\n"))),
+        "ok"
+    );
+    let mut dash = Lines::connect(sim.ports().dashboard).await;
+    dash.next().await;
+    assert_eq!(dash.ask("pause").await, "Failed to execute: pause");
+    let (s, ok) = sim.wait_for(WAIT, |s| s.qd[0] > 0.3).await;
+    assert!(ok && s.runtime_state == runtime_state::PLAYING, "{s:?}");
+    assert_eq!(
+        sim.control("pause"),
+        "ok",
+        "the pendant's pause still works"
+    );
+    let (_, ok) = sim
+        .wait_for(WAIT, |s| s.runtime_state == runtime_state::PAUSED)
+        .await;
+    assert!(ok);
+    assert_eq!(sim.control("play"), "ok", "pendant play");
+    let (_, ok) = sim
+        .wait_for(WAIT, |s| s.runtime_state == runtime_state::PLAYING)
+        .await;
+    assert!(ok);
+
+    let cb3 = sim_with("3.15.0.1");
+    let mut dash = Lines::connect(cb3.ports().dashboard).await;
+    dash.next().await;
+    assert_eq!(
+        dash.ask("is in remote control").await,
+        "could not understand: 'is in remote control'"
+    );
+}
+
+fn sim_with(version: &str) -> SimRobotHandle {
+    sim(version)
+}
+
+async fn rtde_v2(sim: &SimRobotHandle) -> Raw {
+    let mut c = Raw::connect(sim).await;
+    c.request(ClientMessage::RequestProtocolVersion(2)).await;
+    c.version = 2;
+    c
+}
+
+#[tokio::test]
+async fn digital_inputs_are_settable_and_read_over_rtde() {
+    let sim = sim("5.11.0.108249");
+    let mut c = rtde_v2(&sim).await;
+    let names = [
+        "actual_digital_input_bits",
+        "actual_configurable_digital_input_bits",
+    ]
+    .map(String::from)
+    .to_vec();
+    let ServerMessage::SetupOutputs { types, .. } = c
+        .request(ClientMessage::SetupOutputs {
+            frequency: Some(500.0),
+            names,
+        })
+        .await
+    else {
+        panic!()
+    };
+    assert_eq!(types, vec![RtdeType::Uint64, RtdeType::Uint64]);
+    assert_eq!(
+        c.request(ClientMessage::Start).await,
+        ServerMessage::StartAccepted(true)
+    );
+    let mut control = Lines::connect(sim.ports().control.unwrap()).await;
+    for line in [
+        "input standard 0 on",
+        "input configurable 2 on",
+        "input tool 1 on",
+    ] {
+        assert_eq!(control.ask(line).await, "ok", "{line}");
+    }
+    let want = 1 | 1 << 10 | 1 << 17;
+    let deadline = tokio::time::Instant::now() + WAIT;
+    loop {
+        let ServerMessage::Data { payload, .. } = c.recv().await else {
+            continue;
+        };
+        let v = rtde::decode_values(&types, &payload).unwrap();
+        if v[0] == Value::Uint64(want) {
+            assert_eq!(v[1], Value::Uint64(4), "configurable bank alone");
+            break;
+        }
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "inputs never seen: {v:?}"
+        );
+    }
+    sim.set_digital_input(cellguard::sim::robot::InputBank::Standard, 0, false);
+    let (s, ok) = sim.wait_for(WAIT, |s| s.digital_inputs == want & !1).await;
+    assert!(ok, "{:#x}", s.digital_inputs);
+}
+
+#[tokio::test]
+async fn shared_inputs_and_a_pinned_slider_model_a_second_writer() {
+    let sim = sim("5.11.0.108249");
+    let slider = ["speed_slider_mask", "speed_slider_fraction"]
+        .map(String::from)
+        .to_vec();
+    let mut a = rtde_v2(&sim).await;
+    let ServerMessage::SetupInputs { recipe_id: 1, .. } = a
+        .request(ClientMessage::SetupInputs {
+            names: slider.clone(),
+        })
+        .await
+    else {
+        panic!()
+    };
+    let mut b = rtde_v2(&sim).await;
+    let ServerMessage::SetupInputs {
+        recipe_id: 0,
+        types,
+    } = b
+        .request(ClientMessage::SetupInputs {
+            names: slider.clone(),
+        })
+        .await
+    else {
+        panic!()
+    };
+    assert_eq!(types, vec![RtdeType::InUse, RtdeType::InUse]);
+    assert_eq!(sim.control("shared_inputs on"), "ok");
+    let ServerMessage::SetupInputs { recipe_id: 1, .. } = b
+        .request(ClientMessage::SetupInputs { names: slider })
+        .await
+    else {
+        panic!("shared inputs: the second client owns the slider too")
+    };
+    let write = async |c: &mut Raw, f: f64| {
+        let mut out = Vec::new();
+        rtde::encode_input_data(1, &[Value::Uint32(1), Value::Double(f)], &mut out).unwrap();
+        c.stream.write_all(&out).await.unwrap();
+    };
+    write(&mut a, 0.2).await;
+    let (_, ok) = sim.wait_for(WAIT, |s| s.target_speed_fraction == 0.2).await;
+    assert!(ok);
+    write(&mut b, 0.9).await;
+    let (_, ok) = sim.wait_for(WAIT, |s| s.target_speed_fraction == 0.9).await;
+    assert!(ok, "the second writer wins until the first writes again");
+    assert_eq!(sim.control("slider pin 0.6"), "ok");
+    let (_, ok) = sim.wait_for(WAIT, |s| s.target_speed_fraction == 0.6).await;
+    assert!(ok, "pinned");
+    write(&mut a, 0.2).await;
+    let (s, held) = sim
+        .wait_for(Duration::from_millis(200), |s| {
+            s.target_speed_fraction != 0.6
+        })
+        .await;
+    assert!(!held, "pinned slider moved: {}", s.target_speed_fraction);
+    assert_eq!(sim.control("slider unpin"), "ok");
+    write(&mut a, 0.2).await;
+    let (_, ok) = sim.wait_for(WAIT, |s| s.target_speed_fraction == 0.2).await;
+    assert!(ok);
+}

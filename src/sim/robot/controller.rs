@@ -12,6 +12,7 @@ use crate::protocol::rtde::{
 };
 use crate::protocol::urscript::{self, Arg, Call, Expr, Stmt};
 
+use super::control::{ControlCommand, Faults};
 use super::model::ArmModel;
 use super::motion::Arm;
 
@@ -81,6 +82,15 @@ pub struct SimState {
     pub program: Option<String>,
     /// `actual_digital_output_bits` (standard 0-7, configurable 8-15, tool 16-17).
     pub digital_outputs: u64,
+    /// `actual_digital_input_bits` (standard 0-7, configurable 8-15, tool 16-17), set through
+    /// the control interface.
+    pub digital_inputs: u64,
+    /// The fault modes in force.
+    pub faults: Faults,
+    /// The slider value a second writer holds (`slider pin`), if any.
+    pub pinned_slider: Option<f64>,
+    /// Programs dropped by local control or `discard_scripts` so far.
+    pub scripts_discarded: u64,
     /// The active watchdog.
     pub watchdog: Option<Watchdog>,
     /// Current input values by name (read back as outputs).
@@ -152,6 +162,10 @@ pub struct Controller {
     inputs: BTreeMap<String, InputSlot>,
     owners: BTreeMap<String, u64>,
     digital_outputs: u64,
+    digital_inputs: u64,
+    faults: Faults,
+    pinned_slider: Option<f64>,
+    scripts_discarded: u64,
     messages: Vec<RobotMessage>,
     runtime_exceptions: u64,
 }
@@ -187,6 +201,10 @@ impl Controller {
             inputs: BTreeMap::new(),
             owners: BTreeMap::new(),
             digital_outputs: 0,
+            digital_inputs: 0,
+            faults: Faults::default(),
+            pinned_slider: None,
+            scripts_discarded: 0,
             messages: Vec::new(),
             runtime_exceptions: 0,
         }
@@ -222,8 +240,104 @@ impl Controller {
     }
 
     /// Loads a program text received on a script port: it replaces the running program.
-    /// Syntax and compile errors are reported as runtime exceptions and nothing starts.
+    /// Syntax and compile errors are reported as runtime exceptions and nothing starts. In
+    /// local control, or with `discard_scripts`, the text is dropped without a word: the
+    /// sender can only tell from the program state that nothing ran.
     pub fn load_script(&mut self, text: &str) {
+        if self.faults.local_control || self.faults.discard_scripts {
+            self.scripts_discarded += 1;
+            tracing::debug!(
+                local_control = self.faults.local_control,
+                "sim-robot: script dropped"
+            );
+            return;
+        }
+        self.load_program(text);
+    }
+
+    /// The fault modes in force.
+    pub fn faults(&self) -> Faults {
+        self.faults
+    }
+
+    /// Sets the fault modes.
+    pub fn set_faults(&mut self, faults: Faults) {
+        self.faults = faults;
+    }
+
+    /// Sets `actual_digital_input_bits` (bits 18 and up are ignored).
+    pub fn set_digital_inputs(&mut self, bits: u64) {
+        self.digital_inputs = bits & ((1 << 18) - 1);
+    }
+
+    /// Applies one control command; returns the reply line (`ok …` or `error: …`).
+    pub fn control(&mut self, cmd: &ControlCommand) -> String {
+        match cmd {
+            ControlCommand::Remote(on) => self.faults.local_control = !on,
+            ControlCommand::RefusePause(on) => self.faults.refuse_pause = *on,
+            ControlCommand::DiscardScripts(on) => self.faults.discard_scripts = *on,
+            ControlCommand::SharedInputs(on) => self.faults.shared_inputs = *on,
+            ControlCommand::PendantPlay => {
+                if !self.play() {
+                    return "error: nothing to play".to_owned();
+                }
+            }
+            ControlCommand::PendantPause => {
+                if !self.pause_program() {
+                    return "error: nothing to pause".to_owned();
+                }
+            }
+            ControlCommand::PendantStop => self.stop_program(),
+            ControlCommand::Program(text) => {
+                let before = self.runtime_exceptions;
+                self.load_program(text);
+                if self.runtime_exceptions != before {
+                    return "error: the program did not start (runtime exception)".to_owned();
+                }
+            }
+            ControlCommand::Slider(f) => self.slider = *f,
+            ControlCommand::PinSlider(f) => {
+                self.pinned_slider = Some(*f);
+                self.slider = *f;
+            }
+            ControlCommand::UnpinSlider => self.pinned_slider = None,
+            ControlCommand::Input(bank, n, on) => {
+                let Some(bit) = bank.bit(*n) else {
+                    return "error: input number out of range".to_owned();
+                };
+                if *on {
+                    self.digital_inputs |= 1 << bit;
+                } else {
+                    self.digital_inputs &= !(1 << bit);
+                }
+            }
+            ControlCommand::Inputs(bits) => self.set_digital_inputs(*bits),
+            ControlCommand::ProtectiveStop => self.protective_stop(),
+            ControlCommand::State => {
+                let s = self.snapshot();
+                let qd_max = s.qd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                return format!(
+                    "ok runtime_state={} program={} slider={} speed_scaling={} qd_max={qd_max} \
+                     remote={} digital_inputs={} digital_outputs={} robot_mode={} safety_mode={} \
+                     scripts_discarded={}",
+                    s.runtime_state,
+                    s.program.as_deref().unwrap_or("-"),
+                    s.target_speed_fraction,
+                    s.speed_scaling,
+                    !s.faults.local_control,
+                    s.digital_inputs,
+                    s.digital_outputs,
+                    s.robot_mode,
+                    s.safety_mode,
+                    s.scripts_discarded,
+                );
+            }
+        }
+        "ok".to_owned()
+    }
+
+    /// Loads a program, whatever its origin (script port or pendant).
+    fn load_program(&mut self, text: &str) {
         let program = match urscript::parse_program(text) {
             Ok(p) => p,
             Err(e) => {
@@ -338,7 +452,7 @@ impl Controller {
             runtime_state::PLAYING | runtime_state::RESUMING => true,
             _ => match self.last_program.clone() {
                 Some(text) => {
-                    self.load_script(&text);
+                    self.load_program(&text);
                     self.runtime == runtime_state::PLAYING
                 }
                 None => false,
@@ -360,6 +474,9 @@ impl Controller {
     /// Executes one dashboard command and returns the reply line (without `\n`).
     pub fn dashboard(&mut self, cmd: &Command, model_name: &str) -> String {
         let ok = |c: &Command| c.success_reply().unwrap_or_default().to_owned();
+        if self.faults.local_control && acts(cmd) {
+            return dashboard::LOCAL_CONTROL_REFUSAL.to_owned();
+        }
         match cmd {
             Command::PowerOn => {
                 if self.robot_mode <= robot_mode::POWER_ON {
@@ -388,7 +505,7 @@ impl Controller {
                 }
             }
             Command::Pause => {
-                if self.pause_program() {
+                if !self.faults.refuse_pause && self.pause_program() {
                     ok(cmd)
                 } else {
                     cmd.failure_reply()
@@ -427,7 +544,14 @@ impl Controller {
             Command::Version => self.version.to_string(),
             Command::GetRobotModel => model_name.trim_end_matches('e').to_uppercase(),
             Command::GetSerialNumber => "20265000001".to_owned(),
-            Command::IsInRemoteControl => "true".to_owned(),
+            // The query exists from PolyScope 5.6 on; CB3 and early e-Series do not know it.
+            Command::IsInRemoteControl
+                if self.version.major >= 6
+                    || (self.version.major == 5 && self.version.minor >= 6) =>
+            {
+                (!self.faults.local_control).to_string()
+            }
+            Command::IsInRemoteControl => dashboard::unknown_reply("is in remote control"),
             Command::Load(p) => format!("File not found: {p}"),
             Command::Quit => ok(cmd),
             Command::Shutdown => ok(cmd),
@@ -442,7 +566,12 @@ impl Controller {
             .iter()
             .map(|n| match rtde::input_type(n) {
                 None => RtdeType::NotFound,
-                Some(_) if self.owners.get(n).is_some_and(|&o| o != client) => RtdeType::InUse,
+                Some(_)
+                    if !self.faults.shared_inputs
+                        && self.owners.get(n).is_some_and(|&o| o != client) =>
+                {
+                    RtdeType::InUse
+                }
                 Some(t) => t,
             })
             .collect();
@@ -478,7 +607,7 @@ impl Controller {
                 .and_then(|v| v.as_f64())
                 .unwrap_or(0.0);
             let fraction = self.input("speed_slider_fraction").and_then(|v| v.as_f64());
-            if let (1.0, Some(f)) = (mask, fraction)
+            if let (1.0, Some(f), None) = (mask, fraction, self.pinned_slider)
                 && f.is_finite()
             {
                 self.slider = f.clamp(0.0, 1.0);
@@ -822,6 +951,10 @@ impl Controller {
             safety_mode: self.safety_mode,
             program: self.program_name.clone(),
             digital_outputs: self.digital_outputs,
+            digital_inputs: self.digital_inputs,
+            faults: self.faults,
+            pinned_slider: self.pinned_slider,
+            scripts_discarded: self.scripts_discarded,
             watchdog: self.watchdog.clone(),
             inputs: self
                 .inputs
@@ -832,6 +965,25 @@ impl Controller {
             version: self.version,
         }
     }
+}
+
+/// Whether a dashboard command acts on the robot (refused in local control) rather than asks.
+fn acts(cmd: &Command) -> bool {
+    !matches!(
+        cmd,
+        Command::RobotMode
+            | Command::SafetyMode
+            | Command::SafetyStatus
+            | Command::Running
+            | Command::ProgramState
+            | Command::PolyscopeVersion
+            | Command::Version
+            | Command::GetRobotModel
+            | Command::GetSerialNumber
+            | Command::IsInRemoteControl
+            | Command::Quit
+            | Command::Unknown(_)
+    )
 }
 
 /// TCP linear velocity by a small forward step along `qd` (angular part left zero).

@@ -23,6 +23,7 @@ use crate::protocol::rtde::{
 };
 use crate::protocol::urscript::ScriptSplitter;
 
+use super::control::ControlCommand;
 use super::controller::{Controller, SimState};
 
 /// State shared by the tick task, the connections and the handle.
@@ -41,6 +42,15 @@ impl Shared {
     pub(super) fn lock(&self) -> MutexGuard<'_, Controller> {
         // A poisoned lock means a panic elsewhere; the simulator keeps serving what it has.
         self.controller.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Runs one control line. The change is published with the next tick (clients see it in
+    /// the next package, as with a real input edge).
+    pub(super) fn control(&self, line: &str) -> String {
+        match ControlCommand::parse(line) {
+            Ok(cmd) => self.lock().control(&cmd),
+            Err(e) => format!("error: {e}"),
+        }
     }
 }
 
@@ -83,6 +93,8 @@ pub(super) enum Port {
     Secondary,
     Realtime,
     Rtde,
+    /// The test-control port (`control.rs`).
+    Control,
 }
 
 pub(super) async fn accept_loop(listener: TcpListener, port: Port, shared: Arc<Shared>) {
@@ -104,6 +116,7 @@ pub(super) async fn accept_loop(listener: TcpListener, port: Port, shared: Arc<S
                 Port::Secondary => serve_primary(stream, &shared, false).await,
                 Port::Realtime => serve_realtime(stream, &shared).await,
                 Port::Rtde => serve_rtde(stream, &shared).await,
+                Port::Control => serve_control(stream, &shared).await,
             };
             if let Err(e) = result {
                 tracing::debug!(error = %e, ?port, %peer, "sim-robot connection closed");
@@ -137,6 +150,29 @@ async fn serve_dashboard(mut stream: TcpStream, shared: &Shared) -> std::io::Res
             if cmd == Command::Quit {
                 return Ok(());
             }
+        }
+    }
+}
+
+/// The control port: one command line in, one reply line out (`control.rs`).
+async fn serve_control(mut stream: TcpStream, shared: &Shared) -> std::io::Result<()> {
+    let mut buf = Vec::new();
+    let mut chunk = [0u8; 4096];
+    loop {
+        let n = stream.read(&mut chunk).await?;
+        if n == 0 {
+            return Ok(());
+        }
+        buf.extend_from_slice(&chunk[..n]);
+        loop {
+            let (line, used) = match dashboard::split_line(&buf) {
+                Ok(Some(x)) => x,
+                Ok(None) => break,
+                Err(e) => return Err(std::io::Error::other(e)),
+            };
+            buf.drain(..used);
+            let reply = shared.control(&line);
+            stream.write_all(format!("{reply}\n").as_bytes()).await?;
         }
     }
 }
@@ -276,6 +312,7 @@ fn realtime_state(s: &SimState) -> RealtimeState {
         v_robot: 48.0,
         v_actual: [48.0; 6],
         digital_outputs: s.digital_outputs,
+        digital_input_bits: s.digital_inputs,
         elbow_position: s.elbow_position,
         program_state: f64::from(s.runtime_state),
         safety_status: f64::from(s.safety_mode),
@@ -484,6 +521,9 @@ pub(super) fn output_value(s: &SimState, name: &str) -> Value {
         "safety_status_bits" => Value::Uint32(s.safety_status_bits()),
         "joint_mode" => Value::Vector6Int32([joint_mode(s); 6]),
         "actual_digital_output_bits" => Value::Uint64(s.digital_outputs),
+        "actual_digital_input_bits" => Value::Uint64(s.digital_inputs),
+        "actual_configurable_digital_input_bits" => Value::Uint64((s.digital_inputs >> 8) & 0xff),
+        "actual_configurable_digital_output_bits" => Value::Uint64((s.digital_outputs >> 8) & 0xff),
         "actual_tool_accelerometer" => Value::Vector3d([0.0, 0.0, 9.81]),
         "elbow_position" => Value::Vector3d(s.elbow_position),
         "actual_main_voltage" | "actual_robot_voltage" => Value::Double(48.0),
