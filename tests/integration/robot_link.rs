@@ -739,7 +739,8 @@ async fn local_control_refuses_dashboard_and_drops_scripts_but_the_pendant_still
 
 #[tokio::test]
 async fn refused_pause_discarded_scripts_and_cb3_remote_query() {
-    let sim = sim("5.11.0.108249");
+    // CB3 (125 Hz) where the test allows: it keeps the parallel test binary light.
+    let sim = sim("3.15.0.1");
     sim.set_faults(cellguard::sim::robot::Faults {
         refuse_pause: true,
         discard_scripts: true,
@@ -774,17 +775,10 @@ async fn refused_pause_discarded_scripts_and_cb3_remote_query() {
         .await;
     assert!(ok);
 
-    let cb3 = sim_with("3.15.0.1");
-    let mut dash = Lines::connect(cb3.ports().dashboard).await;
-    dash.next().await;
     assert_eq!(
         dash.ask("is in remote control").await,
         "could not understand: 'is in remote control'"
     );
-}
-
-fn sim_with(version: &str) -> SimRobotHandle {
-    sim(version)
 }
 
 async fn rtde_v2(sim: &SimRobotHandle) -> Raw {
@@ -796,7 +790,7 @@ async fn rtde_v2(sim: &SimRobotHandle) -> Raw {
 
 #[tokio::test]
 async fn digital_inputs_are_settable_and_read_over_rtde() {
-    let sim = sim("5.11.0.108249");
+    let sim = sim("3.15.0.1");
     let mut c = rtde_v2(&sim).await;
     let names = [
         "actual_digital_input_bits",
@@ -806,7 +800,7 @@ async fn digital_inputs_are_settable_and_read_over_rtde() {
     .to_vec();
     let ServerMessage::SetupOutputs { types, .. } = c
         .request(ClientMessage::SetupOutputs {
-            frequency: Some(500.0),
+            frequency: Some(125.0),
             names,
         })
         .await
@@ -849,7 +843,7 @@ async fn digital_inputs_are_settable_and_read_over_rtde() {
 
 #[tokio::test]
 async fn shared_inputs_and_a_pinned_slider_model_a_second_writer() {
-    let sim = sim("5.11.0.108249");
+    let sim = sim("3.15.0.1");
     let slider = ["speed_slider_mask", "speed_slider_fraction"]
         .map(String::from)
         .to_vec();
