@@ -284,6 +284,9 @@ impl Config {
         let cameras = cameras_raw.and_then(|raw| {
             crate::tasks::sensors::validate_cameras(&raw, "cameras", &mut problems)
         });
+        if let (Some(geometry), Some(cameras)) = (&geometry, &cameras) {
+            points_need_a_radius(geometry, cameras, &mut problems);
+        }
         let http = http_raw.and_then(|raw| validate_http(&raw, "http", &mut problems));
         let recording =
             recording_raw.and_then(|raw| validate_recording(&raw, "recording", &mut problems));
@@ -799,6 +802,46 @@ fn validate_logging(
     })
 }
 
+/// A camera on the generic `points` set needs `[geometry.human] point_radius_m`: the set has no
+/// bones, so that radius is all the body model there is.
+fn points_need_a_radius(
+    geometry: &GeometryConfig,
+    cameras: &[CameraConfig],
+    problems: &mut Vec<ConfigProblem>,
+) {
+    if geometry.human.point_radius_m.is_some() {
+        return;
+    }
+    for (i, c) in cameras.iter().enumerate() {
+        if c.joint_set() == crate::core::JointSet::Points {
+            problems.push(ConfigProblem::new(
+                "geometry.human.point_radius_m",
+                format!(
+                    "missing: cameras[{i}] ({}) uses joint_set = \"points\", whose points are spheres of this radius",
+                    c.id
+                ),
+            ));
+        }
+    }
+}
+
+/// What a valid config cannot do that its author may not expect, for `check-config`: a
+/// camera whose joint set has no head or hands gives the pose stop nothing to evaluate.
+pub fn notes(config: &Config) -> Vec<String> {
+    let mut out = Vec::new();
+    for (i, c) in config.cameras.iter().enumerate() {
+        let set = c.joint_set();
+        if !set.has_pose_landmarks() {
+            out.push(format!(
+                "note: cameras[{i}] ({}) uses joint_set = \"{}\": no pose stop from this camera (the set has no head or hands); its points count for separation only",
+                c.id,
+                set.as_str()
+            ));
+        }
+    }
+    out
+}
+
 /// `cellguard check-config`.
 pub fn run_check_cli(args: &CheckConfigArgs) -> anyhow::Result<Outcome> {
     let mut out = std::io::stdout().lock();
@@ -810,6 +853,9 @@ pub fn run_check_cli(args: &CheckConfigArgs) -> anyhow::Result<Outcome> {
                 args.path.display(),
                 config.sha256
             )?;
+            for note in notes(&config) {
+                writeln!(out, "{note}")?;
+            }
             Ok(Outcome::Ok)
         }
         Err(err) => {
@@ -1073,5 +1119,41 @@ mod tests {
             &mut none,
         );
         assert!(none.is_empty(), "{none:?}");
+    }
+
+    #[test]
+    fn a_points_camera_needs_a_point_radius_and_is_noted_as_without_pose_stop() {
+        let points = EXAMPLE.replacen("joint_set = \"kinect_v2_25\"", "joint_set = \"points\"", 1);
+        assert_ne!(points, EXAMPLE);
+        let p = problems(&points);
+        assert!(
+            p.iter()
+                .any(|l| l.contains("geometry.human.point_radius_m") && l.contains("points")),
+            "{p:?}"
+        );
+        let with_radius = points.replacen(
+            "[geometry.human]",
+            "[geometry.human]\npoint_radius_m = 0.25",
+            1,
+        );
+        let config = Config::from_toml_str(&with_radius)
+            .unwrap_or_else(|e| panic!("{:?}", e.problem_lines()));
+        assert_eq!(config.geometry.human.point_radius_m, Some(0.25));
+        let said = notes(&config);
+        assert_eq!(said.len(), 1, "{said:?}");
+        assert!(said[0].contains("no pose stop"), "{said:?}");
+        // The anatomical sets need no radius and get no note.
+        for set in ["mediapipe_33", "coco_17", "k4abt_32"] {
+            let text = EXAMPLE.replacen(
+                "joint_set = \"kinect_v2_25\"",
+                &format!("joint_set = \"{set}\""),
+                1,
+            );
+            let config =
+                Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{:?}", e.problem_lines()));
+            assert!(notes(&config).is_empty());
+        }
+        let bad = with_radius.replace("point_radius_m = 0.25", "point_radius_m = -1.0");
+        assert!(problems(&bad).iter().any(|l| l.contains("point_radius_m")),);
     }
 }

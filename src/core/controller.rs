@@ -285,7 +285,7 @@ impl Controller {
                     .flatten()
                     .filter(|j| j.confidence >= pose.min_confidence)
             };
-            let head = ok(js.head());
+            let head = js.head().and_then(ok);
             let hands = js.hand_joints().iter().filter_map(|k| ok(*k));
             let mut cause = None;
             for h in hands {

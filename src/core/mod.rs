@@ -27,7 +27,7 @@ pub use config::{CameraRequirement, CoreConfig, SafetyConfig, SafetyConfigRaw};
 pub use controller::{Controller, EVENT_HISTORY, RAMP_TICK};
 pub use eval::ClosestPair;
 pub use input::{
-    Body, CameraObservation, Input, Joint, JointSet, PointCloudObservation, RobotStatus,
+    Body, CameraObservation, Input, Joint, JointSet, MAX_POINTS, PointCloudObservation, RobotStatus,
 };
 pub use output::{Alarm, Output, RobotCommand};
 pub use snapshot::CoreSnapshot;

@@ -123,7 +123,7 @@ fn finite_point(p: &[f64; 3]) -> Result<(), Implausible> {
 /// Checks one skeleton observation on its own (no history).
 pub fn check_skeleton(obs: &CameraObservation) -> Result<(), Implausible> {
     for body in &obs.bodies {
-        if body.joints.len() != obs.joint_set.joint_count() {
+        if !obs.joint_set.accepts_joint_count(body.joints.len()) {
             return Err(Implausible::WrongJointCount);
         }
         for j in body.joints.iter().flatten() {

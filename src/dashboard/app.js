@@ -38,7 +38,24 @@
     15, 14, 0, 18, 19, 20, 0, 22, 23, 24, 3, 26, 26, 26, 26, 26,
   ];
   const K4ABT_BONES = K4ABT_PARENTS.map((p, i) => [p, i]).filter((b) => b[0] >= 0);
-  const BONES = { kinect_v2_25: KINECT_V2_BONES, k4abt_32: K4ABT_BONES };
+  // MediaPipe Pose 33 (PoseLandmark order) and COCO 17: the bones of the daemon's human model
+  // (src/geometry/human.rs), which has no spine for these sets: the shoulder-hip outline.
+  const MEDIAPIPE_BONES = [
+    [11, 12], [23, 24], [11, 23], [12, 24], [11, 7], [12, 8], [7, 8], [0, 7], [0, 8],
+    [11, 13], [13, 15], [15, 17], [15, 19], [15, 21], [17, 19],
+    [12, 14], [14, 16], [16, 18], [16, 20], [16, 22], [18, 20],
+    [23, 25], [25, 27], [27, 29], [29, 31], [27, 31],
+    [24, 26], [26, 28], [28, 30], [30, 32], [28, 32],
+  ];
+  const COCO_BONES = [
+    [5, 6], [11, 12], [5, 11], [6, 12], [5, 3], [6, 4], [3, 4], [0, 1], [0, 2], [1, 3], [2, 4],
+    [5, 7], [7, 9], [6, 8], [8, 10], [11, 13], [13, 15], [12, 14], [14, 16],
+  ];
+  // The generic `points` set has no bones: its points are drawn as dots only.
+  const BONES = {
+    kinect_v2_25: KINECT_V2_BONES, k4abt_32: K4ABT_BONES,
+    mediapipe_33: MEDIAPIPE_BONES, coco_17: COCO_BONES, points: [],
+  };
   const BODY_COLOURS = ['#0969da', '#8250df', '#1b7c83', '#bc4c00', '#bf3989', '#116329'];
 
   const ROBOT_MODES = {

@@ -1,6 +1,7 @@
-//! The human as capsules: a capsule per bone between connected skeleton joints (Kinect v2 25
-//! and Azure Kinect k4abt 32 hierarchies), spheres at the head and hands, radii per body region
-//! from the validated `[geometry.human]` config section.
+//! The human as capsules: a capsule per bone between connected skeleton joints (Kinect v2 25,
+//! Azure Kinect k4abt 32, MediaPipe Pose 33 and COCO 17), spheres at the head and hands, radii
+//! per body region from the validated `[geometry.human]` config section. The generic `points`
+//! set has no bones: every point is a sphere of `point_radius_m`.
 //!
 //! Low-confidence joints (occluded or inferred, confidence at or below the threshold) are still
 //! a person: their parts are kept, inflated by a configured margin and flagged. A joint the tracker did not report (`None`), or
@@ -30,6 +31,8 @@ pub enum PartKind {
     Leg,
     /// Ankle to foot.
     Foot,
+    /// A point of the generic `points` set (`point_radius_m`).
+    Point,
 }
 
 struct Bone {
@@ -39,6 +42,7 @@ struct Bone {
     name: &'static str,
 }
 
+#[derive(Clone, Copy)]
 struct Sphere {
     joint: usize,
     kind: PartKind,
@@ -482,11 +486,178 @@ const K4ABT_SPHERES: [Sphere; 3] = [
     },
 ];
 
+const fn bone(a: usize, b: usize, kind: PartKind, name: &'static str) -> Bone {
+    Bone { a, b, kind, name }
+}
+
+const fn sphere(joint: usize, kind: PartKind, name: &'static str) -> Sphere {
+    Sphere { joint, kind, name }
+}
+
+/// Joint names of `MEDIAPIPE_33`, in wire order (MediaPipe `PoseLandmark`).
+pub const MEDIAPIPE_JOINTS: [&str; 33] = [
+    "nose",
+    "left_eye_inner",
+    "left_eye",
+    "left_eye_outer",
+    "right_eye_inner",
+    "right_eye",
+    "right_eye_outer",
+    "left_ear",
+    "right_ear",
+    "mouth_left",
+    "mouth_right",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+    "left_pinky",
+    "right_pinky",
+    "left_index",
+    "right_index",
+    "left_thumb",
+    "right_thumb",
+    "left_hip",
+    "right_hip",
+    "left_knee",
+    "right_knee",
+    "left_ankle",
+    "right_ankle",
+    "left_heel",
+    "right_heel",
+    "left_foot_index",
+    "right_foot_index",
+];
+
+/// Joint names of `COCO_17`, in wire order (the COCO keypoint order).
+pub const COCO_JOINTS: [&str; 17] = [
+    "nose",
+    "left_eye",
+    "right_eye",
+    "left_ear",
+    "right_ear",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+    "left_hip",
+    "right_hip",
+    "left_knee",
+    "right_knee",
+    "left_ankle",
+    "right_ankle",
+];
+
+/// Names of the generic `points` set: by position, `p0` ... `p63`.
+pub const POINT_NAMES: [&str; crate::core::MAX_POINTS] = [
+    "p0", "p1", "p2", "p3", "p4", "p5", "p6", "p7", "p8", "p9", "p10", "p11", "p12", "p13", "p14",
+    "p15", "p16", "p17", "p18", "p19", "p20", "p21", "p22", "p23", "p24", "p25", "p26", "p27",
+    "p28", "p29", "p30", "p31", "p32", "p33", "p34", "p35", "p36", "p37", "p38", "p39", "p40",
+    "p41", "p42", "p43", "p44", "p45", "p46", "p47", "p48", "p49", "p50", "p51", "p52", "p53",
+    "p54", "p55", "p56", "p57", "p58", "p59", "p60", "p61", "p62", "p63",
+];
+
+// MediaPipe and COCO have no spine: the torso is the shoulder-hip quadrilateral, its four
+// edges and both diagonals, so that with the torso radius the capsules cover its inside
+// (shoulders ~0.38 m apart, hips ~0.2 m: the centre is within ~0.15 m of a diagonal). The
+// neck runs from each shoulder to the ear above it; the head is the ear-to-ear capsule plus a
+// sphere at the nose.
+const MEDIAPIPE_BONES: [Bone; 31] = {
+    use PartKind::{Arm, Foot, Hand, Head, Leg, Neck, Torso};
+    [
+        bone(11, 12, Torso, "left_shoulder-right_shoulder"),
+        bone(23, 24, Torso, "left_hip-right_hip"),
+        bone(11, 23, Torso, "left_shoulder-left_hip"),
+        bone(12, 24, Torso, "right_shoulder-right_hip"),
+        bone(11, 24, Torso, "left_shoulder-right_hip"),
+        bone(12, 23, Torso, "right_shoulder-left_hip"),
+        bone(11, 7, Neck, "left_shoulder-left_ear"),
+        bone(12, 8, Neck, "right_shoulder-right_ear"),
+        bone(7, 8, Head, "left_ear-right_ear"),
+        bone(11, 13, Arm, "left_shoulder-left_elbow"),
+        bone(13, 15, Arm, "left_elbow-left_wrist"),
+        bone(12, 14, Arm, "right_shoulder-right_elbow"),
+        bone(14, 16, Arm, "right_elbow-right_wrist"),
+        bone(15, 17, Hand, "left_wrist-left_pinky"),
+        bone(15, 19, Hand, "left_wrist-left_index"),
+        bone(15, 21, Hand, "left_wrist-left_thumb"),
+        bone(17, 19, Hand, "left_pinky-left_index"),
+        bone(16, 18, Hand, "right_wrist-right_pinky"),
+        bone(16, 20, Hand, "right_wrist-right_index"),
+        bone(16, 22, Hand, "right_wrist-right_thumb"),
+        bone(18, 20, Hand, "right_pinky-right_index"),
+        bone(23, 25, Leg, "left_hip-left_knee"),
+        bone(25, 27, Leg, "left_knee-left_ankle"),
+        bone(24, 26, Leg, "right_hip-right_knee"),
+        bone(26, 28, Leg, "right_knee-right_ankle"),
+        bone(27, 29, Foot, "left_ankle-left_heel"),
+        bone(29, 31, Foot, "left_heel-left_foot_index"),
+        bone(27, 31, Foot, "left_ankle-left_foot_index"),
+        bone(28, 30, Foot, "right_ankle-right_heel"),
+        bone(30, 32, Foot, "right_heel-right_foot_index"),
+        bone(28, 32, Foot, "right_ankle-right_foot_index"),
+    ]
+};
+
+const MEDIAPIPE_SPHERES: [Sphere; 3] = [
+    sphere(0, PartKind::Head, "head"),
+    sphere(19, PartKind::Hand, "hand_left"),
+    sphere(20, PartKind::Hand, "hand_right"),
+];
+
+// COCO: the same torso and head construction; no hand or foot points, so the hand sphere sits
+// on the wrist and the shin runs to the ankle.
+const COCO_BONES: [Bone; 17] = {
+    use PartKind::{Arm, Head, Leg, Neck, Torso};
+    [
+        bone(5, 6, Torso, "left_shoulder-right_shoulder"),
+        bone(11, 12, Torso, "left_hip-right_hip"),
+        bone(5, 11, Torso, "left_shoulder-left_hip"),
+        bone(6, 12, Torso, "right_shoulder-right_hip"),
+        bone(5, 12, Torso, "left_shoulder-right_hip"),
+        bone(6, 11, Torso, "right_shoulder-left_hip"),
+        bone(5, 3, Neck, "left_shoulder-left_ear"),
+        bone(6, 4, Neck, "right_shoulder-right_ear"),
+        bone(3, 4, Head, "left_ear-right_ear"),
+        bone(5, 7, Arm, "left_shoulder-left_elbow"),
+        bone(7, 9, Arm, "left_elbow-left_wrist"),
+        bone(6, 8, Arm, "right_shoulder-right_elbow"),
+        bone(8, 10, Arm, "right_elbow-right_wrist"),
+        bone(11, 13, Leg, "left_hip-left_knee"),
+        bone(13, 15, Leg, "left_knee-left_ankle"),
+        bone(12, 14, Leg, "right_hip-right_knee"),
+        bone(14, 16, Leg, "right_knee-right_ankle"),
+    ]
+};
+
+const COCO_SPHERES: [Sphere; 3] = [
+    sphere(0, PartKind::Head, "head"),
+    sphere(9, PartKind::Hand, "hand_left"),
+    sphere(10, PartKind::Hand, "hand_right"),
+];
+
+const POINT_SPHERES: [Sphere; crate::core::MAX_POINTS] = {
+    let mut out = [sphere(0, PartKind::Point, "p0"); crate::core::MAX_POINTS];
+    let mut i = 0;
+    while i < out.len() {
+        out[i] = sphere(i, PartKind::Point, POINT_NAMES[i]);
+        i += 1;
+    }
+    out
+};
+
 /// The joint names of a joint set, in wire order.
 pub fn joint_names(set: JointSet) -> &'static [&'static str] {
     match set {
         JointSet::KinectV2_25 => &KINECT_V2_JOINTS,
         JointSet::K4abt32 => &K4ABT_JOINTS,
+        JointSet::Mediapipe33 => &MEDIAPIPE_JOINTS,
+        JointSet::Coco17 => &COCO_JOINTS,
+        JointSet::Points => &POINT_NAMES,
     }
 }
 
@@ -494,6 +665,9 @@ fn tables(set: JointSet) -> (&'static [Bone], &'static [Sphere]) {
     match set {
         JointSet::KinectV2_25 => (&KINECT_V2_BONES, &KINECT_V2_SPHERES),
         JointSet::K4abt32 => (&K4ABT_BONES, &K4ABT_SPHERES),
+        JointSet::Mediapipe33 => (&MEDIAPIPE_BONES, &MEDIAPIPE_SPHERES),
+        JointSet::Coco17 => (&COCO_BONES, &COCO_SPHERES),
+        JointSet::Points => (&[], &POINT_SPHERES),
     }
 }
 
@@ -524,6 +698,9 @@ pub struct HumanModel {
     pub low_confidence_below: f64,
     /// Extra radius (m) for every part that rests on a low-confidence joint.
     pub low_confidence_margin_m: f64,
+    /// Sphere radius (m) of each point of the generic `points` set; required when a camera
+    /// uses that set (checked with the cameras), unused otherwise.
+    pub point_radius_m: Option<f64>,
 }
 
 /// `[geometry.human]` as written in TOML.
@@ -548,6 +725,8 @@ pub struct HumanModelRaw {
     pub low_confidence_below: Option<f64>,
     /// See [`HumanModel`].
     pub low_confidence_margin_m: Option<f64>,
+    /// See [`HumanModel`].
+    pub point_radius_m: Option<f64>,
 }
 
 impl HumanModel {
@@ -572,6 +751,10 @@ impl HumanModel {
             "low_confidence_margin_m",
             p,
         );
+        let point = match raw.point_radius_m {
+            None => Some(None),
+            Some(_) => length(raw.point_radius_m, path, "point_radius_m", true, p).map(Some),
+        };
         let below = required(raw.low_confidence_below, path, "low_confidence_below", p);
         let below = match below {
             Some(v) if (0.0..=1.0).contains(&v) => Some(v),
@@ -594,6 +777,7 @@ impl HumanModel {
             foot_radius_m: foot?,
             low_confidence_below: below?,
             low_confidence_margin_m: margin?,
+            point_radius_m: point?,
         })
     }
 
@@ -610,6 +794,7 @@ impl HumanModel {
             foot_radius_m: 0.07,
             low_confidence_below: 0.5,
             low_confidence_margin_m: 0.05,
+            point_radius_m: None,
         }
     }
 
@@ -623,6 +808,9 @@ impl HumanModel {
             PartKind::Hand => self.hand_radius_m,
             PartKind::Leg => self.leg_radius_m,
             PartKind::Foot => self.foot_radius_m,
+            // Validation requires the key for a `points` camera; without it (a model built by
+            // hand) the largest region radius is the cautious stand-in.
+            PartKind::Point => self.point_radius_m.unwrap_or(self.torso_radius_m),
         }
     }
 }
@@ -677,7 +865,13 @@ fn joint(body: &Body, i: usize, model: &HumanModel) -> Option<([f64; 3], bool)> 
 /// joint is present.
 pub fn body_capsules(model: &HumanModel, set: JointSet, body: &Body) -> BodyCapsules {
     let (bone_table, sphere_table) = tables(set);
-    let expected = joint_names(set).len();
+    // A `points` body carries as many points as it has (validated 1..=64), not the table's 64.
+    let (expected, sphere_table) = if set == JointSet::Points {
+        let n = body.joints.len().min(sphere_table.len());
+        (n, &sphere_table[..n])
+    } else {
+        (joint_names(set).len(), sphere_table)
+    };
     let mut missing_joints = 0;
     let mut low_confidence_joints = 0;
     for i in 0..expected {
@@ -729,5 +923,103 @@ pub fn body_capsules(model: &HumanModel, set: JointSet, body: &Body) -> BodyCaps
         parts,
         missing_joints,
         low_confidence_joints,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::Joint;
+
+    fn body(n: usize, conf: f64) -> Body {
+        Body {
+            id: 1,
+            joints: (0..n)
+                .map(|i| {
+                    Some(Joint {
+                        position: [i as f64 * 0.1, 0.0, 1.0],
+                        confidence: conf,
+                    })
+                })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn every_bone_and_sphere_names_valid_joints() {
+        for set in crate::perception::joints::JOINT_SETS {
+            let n = joint_names(set).len();
+            let (bones, spheres) = tables(set);
+            for b in bones {
+                assert!(b.a < n && b.b < n && b.a != b.b, "{set:?} {}", b.name);
+                assert_eq!(
+                    b.name,
+                    format!("{}-{}", joint_names(set)[b.a], joint_names(set)[b.b]),
+                    "{set:?}"
+                );
+            }
+            for s in spheres {
+                assert!(s.joint < n, "{set:?} {}", s.name);
+            }
+        }
+    }
+
+    #[test]
+    fn mediapipe_and_coco_bodies_have_torso_head_and_hands() {
+        let model = HumanModel::example();
+        for (set, n_bones) in [(JointSet::Mediapipe33, 31), (JointSet::Coco17, 17)] {
+            let caps = body_capsules(&model, set, &body(set.joint_count(), 1.0));
+            assert_eq!(caps.parts.len(), n_bones + 3, "{set:?}");
+            assert_eq!(caps.missing_joints, 0);
+            for kind in [
+                PartKind::Torso,
+                PartKind::Neck,
+                PartKind::Head,
+                PartKind::Arm,
+            ] {
+                assert!(
+                    caps.parts.iter().any(|p| p.kind == kind),
+                    "{set:?} {kind:?}"
+                );
+            }
+            let hands = caps.parts.iter().filter(|p| p.kind == PartKind::Hand);
+            assert!(hands.clone().all(|p| p.radius == model.hand_radius_m));
+            assert!(hands.count() >= 2);
+        }
+    }
+
+    #[test]
+    fn points_are_spheres_of_the_point_radius_only() {
+        let model = HumanModel {
+            point_radius_m: Some(0.20),
+            ..HumanModel::example()
+        };
+        let caps = body_capsules(&model, JointSet::Points, &body(3, 1.0));
+        assert_eq!(caps.parts.len(), 3);
+        assert_eq!(caps.missing_joints, 0);
+        for (i, p) in caps.parts.iter().enumerate() {
+            assert_eq!(p.kind, PartKind::Point);
+            assert_eq!(p.a, p.b);
+            assert_eq!(p.radius, 0.20);
+            assert_eq!(p.name, POINT_NAMES[i]);
+        }
+        // Low confidence inflates a point like any other part.
+        let low = body_capsules(&model, JointSet::Points, &body(2, 0.2));
+        assert!(
+            low.parts
+                .iter()
+                .all(|p| p.low_confidence && p.radius == 0.25)
+        );
+        // A missing point is counted, not drawn.
+        let mut b = body(4, 1.0);
+        b.joints[1] = None;
+        let caps = body_capsules(&model, JointSet::Points, &b);
+        assert_eq!((caps.parts.len(), caps.missing_joints), (3, 1));
+        // Without the key (a model built by hand), the torso radius stands in.
+        let bare = HumanModel {
+            point_radius_m: None,
+            ..model
+        };
+        assert_eq!(bare.radius(PartKind::Point), bare.torso_radius_m);
     }
 }

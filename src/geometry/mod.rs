@@ -19,8 +19,8 @@ pub use distance::{
     points_separation,
 };
 pub use human::{
-    BodyCapsules, BodyPart, HumanModel, HumanModelRaw, K4ABT_JOINTS, KINECT_V2_JOINTS, PartKind,
-    body_capsules, bones, joint_names,
+    BodyCapsules, BodyPart, COCO_JOINTS, HumanModel, HumanModelRaw, K4ABT_JOINTS, KINECT_V2_JOINTS,
+    MEDIAPIPE_JOINTS, POINT_NAMES, PartKind, body_capsules, bones, joint_names,
 };
 pub use robot::{
     LinkCapsule, RobotCapsules, RobotGeometry, RobotGeometryRaw, RobotLink, robot_capsules,

@@ -1,13 +1,18 @@
 //! Joint-set tables: joint names, parents (bones), and the joints that pose rules use.
 //!
 //! Orders follow the vendors' enums exactly (thesis §2.6 for Kinect v2; `k4abttypes.h` for
-//! the Azure Kinect body tracker), because the wire carries no per-joint names.
+//! the Azure Kinect body tracker; MediaPipe's `PoseLandmark`; the COCO keypoint order),
+//! because the wire carries no per-joint names. The generic `points` set has no hierarchy:
+//! its points are named by position (`p0`, `p1`, ...).
 
 use crate::core::JointSet;
 
 /// Joint names, index = wire position: one table for the whole crate, kept with the bone
 /// hierarchy in `geometry` (Kinect v2 `JointType`, thesis §2.6; `k4abt_joint_id_t`).
-pub use crate::geometry::{K4ABT_JOINTS as K4ABT_32, KINECT_V2_JOINTS as KINECT_V2_25};
+pub use crate::geometry::{
+    COCO_JOINTS as COCO_17, K4ABT_JOINTS as K4ABT_32, KINECT_V2_JOINTS as KINECT_V2_25,
+    MEDIAPIPE_JOINTS as MEDIAPIPE_33, POINT_NAMES,
+};
 
 /// Kinect v2 parent of each joint (`None` for the root), from the SDK's body hierarchy.
 pub const KINECT_V2_25_PARENT: [Option<usize>; 25] = [
@@ -74,6 +79,69 @@ pub const K4ABT_32_PARENT: [Option<usize>; 32] = [
     Some(26), // ear_right
 ];
 
+/// MediaPipe Pose parent of each landmark (`None` for the roots): the nose and the two hips
+/// (MediaPipe has no pelvis or spine joint, so the skeleton is a forest; the bones the human
+/// model draws are in `geometry::human`).
+pub const MEDIAPIPE_33_PARENT: [Option<usize>; 33] = [
+    None,     // nose
+    Some(0),  // left_eye_inner
+    Some(1),  // left_eye
+    Some(2),  // left_eye_outer
+    Some(0),  // right_eye_inner
+    Some(4),  // right_eye
+    Some(5),  // right_eye_outer
+    Some(3),  // left_ear
+    Some(6),  // right_ear
+    Some(0),  // mouth_left
+    Some(0),  // mouth_right
+    Some(23), // left_shoulder
+    Some(24), // right_shoulder
+    Some(11), // left_elbow
+    Some(12), // right_elbow
+    Some(13), // left_wrist
+    Some(14), // right_wrist
+    Some(15), // left_pinky
+    Some(16), // right_pinky
+    Some(15), // left_index
+    Some(16), // right_index
+    Some(15), // left_thumb
+    Some(16), // right_thumb
+    None,     // left_hip
+    None,     // right_hip
+    Some(23), // left_knee
+    Some(24), // right_knee
+    Some(25), // left_ankle
+    Some(26), // right_ankle
+    Some(27), // left_heel
+    Some(28), // right_heel
+    Some(27), // left_foot_index
+    Some(28), // right_foot_index
+];
+
+/// COCO parent of each keypoint (`None` for the roots: the nose and the hips).
+pub const COCO_17_PARENT: [Option<usize>; 17] = [
+    None,     // nose
+    Some(0),  // left_eye
+    Some(0),  // right_eye
+    Some(1),  // left_ear
+    Some(2),  // right_ear
+    Some(11), // left_shoulder
+    Some(12), // right_shoulder
+    Some(5),  // left_elbow
+    Some(6),  // right_elbow
+    Some(7),  // left_wrist
+    Some(8),  // right_wrist
+    None,     // left_hip
+    None,     // right_hip
+    Some(11), // left_knee
+    Some(12), // right_knee
+    Some(13), // left_ankle
+    Some(14), // right_ankle
+];
+
+/// The `points` set: every point is its own root.
+pub const POINTS_PARENT: [Option<usize>; crate::core::MAX_POINTS] = [None; crate::core::MAX_POINTS];
+
 /// Named anatomical landmarks that every supported joint set provides; simulators and pose
 /// rules work with these and map them to wire indices per joint set.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -135,19 +203,20 @@ pub fn joint_count(set: JointSet) -> usize {
     names(set).len()
 }
 
-/// Joint names of a set, index = wire position.
+/// Joint names of a set, index = wire position (`points`: `p0` ... `p63`, the most a body
+/// may carry).
 pub fn names(set: JointSet) -> &'static [&'static str] {
-    match set {
-        JointSet::KinectV2_25 => &KINECT_V2_25,
-        JointSet::K4abt32 => &K4ABT_32,
-    }
+    crate::geometry::joint_names(set)
 }
 
-/// Parent of each joint of a set (`None` for the root).
+/// Parent of each joint of a set (`None` for a root).
 pub fn parents(set: JointSet) -> &'static [Option<usize>] {
     match set {
         JointSet::KinectV2_25 => &KINECT_V2_25_PARENT,
         JointSet::K4abt32 => &K4ABT_32_PARENT,
+        JointSet::Mediapipe33 => &MEDIAPIPE_33_PARENT,
+        JointSet::Coco17 => &COCO_17_PARENT,
+        JointSet::Points => &POINTS_PARENT,
     }
 }
 
@@ -159,27 +228,72 @@ pub fn bones(set: JointSet) -> impl Iterator<Item = (usize, usize)> {
         .filter_map(|(child, parent)| parent.map(|p| (p, child)))
 }
 
-/// The wire name of a joint set (`kinect_v2_25`, `k4abt_32`).
+/// Every joint set, in the order the docs list them.
+pub const JOINT_SETS: [JointSet; 5] = [
+    JointSet::KinectV2_25,
+    JointSet::K4abt32,
+    JointSet::Mediapipe33,
+    JointSet::Coco17,
+    JointSet::Points,
+];
+
+/// The wire name of a joint set (`kinect_v2_25`, `k4abt_32`, `mediapipe_33`, `coco_17`,
+/// `points`).
 pub fn joint_set_name(set: JointSet) -> &'static str {
-    match set {
-        JointSet::KinectV2_25 => "kinect_v2_25",
-        JointSet::K4abt32 => "k4abt_32",
-    }
+    set.as_str()
 }
 
 /// Parses a wire joint-set name.
 pub fn parse_joint_set(name: &str) -> Option<JointSet> {
-    match name {
-        "kinect_v2_25" => Some(JointSet::KinectV2_25),
-        "k4abt_32" => Some(JointSet::K4abt32),
-        _ => None,
-    }
+    JOINT_SETS.into_iter().find(|s| s.as_str() == name)
 }
 
-/// The wire index of a landmark in a joint set.
-pub fn landmark_index(set: JointSet, landmark: Landmark) -> usize {
+/// The wire index of a landmark in a joint set; `None` where the set has no such joint
+/// (MediaPipe and COCO have no spine or pelvis; `points` has no anatomy).
+pub fn landmark_index(set: JointSet, landmark: Landmark) -> Option<usize> {
     use Landmark as L;
-    match set {
+    Some(match set {
+        JointSet::Points => return None,
+        JointSet::Mediapipe33 => match landmark {
+            L::Pelvis | L::SpineMid | L::SpineChest | L::Neck => return None,
+            L::Head => 0,
+            L::ShoulderLeft => 11,
+            L::ElbowLeft => 13,
+            L::WristLeft => 15,
+            L::HandLeft => 19,
+            L::HandTipLeft => 17,
+            L::ThumbLeft => 21,
+            L::ShoulderRight => 12,
+            L::ElbowRight => 14,
+            L::WristRight => 16,
+            L::HandRight => 20,
+            L::HandTipRight => 18,
+            L::ThumbRight => 22,
+            L::HipLeft => 23,
+            L::KneeLeft => 25,
+            L::AnkleLeft => 27,
+            L::FootLeft => 31,
+            L::HipRight => 24,
+            L::KneeRight => 26,
+            L::AnkleRight => 28,
+            L::FootRight => 32,
+        },
+        JointSet::Coco17 => match landmark {
+            L::Head => 0,
+            L::ShoulderLeft => 5,
+            L::ElbowLeft => 7,
+            L::WristLeft => 9,
+            L::ShoulderRight => 6,
+            L::ElbowRight => 8,
+            L::WristRight => 10,
+            L::HipLeft => 11,
+            L::KneeLeft => 13,
+            L::AnkleLeft => 15,
+            L::HipRight => 12,
+            L::KneeRight => 14,
+            L::AnkleRight => 16,
+            _ => return None,
+        },
         JointSet::KinectV2_25 => match landmark {
             L::Pelvis => 0,
             L::SpineMid => 1,
@@ -234,7 +348,7 @@ pub fn landmark_index(set: JointSet, landmark: Landmark) -> usize {
             L::AnkleRight => 24,
             L::FootRight => 25,
         },
-    }
+    })
 }
 
 /// Every landmark, in declaration order.
@@ -269,6 +383,42 @@ pub const LANDMARKS: [Landmark; 25] = {
     ]
 };
 
+/// Joints of a set that are not landmarks, each with the landmark it is placed relative to and
+/// the fraction of the way from that landmark towards a second one (simulated cameras).
+pub fn extras(set: JointSet) -> &'static [(usize, Landmark, Landmark, f64)] {
+    match set {
+        JointSet::K4abt32 => &K4ABT_EXTRA,
+        JointSet::Mediapipe33 => &MEDIAPIPE_EXTRA,
+        JointSet::Coco17 => &COCO_EXTRA,
+        JointSet::KinectV2_25 | JointSet::Points => &[],
+    }
+}
+
+/// MediaPipe landmarks that are not [`Landmark`]s: eyes, ears, mouth and heels (a little
+/// behind the ankle, away from the foot).
+pub const MEDIAPIPE_EXTRA: [(usize, Landmark, Landmark, f64); 12] = [
+    (1, Landmark::Head, Landmark::ShoulderLeft, 0.05),
+    (2, Landmark::Head, Landmark::ShoulderLeft, 0.07),
+    (3, Landmark::Head, Landmark::ShoulderLeft, 0.09),
+    (4, Landmark::Head, Landmark::ShoulderRight, 0.05),
+    (5, Landmark::Head, Landmark::ShoulderRight, 0.07),
+    (6, Landmark::Head, Landmark::ShoulderRight, 0.09),
+    (7, Landmark::Head, Landmark::ShoulderLeft, 0.12),
+    (8, Landmark::Head, Landmark::ShoulderRight, 0.12),
+    (9, Landmark::Head, Landmark::ShoulderLeft, 0.15),
+    (10, Landmark::Head, Landmark::ShoulderRight, 0.15),
+    (29, Landmark::AnkleLeft, Landmark::FootLeft, -0.3),
+    (30, Landmark::AnkleRight, Landmark::FootRight, -0.3),
+];
+
+/// COCO keypoints that are not [`Landmark`]s: eyes and ears.
+pub const COCO_EXTRA: [(usize, Landmark, Landmark, f64); 4] = [
+    (1, Landmark::Head, Landmark::ShoulderLeft, 0.07),
+    (2, Landmark::Head, Landmark::ShoulderRight, 0.07),
+    (3, Landmark::Head, Landmark::ShoulderLeft, 0.12),
+    (4, Landmark::Head, Landmark::ShoulderRight, 0.12),
+];
+
 /// k4abt joints that are not landmarks (clavicles, face points), each with the landmark it
 /// is placed relative to and the fraction of the way from that landmark towards a second one.
 pub const K4ABT_EXTRA: [(usize, Landmark, Landmark, f64); 7] = [
@@ -287,26 +437,75 @@ mod tests {
 
     #[test]
     fn tables_are_consistent() {
-        for set in [JointSet::KinectV2_25, JointSet::K4abt32] {
-            assert_eq!(names(set).len(), parents(set).len());
-            // Exactly one root, and every parent index is a valid earlier-defined joint.
-            assert_eq!(parents(set).iter().filter(|p| p.is_none()).count(), 1);
-            assert_eq!(bones(set).count(), joint_count(set) - 1);
+        for set in JOINT_SETS {
+            assert_eq!(names(set).len(), parents(set).len(), "{set:?}");
+            assert_eq!(names(set).len(), set.joint_count(), "{set:?}");
+            // Every parent index is a valid joint other than itself.
+            for (i, p) in parents(set).iter().enumerate() {
+                assert!(
+                    p.is_none_or(|p| p < joint_count(set) && p != i),
+                    "{set:?} {i}"
+                );
+            }
             let mut seen = Vec::new();
             for l in LANDMARKS {
-                let i = landmark_index(set, l);
+                let Some(i) = landmark_index(set, l) else {
+                    continue;
+                };
                 assert!(i < joint_count(set));
                 assert!(!seen.contains(&i), "{set:?} {l:?} maps to a used index");
                 seen.push(i);
             }
+            for (i, from, towards, _) in extras(set) {
+                assert!(!seen.contains(i), "{set:?} extra {i} is a landmark");
+                assert!(landmark_index(set, *from).is_some());
+                assert!(landmark_index(set, *towards).is_some());
+                seen.push(*i);
+            }
+            // Landmarks plus extras cover every joint of an anatomical set exactly once.
+            if set != JointSet::Points {
+                assert_eq!(seen.len(), joint_count(set), "{set:?}");
+            }
             assert_eq!(parse_joint_set(joint_set_name(set)), Some(set));
+        }
+        // One root for the two tracker hierarchies.
+        for set in [JointSet::KinectV2_25, JointSet::K4abt32] {
+            assert_eq!(parents(set).iter().filter(|p| p.is_none()).count(), 1);
+            assert_eq!(bones(set).count(), joint_count(set) - 1);
         }
         assert_eq!(KINECT_V2_25[24], "thumb_right");
         assert_eq!(
-            K4ABT_32[landmark_index(JointSet::K4abt32, Landmark::Head)],
+            K4ABT_32[landmark_index(JointSet::K4abt32, Landmark::Head).unwrap_or(0)],
             "head"
         );
-        // Landmarks plus extras cover every k4abt joint exactly once.
-        assert_eq!(LANDMARKS.len() + K4ABT_EXTRA.len(), 32);
+        assert_eq!(MEDIAPIPE_33[32], "right_foot_index");
+        assert_eq!(COCO_17[16], "right_ankle");
+        assert_eq!(POINT_NAMES[63], "p63");
+        assert_eq!(parse_joint_set("coco_18"), None);
+    }
+
+    #[test]
+    fn pose_rule_joints_are_heads_and_hands() {
+        for set in JOINT_SETS {
+            if let Some(h) = set.head() {
+                assert!(["head", "nose"].contains(&names(set)[h]), "{set:?}");
+            }
+            for &k in set.hand_joints() {
+                let n = names(set)[k];
+                assert!(
+                    ["wrist", "hand", "tip", "pinky", "index", "thumb"]
+                        .iter()
+                        .any(|w| n.contains(w)),
+                    "{set:?} {n}"
+                );
+            }
+        }
+        assert!(!JointSet::Points.has_pose_landmarks());
+        assert!(JointSet::Coco17.has_pose_landmarks());
+        assert!(JointSet::Points.accepts_joint_count(1));
+        assert!(JointSet::Points.accepts_joint_count(64));
+        assert!(!JointSet::Points.accepts_joint_count(0));
+        assert!(!JointSet::Points.accepts_joint_count(65));
+        assert!(!JointSet::Coco17.accepts_joint_count(18));
     }
 }

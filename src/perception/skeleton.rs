@@ -5,13 +5,13 @@
 //! frame (and so does not renew the camera's freshness) rather than being dropped, because a
 //! silently dropped joint could be the hand that is closest to the robot.
 
-use crate::core::{Body, Joint, JointSet};
+use crate::core::{Body, Joint, JointSet, MAX_POINTS};
 use crate::protocol::sensor::{
     DecodeError, MAX_ABS_COORDINATE_M, MAX_BODIES, RejectReason, Skeleton,
 };
 
 use super::extrinsics::Extrinsics;
-use super::joints::{joint_count, parse_joint_set};
+use super::joints::parse_joint_set;
 
 /// Length units on the wire.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -92,7 +92,7 @@ pub fn validate_skeleton(msg: &Skeleton, spec: &SkeletonSpec) -> Result<Vec<Body
             format!("{} bodies", msg.bodies.len()),
         ));
     }
-    let n_joints = joint_count(spec.joint_set);
+    let set = spec.joint_set;
     let scale = units.to_metres();
     let mut bodies = Vec::with_capacity(msg.bodies.len());
     for (i, body) in msg.bodies.iter().enumerate() {
@@ -102,18 +102,22 @@ pub fn validate_skeleton(msg: &Skeleton, spec: &SkeletonSpec) -> Result<Vec<Body
                 format!("duplicate body id {}", body.id),
             ));
         }
-        if body.joints.len() != n_joints {
+        if !set.accepts_joint_count(body.joints.len()) {
+            let needs = match set {
+                JointSet::Points => format!("1 to {MAX_POINTS}"),
+                fixed => fixed.joint_count().to_string(),
+            };
             return Err(reject(
                 RejectReason::WrongJointCount,
                 format!(
-                    "body {} has {} joints, {} needs {n_joints}",
+                    "body {} has {} joints, {} needs {needs}",
                     body.id,
                     body.joints.len(),
                     msg.joint_set
                 ),
             ));
         }
-        let mut joints = Vec::with_capacity(n_joints);
+        let mut joints = Vec::with_capacity(body.joints.len());
         for (j, joint) in body.joints.iter().enumerate() {
             let Some([x, y, z, conf]) = *joint else {
                 joints.push(None);
@@ -236,5 +240,39 @@ mod tests {
                 .reason,
             RejectReason::BadUnits
         );
+    }
+
+    #[test]
+    fn new_joint_sets_take_their_counts_and_points_any_count_up_to_64() {
+        for (set, n) in [
+            (JointSet::Mediapipe33, 33),
+            (JointSet::Coco17, 17),
+            (JointSet::Points, 1),
+            (JointSet::Points, 64),
+        ] {
+            let mut f = frame(vec![Some([100.0, 0.0, 2000.0, 1.0]); n]);
+            f.joint_set = set.as_str().into();
+            let s = SkeletonSpec {
+                joint_set: set,
+                ..spec()
+            };
+            let bodies = validate_skeleton(&f, &s).unwrap();
+            assert_eq!(bodies[0].joints.len(), n, "{set:?}");
+        }
+        for (set, n) in [
+            (JointSet::Mediapipe33, 32),
+            (JointSet::Coco17, 18),
+            (JointSet::Points, 0),
+            (JointSet::Points, 65),
+        ] {
+            let mut f = frame(vec![Some([100.0, 0.0, 2000.0, 1.0]); n]);
+            f.joint_set = set.as_str().into();
+            let s = SkeletonSpec {
+                joint_set: set,
+                ..spec()
+            };
+            let err = validate_skeleton(&f, &s).unwrap_err();
+            assert_eq!(err.reason, RejectReason::WrongJointCount, "{set:?} {n}");
+        }
     }
 }

@@ -252,3 +252,36 @@ async fn a_live_recording_over_loopback_replays() {
     assert_eq!(a, replay(&back, None).unwrap());
     assert!(states(&a).iter().any(|s| s == "normal"), "{a}");
 }
+
+#[test]
+fn mediapipe_and_coco_cameras_drive_the_demo_through_every_state() {
+    // The demo's person seen by a MediaPipe Pose or COCO tracker instead of a Kinect v2: the
+    // same story (slow, stop, pose stop with the hand above the nose, resume), so the new
+    // joint sets' bones, capsules and pose landmarks all reach the core.
+    for (set, name) in [
+        (cellguard::core::JointSet::Mediapipe33, "mediapipe_33"),
+        (cellguard::core::JointSet::Coco17, "coco_17"),
+    ] {
+        let mut scenario = Scenario::builtin("demo").unwrap();
+        scenario.cameras[0].joint_set = set;
+        let config = demo_config().replace(
+            "joint_set = \"kinect_v2_25\"",
+            &format!("joint_set = \"{name}\""),
+        );
+        let rec =
+            scenario_recording(&scenario, &config, &ScenarioRecordingOptions::default()).unwrap();
+        let text = replay(&rec, None).unwrap();
+        let visited = states(&text);
+        for want in ["normal", "reduced_speed", "monitored_stop", "pose_stop"] {
+            assert!(
+                visited.iter().any(|s| s == want),
+                "{name}: {want} not in {visited:?}"
+            );
+        }
+        let pose = visited.iter().position(|s| s == "pose_stop").unwrap();
+        assert!(
+            visited[pose..].iter().any(|s| s == "normal"),
+            "{name}: {visited:?}"
+        );
+    }
+}

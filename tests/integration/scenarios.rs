@@ -257,7 +257,7 @@ fn skeleton(p: &Person, x: f64, y: f64, raised: bool) -> Body {
             confidence: 1.0,
         });
     };
-    set(&mut joints, JointSet::KinectV2_25.head(), p.head_z);
+    set(&mut joints, 3, p.head_z); // Kinect v2 Head
     for k in JointSet::KinectV2_25.hand_joints() {
         set(&mut joints, *k, p.hand_z);
     }

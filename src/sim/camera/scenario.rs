@@ -9,9 +9,7 @@ use serde::Deserialize;
 
 use crate::core::JointSet;
 use crate::perception::extrinsics::Extrinsics;
-use crate::perception::joints::{
-    K4ABT_EXTRA, LANDMARKS, Landmark, landmark_index, parse_joint_set,
-};
+use crate::perception::joints::{LANDMARKS, Landmark, extras, landmark_index, parse_joint_set};
 use crate::protocol::sensor::{Intrinsics, WireBody, WireJoint};
 use crate::tasks::sensors::{PoseRaw, validate_pose};
 
@@ -574,14 +572,13 @@ pub fn wire_body(
         Some([c[0] * scale, c[1] * scale, c[2] * scale, 1.0])
     };
     for (i, l) in LANDMARKS.iter().enumerate() {
-        joints[landmark_index(set, *l)] = to_wire(landmarks[i]);
-    }
-    if set == JointSet::K4abt32 {
-        let at = |l: Landmark| landmarks[LANDMARKS.iter().position(|x| *x == l).unwrap_or(0)];
-        for (index, from, towards, f) in K4ABT_EXTRA {
-            let p = lerp(at(from), at(towards), f);
-            joints[index] = to_wire(p);
+        if let Some(k) = landmark_index(set, *l) {
+            joints[k] = to_wire(landmarks[i]);
         }
+    }
+    let at = |l: Landmark| landmarks[LANDMARKS.iter().position(|x| *x == l).unwrap_or(0)];
+    for &(index, from, towards, f) in extras(set) {
+        joints[index] = to_wire(lerp(at(from), at(towards), f));
     }
     WireBody { id, joints }
 }
@@ -617,11 +614,12 @@ fn validate(raw: ScenarioRaw, default_name: &str) -> Result<Scenario, ScenarioEr
         for p in config_problems {
             bad(p.key_path, &p.message);
         }
-        let joint_set = parse_joint_set(&c.joint_set);
+        // The simulated person is anatomical: the generic `points` set has nothing to map.
+        let joint_set = parse_joint_set(&c.joint_set).filter(|s| *s != JointSet::Points);
         if joint_set.is_none() {
             bad(
                 format!("{key}.joint_set"),
-                "expected kinect_v2_25 or k4abt_32",
+                "expected kinect_v2_25, k4abt_32, mediapipe_33 or coco_17",
             );
         }
         if !(c.rate_hz.is_finite() && c.rate_hz > 0.0 && c.rate_hz <= 120.0) {

@@ -404,7 +404,9 @@ fn validate_camera(
                 problem(
                     problems,
                     format!("{key}.joint_set"),
-                    format!("{name:?}: expected \"kinect_v2_25\" or \"k4abt_32\""),
+                    format!(
+                        "{name:?}: expected \"kinect_v2_25\", \"k4abt_32\", \"mediapipe_33\", \"coco_17\" or \"points\""
+                    ),
                 );
             }
             set
@@ -776,7 +778,7 @@ mod tests {
             r#"
             [[cameras]]
             id = "cam 0"
-            joint_set = "mediapipe_33"
+            joint_set = "coco_18"
             units = "cm"
             allowed_sources = ["nowhere"]
             pose = { x_m = 1.0, y_m = 0.0, alpha_deg = 0.0, beta_deg = 0.0, gamma_deg = 0.0, quaternion_wxyz = [1.0, 0.0, 0.0, 0.0] }
