@@ -753,7 +753,7 @@ impl HumanModel {
         );
         let point = match raw.point_radius_m {
             None => Some(None),
-            Some(_) => length(raw.point_radius_m, path, "point_radius_m", true, p).map(Some),
+            Some(_) => positive_length(raw.point_radius_m, path, "point_radius_m", p).map(Some),
         };
         let below = required(raw.low_confidence_below, path, "low_confidence_below", p);
         let below = match below {
