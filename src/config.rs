@@ -302,6 +302,9 @@ impl Config {
             );
         }
 
+        if let (Some(safety), Some(cameras), Some(robot)) = (&safety, &cameras, &robot) {
+            check_reaction_time(safety, cameras, robot, &mut problems);
+        }
         match (
             robot,
             robot_model,
@@ -610,6 +613,54 @@ fn validate_cell(
         ));
     }
     id_ok.then_some(CellConfig { id, labels })
+}
+
+/// RTDE period assumed when `robot.rtde_frequency_hz` is not set: a CB3's 125 Hz, the slower
+/// of the controllers' maxima.
+const DEFAULT_COMMAND_PERIOD_S: f64 = 1.0 / 125.0;
+
+/// The oldest data the ISO law may act on, seconds: a camera frame can be as old as the
+/// largest camera timeout when it is used, the robot state as old as its timeout, and the
+/// command then takes one RTDE period to reach the robot.
+pub fn worst_data_age_s(
+    safety: &crate::core::config::SafetyConfig,
+    cameras: &[crate::tasks::sensors::CameraConfig],
+    robot: &crate::tasks::robot::RobotLinkConfig,
+) -> f64 {
+    let camera = cameras
+        .iter()
+        .map(|c| c.timeout.as_secs_f64())
+        .fold(0.0, f64::max);
+    let period = robot
+        .rtde_frequency_hz
+        .filter(|hz| *hz > 0.0)
+        .map_or(DEFAULT_COMMAND_PERIOD_S, |hz| 1.0 / hz);
+    camera + safety.robot_state_timeout.as_secs_f64() + period
+}
+
+/// Hazard: T_r shorter than the data the law acts on can be old, so S_p is computed for a
+/// person who may already be closer by v_h times the difference (review m7).
+fn check_reaction_time(
+    safety: &crate::core::config::SafetyConfig,
+    cameras: &[crate::tasks::sensors::CameraConfig],
+    robot: &crate::tasks::robot::RobotLinkConfig,
+    problems: &mut Vec<ConfigProblem>,
+) {
+    let crate::core::config::Law::Iso15066(iso) = &safety.law else {
+        return;
+    };
+    let worst = worst_data_age_s(safety, cameras, robot);
+    if iso.reaction_time_s + 1e-9 < worst {
+        problems.push(ConfigProblem::new(
+            "safety.iso15066.reaction_time_ms",
+            format!(
+                "{:.0} ms is shorter than the oldest data the config allows ({:.0} ms: the \
+                 largest cameras timeout_ms + safety.robot_state_timeout_ms + one RTDE period)",
+                iso.reaction_time_s * 1e3,
+                (worst * 1e3).ceil()
+            ),
+        ));
+    }
 }
 
 /// Deserializes `table[name]`, which must be present (its absence was already reported).
@@ -924,6 +975,27 @@ mod tests {
                 .any(|l| l.starts_with("extra: unknown section")),
             "{lines:?}"
         );
+    }
+
+    #[test]
+    fn the_iso_law_refuses_a_reaction_time_shorter_than_the_oldest_data() {
+        let iso = EXAMPLE.replace("law = \"zones\"", "law = \"iso15066\"");
+        assert!(problems(&iso).is_empty(), "{:?}", problems(&iso));
+        // 150 ms camera timeout + 100 ms robot state timeout + 2 ms at 500 Hz = 252 ms.
+        let short = iso.replace("reaction_time_ms = 260", "reaction_time_ms = 251");
+        let lines = problems(&short);
+        assert!(
+            lines
+                .iter()
+                .any(|l| l.starts_with("safety.iso15066.reaction_time_ms: 251 ms is shorter")),
+            "{lines:?}"
+        );
+        assert!(
+            problems(&iso.replace("reaction_time_ms = 260", "reaction_time_ms = 252")).is_empty()
+        );
+        // The zones law does not use T_r: the same value is accepted there.
+        let zones = EXAMPLE.replace("reaction_time_ms = 260", "reaction_time_ms = 100");
+        assert!(problems(&zones).is_empty(), "{:?}", problems(&zones));
     }
 
     #[test]

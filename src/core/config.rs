@@ -76,6 +76,10 @@ pub struct Iso15066Raw {
     /// joint speeds say (0 = trust the measured per-link speed; the program's TCP limit = most
     /// conservative).
     pub assumed_robot_speed_mps: Option<f64>,
+    /// The program's largest Cartesian acceleration, m/s²: how much faster any robot point can
+    /// get during T_r (S_r). Required when `assumed_robot_speed_mps` is 0 (trusting the
+    /// measured speed needs a bound on how fast it grows); default 0 otherwise.
+    pub robot_acceleration_mps2: Option<f64>,
     /// `"deceleration"` (T_s = v/a, S_s = v²/2a) or `"table"` (interpolated measurements).
     pub stopping: Option<String>,
     /// Cartesian deceleration of the robot when stopping, m/s² (for `stopping = "deceleration"`).
@@ -186,6 +190,8 @@ pub struct Iso15066 {
     pub robot_uncertainty_m: f64,
     /// Lower bound on the robot speed toward the person at full slider, m/s.
     pub assumed_robot_speed_mps: f64,
+    /// The program's acceleration bound during T_r, m/s² (0: the assumed speed bounds it).
+    pub robot_acceleration_mps2: f64,
     /// T_s and S_s as functions of the robot speed.
     pub stopping: StoppingModel,
 }
@@ -512,6 +518,28 @@ fn validate_iso(
         0.0,
         problems,
     );
+    let accel = match (raw.robot_acceleration_mps2, vr) {
+        // Hazard: a robot at rest (or sweeping sideways) that accelerates toward the person
+        // during T_r. With no assumed speed, only the acceleration bound covers it.
+        (None, Some(v)) if v <= 0.0 => {
+            check(
+                false,
+                path,
+                "robot_acceleration_mps2",
+                "required when assumed_robot_speed_mps is 0 (the measured speed can grow during T_r)",
+                problems,
+            );
+            None
+        }
+        (None, _) => Some(0.0),
+        (Some(_), _) => at_least(
+            &raw.robot_acceleration_mps2,
+            path,
+            "robot_acceleration_mps2",
+            0.0,
+            problems,
+        ),
+    };
     let stopping = match need(&raw.stopping, path, "stopping", problems).as_deref() {
         Some("deceleration") => above(
             &raw.stopping_deceleration_mps2,
@@ -545,6 +573,7 @@ fn validate_iso(
         human_uncertainty_m: zd?,
         robot_uncertainty_m: zr?,
         assumed_robot_speed_mps: vr?,
+        robot_acceleration_mps2: accel?,
         stopping: stopping?,
     })
 }

@@ -1,14 +1,14 @@
 //! One evaluation of the cell: fuse every fresh camera into the minimum separation, then apply
 //! the configured separation law to get the speed fraction it allows.
 
-use crate::geometry::{self, LinkCapsule, RobotCapsules};
+use crate::geometry::{self, BodyCapsules, LinkCapsule, RobotCapsules};
 
 use crate::perception::pointcloud;
 
 use super::config::{Iso15066, Law, MIN_SPEED_FLOOR, SafetyConfig};
 use super::fusion;
 use super::input::RobotStatus;
-use super::law;
+use super::law::{self, ArmMotion};
 use super::time::Time;
 use super::track::{CameraTrack, LinkVelocity};
 
@@ -50,7 +50,9 @@ pub struct Evaluation {
     pub protective_m: Option<f64>,
     /// ISO law: that link's separation minus its S_p (negative: violated).
     pub protective_margin_m: Option<f64>,
-    /// ISO law: the per-link pairs the law used.
+    /// ISO law: the arm's motion the law used.
+    pub arm: ArmMotion,
+    /// ISO law: the pairs evaluated exactly.
     pub pairs: Vec<LinkPair>,
 }
 
@@ -58,36 +60,42 @@ impl Evaluation {
     /// Recomputes the exported S_p and margin for the speed actually commanded this cycle.
     pub fn refresh_protective(&mut self, law: &Law, commanded: f64) {
         let Law::Iso15066(iso) = law else { return };
-        let (sp, margin) = protective(iso, &self.pairs, commanded);
+        let (sp, margin) = protective(iso, &self.arm, &self.pairs, commanded);
         self.protective_m = sp;
         self.protective_margin_m = margin;
     }
 }
 
-/// S_p at `commanded` for the link with the least margin, and that margin.
-fn protective(iso: &Iso15066, pairs: &[LinkPair], commanded: f64) -> (Option<f64>, Option<f64>) {
+/// S_p at `commanded` for the evaluated pair with the least margin, and that margin.
+fn protective(
+    iso: &Iso15066,
+    arm: &ArmMotion,
+    pairs: &[LinkPair],
+    commanded: f64,
+) -> (Option<f64>, Option<f64>) {
     let critical = pairs
         .iter()
         .filter_map(|p| {
-            let sp = law::protective_distance(iso, commanded * p.v_full)?;
+            let sp = law::pair_protective_distance(iso, arm, p.v_full, commanded)?;
             Some((p.separation_m - sp, sp))
         })
         .min_by(|a, b| a.0.total_cmp(&b.0));
     (
         critical
             .map(|(_, sp)| sp)
-            .or_else(|| law::protective_distance(iso, 0.0)),
+            .or_else(|| law::pair_protective_distance(iso, arm, 0.0, commanded)),
         critical.map(|(m, _)| m),
     )
 }
 
-/// One candidate pair for the ISO law: a link, its separation and its speed toward the person
-/// at full slider.
+/// One (robot capsule, body part or point) pair the ISO law evaluated exactly.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LinkPair {
-    /// Separation of this link from the nearest person, metres.
+    /// Index of the robot capsule.
+    pub link: usize,
+    /// Surface separation of the pair, metres (0 when overlapping).
     pub separation_m: f64,
-    /// This link's speed toward that person at full slider, m/s.
+    /// Speed of the capsule's witness point toward the human point at full slider, m/s.
     pub v_full: f64,
 }
 
@@ -128,7 +136,6 @@ pub fn evaluate(
     commanded: f64,
 ) -> Evaluation {
     let caps = &robot.0;
-    let iso = matches!(cfg.law, Law::Iso15066(_));
     let mut closest: Option<ClosestPair> = None;
     let mut consider = |c: ClosestPair| {
         if closest.as_ref().is_none_or(|b| c.distance_m < b.distance_m) {
@@ -137,7 +144,7 @@ pub fn evaluate(
     };
     // Hazard: one camera occluded while another sees the person. The minimum over every fresh
     // camera and every body is the only safe fusion.
-    let (best, per_link) = fusion::scan(now, cameras, caps, iso);
+    let (best, _) = fusion::scan(now, cameras, caps, false);
     if let Some(hit) = best
         && let Some(c) = fusion::resolve(now, cameras, caps, &hit)
     {
@@ -188,6 +195,7 @@ pub fn evaluate(
                     clear: true,
                     protective_m: None,
                     protective_margin_m: None,
+                    arm: ArmMotion::default(),
                     pairs: Vec::new(),
                 };
             };
@@ -201,124 +209,445 @@ pub fn evaluate(
                 clear: d > z.stop_distance_m + cfg.resume_hysteresis_m,
                 protective_m: None,
                 protective_margin_m: None,
+                arm: ArmMotion::default(),
                 pairs: Vec::new(),
             }
         }
-        Law::Iso15066(iso) => {
-            let pairs = link_pairs(now, cameras, robot, &per_link, cloud_margin_m, status, iso);
-            iso_evaluation(iso, cfg, pairs, separation_m, closest, commanded, floor)
-        }
+        Law::Iso15066(iso) => iso_evaluation(
+            now,
+            cameras,
+            robot,
+            cloud_margin_m,
+            status,
+            iso,
+            cfg,
+            (separation_m, closest, best),
+            commanded,
+        ),
     }
 }
 
-/// Per robot link: the separation to the nearest person over all fresh cameras, and that
-/// link's speed toward the person extrapolated to full slider.
-fn link_pairs(
+/// The arm's motion at full slider: the fastest joint and the fastest capsule end point.
+pub fn arm_motion(
+    vel: &[LinkVelocity],
+    status: &RobotStatus,
+    stop_deceleration_rad_s2: f64,
+) -> ArmMotion {
+    let effective = effective_slider(status);
+    let omega = status.qd.iter().fold(0.0_f64, |m, w| m.max(w.abs()));
+    let v_arm = vel
+        .iter()
+        .map(|v| norm(v.a).max(norm(v.b)))
+        .fold(0.0_f64, f64::max);
+    ArmMotion {
+        omega_full_rad_s: omega / effective,
+        v_arm_full_mps: v_arm / effective,
+        stop_deceleration_rad_s2,
+    }
+}
+
+/// The slider the measured speeds were taken at (UR time scaling: speed ∝ slider · scaling),
+/// floored so a robot reported at a 0 slider still extrapolates finitely.
+fn effective_slider(status: &RobotStatus) -> f64 {
+    (status.target_speed_fraction * status.speed_scaling).max(MIN_SPEED_FLOOR)
+}
+
+fn norm(v: [f64; 3]) -> f64 {
+    dot(v, v).sqrt()
+}
+
+/// The speed at full slider of a capsule's axis point `rp` toward the human point `hp`.
+/// Hazard: the robot's own motion toward the person. Only the component toward the person
+/// counts in S_r and S_s (T_s is the whole arm's); when the points coincide every direction is
+/// "toward", so take the full speed.
+fn toward_full(link: &LinkCapsule, lv: &LinkVelocity, rp: [f64; 3], hp: [f64; 3], k: f64) -> f64 {
+    let v = point_velocity(link, lv, rp);
+    let n = sub(hp, rp);
+    let len = norm(n);
+    let toward = if len > 1e-9 {
+        (dot(v, n) / len).max(0.0)
+    } else {
+        norm(v)
+    };
+    toward * k
+}
+
+/// Self-filtered clouds, once per evaluation (the same rule as
+/// `perception::pointcloud::self_filter_and_separation`).
+fn filtered_clouds(
     now: Time,
     cameras: &[CameraTrack],
-    robot: &(RobotCapsules, Vec<LinkVelocity>),
-    per_link: &[Option<fusion::Hit>],
+    caps: &RobotCapsules,
     cloud_margin_m: Option<f64>,
-    status: &RobotStatus,
-    iso: &Iso15066,
-) -> Vec<LinkPair> {
-    let (caps, vel) = robot;
-    let effective = (status.target_speed_fraction * status.speed_scaling).max(MIN_SPEED_FLOOR);
-    // Self-filtered clouds, once per evaluation (the same rule as
-    // `perception::pointcloud::self_filter_and_separation`).
-    let clouds: Vec<Vec<[f32; 3]>> = cameras
+) -> Vec<Vec<[f64; 3]>> {
+    cameras
         .iter()
         .filter_map(|c| c.fresh_cloud(now))
         .map(|f| {
             f.obs
                 .points
                 .iter()
-                .copied()
-                .filter(|p| {
-                    let x = [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])];
+                .map(|p| [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])])
+                .filter(|x| {
                     cloud_margin_m
-                        .is_none_or(|m| caps.signed_distance(x).is_none_or(|(d, _)| d >= m))
+                        .is_none_or(|m| caps.signed_distance(*x).is_none_or(|(d, _)| d >= m))
                 })
                 .collect()
         })
-        .collect();
-    let mut out = Vec::with_capacity(caps.links.len());
+        .collect()
+}
+
+/// What the per-pair search found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IsoSearch {
+    /// The largest fraction every pair allows; `None`: some pair demands a stop.
+    pub allowed: Option<f64>,
+    /// The pairs evaluated exactly (the others were proven not to lower `allowed`).
+    pub pairs: Vec<LinkPair>,
+}
+
+/// Everything one ISO search needs besides the pairs' geometry.
+#[derive(Debug, Clone, Copy)]
+pub struct IsoInputs<'a> {
+    /// The law's parameters.
+    pub iso: &'a Iso15066,
+    /// The arm's motion this cycle.
+    pub arm: ArmMotion,
+    /// Robot capsules and their end-point velocities.
+    pub robot: &'a (RobotCapsules, Vec<LinkVelocity>),
+    /// Measured speed → full slider factor (1 / effective slider).
+    pub to_full: f64,
+}
+
+/// The ISO/TS 15066 constraint for every (robot capsule, body part) pair and every (capsule,
+/// cloud point) pair, each with the velocity at that pair's witness point; `margin_m` is
+/// subtracted from every separation (the resume hysteresis). The result is the minimum over
+/// all pairs of the largest fraction each allows, so adding a body can only lower it.
+///
+/// Pruning is exact: S_p is non-decreasing in the pair's directed speed, and no point of a
+/// capsule moves faster than its faster end (the velocity field of a rigid link is affine), so
+/// a pair whose separation is at least S_p at the current best fraction with that end speed
+/// cannot lower the best fraction and is skipped; bodies are skipped by their bounding capsule
+/// the same way. (`props::iso_pruned_search_equals_brute_force` checks it.)
+pub fn iso_search(
+    inputs: &IsoInputs<'_>,
+    skeletons: &[(&BodyCapsules, Option<&fusion::Bound>)],
+    clouds: &[Vec<[f64; 3]>],
+    margin_m: f64,
+) -> IsoSearch {
+    let IsoInputs {
+        iso,
+        arm,
+        robot: (caps, vel),
+        to_full,
+    } = *inputs;
+    let mut best = 1.0_f64;
+    let mut stop = false;
+    let mut pairs = Vec::new();
     for (li, (link, lv)) in caps.links.iter().zip(vel).enumerate() {
-        let mut best: Option<(f64, [f64; 3], [f64; 3])> = None;
-        let mut keep = |d: f64, r: [f64; 3], h: [f64; 3]| {
-            if best.is_none_or(|b| d < b.0) {
-                best = Some((d, r, h));
+        let v_max = norm(lv.a).max(norm(lv.b)) * to_full;
+        // Separation (after the margin) at or beyond which no pair of this link can lower
+        // `best`: S_p at `best` with the link's fastest point speed.
+        let threshold = |best: f64| {
+            law::pair_protective_distance(iso, &arm, v_max, best).map_or(f64::INFINITY, |s| s)
+                + margin_m
+        };
+        let mut thr = threshold(best);
+        let mut consider = |gap: f64, rp: [f64; 3], hp: [f64; 3], thr: &mut f64| {
+            let d = gap.max(0.0);
+            let v = toward_full(link, lv, rp, hp, to_full);
+            pairs.push(LinkPair {
+                link: li,
+                separation_m: d,
+                v_full: v,
+            });
+            // `None`: even standing still does not keep S_p; the robot must stop. The search
+            // goes on at f = 0 so every violated pair is exported.
+            let f = law::max_fraction(iso, &arm, v, d - margin_m);
+            if f.is_none() {
+                stop = true;
+            }
+            let f = f.unwrap_or(0.0);
+            if f < best {
+                best = f;
+                *thr = threshold(best);
             }
         };
-        if let Some(hit) = per_link.get(li).copied().flatten()
-            && let Some((gap, cr, ch)) = fusion::axis_points(now, cameras, caps, &hit)
-        {
-            keep(gap, cr, ch);
-        }
-        if !clouds.is_empty() {
-            let single = RobotCapsules { links: vec![*link] };
-            for pts in &clouds {
-                if let Some(c) = geometry::points_separation(&single, pts) {
-                    keep(c.distance_m, c.robot_point, c.point);
+        for (body, bound) in skeletons {
+            if let Some(b) = bound
+                && fusion::lower_bound(link, b) >= thr
+            {
+                continue;
+            }
+            for part in &body.parts {
+                let (cr, ch, d2) =
+                    geometry::closest_points_segments(link.a, link.b, part.a, part.b);
+                let gap = d2.sqrt() - link.radius - part.radius;
+                if gap < thr {
+                    consider(gap, cr, ch, &mut thr);
                 }
             }
         }
-        let Some((d, rp, hp)) = best else { continue };
-        let v = point_velocity(link, lv, rp);
-        let n = sub(hp, rp);
-        let len = dot(n, n).sqrt();
-        // Hazard: the robot's own motion toward the person. Only the component toward the
-        // person counts (ISO/TS 15066 v_r); when the points coincide every direction is
-        // "toward", so take the full speed.
-        let toward = if len > 1e-9 {
-            (dot(v, n) / len).max(0.0)
-        } else {
-            dot(v, v).sqrt()
-        };
-        let v_full = (toward / effective).max(iso.assumed_robot_speed_mps);
-        out.push(LinkPair {
-            separation_m: d,
-            v_full,
-        });
-    }
-    out
-}
-
-fn iso_evaluation(
-    iso: &Iso15066,
-    cfg: &SafetyConfig,
-    pairs: Vec<LinkPair>,
-    separation_m: Option<f64>,
-    closest: Option<ClosestPair>,
-    commanded: f64,
-    floor: f64,
-) -> Evaluation {
-    // The fraction each link allows: v_r(f) = f · v_full must keep S_p(v_r) <= d.
-    let allowed_at = |margin: f64| -> Option<f64> {
-        let mut f: f64 = 1.0;
-        for p in &pairs {
-            let v_max = law::max_robot_speed(iso, p.separation_m - margin)?;
-            if p.v_full > 0.0 {
-                f = f.min(v_max / p.v_full);
+        for pts in clouds {
+            for p in pts {
+                let cr = geometry::closest_point_segment(link.a, link.b, *p);
+                let gap = norm(sub(*p, cr)) - link.radius;
+                if gap < thr {
+                    consider(gap, cr, *p, &mut thr);
+                }
             }
         }
-        Some(f)
+    }
+    IsoSearch {
+        allowed: (!stop).then_some(best),
+        pairs,
+    }
+}
+
+/// The fresh skeleton bodies of every camera with their bounds.
+fn fresh_bodies(
+    now: Time,
+    cameras: &[CameraTrack],
+) -> Vec<(&BodyCapsules, Option<&fusion::Bound>)> {
+    cameras
+        .iter()
+        .filter_map(|c| c.fresh_skeleton(now))
+        .flat_map(|f| {
+            f.capsules
+                .iter()
+                .zip(&f.bounds)
+                .map(|(c, b)| (c, b.as_ref()))
+        })
+        .collect()
+}
+
+#[allow(clippy::too_many_arguments)]
+fn iso_evaluation(
+    now: Time,
+    cameras: &[CameraTrack],
+    robot: &(RobotCapsules, Vec<LinkVelocity>),
+    cloud_margin_m: Option<f64>,
+    status: &RobotStatus,
+    iso: &Iso15066,
+    cfg: &SafetyConfig,
+    found: (Option<f64>, Option<ClosestPair>, Option<fusion::Hit>),
+    commanded: f64,
+) -> Evaluation {
+    let (separation_m, closest, nearest) = found;
+    let floor = cfg.min_speed_fraction;
+    let inputs = IsoInputs {
+        iso,
+        arm: arm_motion(&robot.1, status, cfg.stop_deceleration_rad_s2),
+        robot,
+        to_full: 1.0 / effective_slider(status),
     };
-    let allowed = allowed_at(0.0);
+    let bodies = fresh_bodies(now, cameras);
+    let clouds = filtered_clouds(now, cameras, &robot.0, cloud_margin_m);
+    let search = iso_search(&inputs, &bodies, &clouds, 0.0);
     // Hazard: a floor speed that is still too fast. When the law allows less than the floor
     // the robot must stop, not creep at the floor.
-    let stop = allowed.is_none_or(|f| f < floor);
-    let clear = allowed_at(cfg.resume_hysteresis_m).is_some_and(|f| f >= floor);
-    // S_p exported for the most critical link at the commanded speed.
-    let (protective_m, protective_margin_m) = protective(iso, &pairs, commanded);
+    let stop = search.allowed.is_none_or(|f| f < floor);
+    // Hazard: chattering stop/go at the boundary: resume only with the hysteresis margin.
+    let clear = !stop
+        && iso_search(&inputs, &bodies, &clouds, cfg.resume_hysteresis_m)
+            .allowed
+            .is_some_and(|f| f >= floor);
+    // The export also covers the overall closest pair, which the search may have proven
+    // harmless and skipped: the dashboard's margin is then that pair's.
+    let mut pairs = search.pairs;
+    if let Some(hit) = nearest
+        && let Some((gap, rp, hp)) = fusion::axis_points(now, cameras, &robot.0, &hit)
+        && let (Some(link), Some(lv)) = (robot.0.links.get(hit.link), robot.1.get(hit.link))
+    {
+        pairs.push(LinkPair {
+            link: hit.link,
+            separation_m: gap,
+            v_full: toward_full(link, lv, rp, hp, inputs.to_full),
+        });
+    }
+    let (protective_m, protective_margin_m) = protective(iso, &inputs.arm, &pairs, commanded);
     Evaluation {
         separation_m,
         closest,
-        allowed: allowed.unwrap_or(0.0).clamp(floor, 1.0),
+        allowed: search.allowed.unwrap_or(0.0).clamp(floor, 1.0),
         stop,
         clear,
         protective_m,
         protective_margin_m,
+        arm: inputs.arm,
         pairs,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! The per-pair ISO law against a brute-force evaluation of every pair.
+
+    use proptest::prelude::*;
+
+    use super::*;
+    use crate::core::config::StoppingModel;
+    use crate::core::tests::standing;
+    use crate::core::track::RobotTrack;
+    use crate::geometry::{HumanModel, RobotGeometry};
+    use crate::kinematics::RobotModel;
+
+    fn iso(assumed: f64, accel: f64) -> Iso15066 {
+        Iso15066 {
+            human_speed_mps: 1.6,
+            reaction_time_s: 0.25,
+            intrusion_distance_m: 0.1,
+            human_uncertainty_m: 0.05,
+            robot_uncertainty_m: 0.02,
+            assumed_robot_speed_mps: assumed,
+            robot_acceleration_mps2: accel,
+            stopping: StoppingModel::Deceleration {
+                deceleration_mps2: 2.0,
+            },
+        }
+    }
+
+    fn robot_at(q: [f64; 6], qd: [f64; 6], slider: f64) -> (RobotStatus, RobotTrack) {
+        let model = RobotModel::by_name("ur10").unwrap_or_else(|| panic!("ur10"));
+        let geom = RobotGeometry::example_ur10();
+        let mut st = RobotStatus::at_rest(q, [0.0; 6], 0.0);
+        st.qd = qd;
+        st.target_speed_fraction = slider;
+        let mut track = RobotTrack::default();
+        let _ = track.offer(st.clone(), Time::ZERO, &model, &geom);
+        (st, track)
+    }
+
+    /// Every pair, no pruning: the oracle.
+    fn brute_force(
+        inputs: &IsoInputs<'_>,
+        bodies: &[BodyCapsules],
+        clouds: &[Vec<[f64; 3]>],
+        margin: f64,
+    ) -> Option<f64> {
+        let (caps, vel) = inputs.robot;
+        let mut best = Some(1.0_f64);
+        let mut take = |f: Option<f64>| {
+            best = match (best, f) {
+                (Some(b), Some(f)) => Some(b.min(f)),
+                _ => None,
+            }
+        };
+        for (link, lv) in caps.links.iter().zip(vel) {
+            for body in bodies {
+                for part in &body.parts {
+                    let (cr, ch, d2) =
+                        geometry::closest_points_segments(link.a, link.b, part.a, part.b);
+                    let d = (d2.sqrt() - link.radius - part.radius).max(0.0);
+                    let v = toward_full(link, lv, cr, ch, inputs.to_full);
+                    take(law::max_fraction(inputs.iso, &inputs.arm, v, d - margin));
+                }
+            }
+            for p in clouds.iter().flatten() {
+                let cr = geometry::closest_point_segment(link.a, link.b, *p);
+                let d = (norm(sub(*p, cr)) - link.radius).max(0.0);
+                let v = toward_full(link, lv, cr, *p, inputs.to_full);
+                take(law::max_fraction(inputs.iso, &inputs.arm, v, d - margin));
+            }
+        }
+        best
+    }
+
+    fn bodies_at(spots: &[(f64, f64)]) -> Vec<BodyCapsules> {
+        let human = HumanModel::example();
+        spots
+            .iter()
+            .enumerate()
+            .map(|(i, (x, y))| {
+                geometry::body_capsules(
+                    &human,
+                    crate::core::JointSet::KinectV2_25,
+                    &standing(i as u64 + 1, *x, *y, false),
+                )
+            })
+            .collect()
+    }
+
+    fn search(
+        inputs: &IsoInputs<'_>,
+        bodies: &[BodyCapsules],
+        clouds: &[Vec<[f64; 3]>],
+        margin: f64,
+    ) -> Option<f64> {
+        let bounds: Vec<Option<fusion::Bound>> = bodies.iter().map(fusion::body_bound).collect();
+        let refs: Vec<(&BodyCapsules, Option<&fusion::Bound>)> = bodies
+            .iter()
+            .zip(&bounds)
+            .map(|(b, o)| (b, o.as_ref()))
+            .collect();
+        iso_search(inputs, &refs, clouds, margin).allowed
+    }
+
+    fn spot() -> impl Strategy<Value = (f64, f64)> {
+        (0.3f64..3.0, 0.0f64..std::f64::consts::TAU).prop_map(|(r, a)| (r * a.cos(), r * a.sin()))
+    }
+
+    fn joints() -> impl Strategy<Value = ([f64; 6], [f64; 6])> {
+        (
+            prop::array::uniform6(-3.0f64..3.0),
+            prop::array::uniform6(-1.5f64..1.5),
+        )
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(200))]
+
+        #[test]
+        fn iso_pruned_search_equals_brute_force(
+            (q, qd) in joints(),
+            slider in 0.05f64..1.0,
+            spots in prop::collection::vec(spot(), 0..6),
+            cloud in prop::collection::vec(prop::array::uniform3(-2.5f64..2.5), 0..8),
+            assumed in prop::sample::select(vec![0.0, 0.5, 1.0]),
+            margin in prop::sample::select(vec![0.0, 0.1]),
+        ) {
+            let (st, track) = robot_at(q, qd, slider);
+            let Some(robot) = track.capsules.as_ref() else {
+                return Ok(()); // q outside the model's limits: no capsules
+            };
+            let iso = iso(assumed, 2.0);
+            let inputs = IsoInputs {
+                iso: &iso,
+                arm: arm_motion(&robot.1, &st, 3.0),
+                robot,
+                to_full: 1.0 / effective_slider(&st),
+            };
+            let bodies = bodies_at(&spots);
+            let clouds = vec![cloud];
+            let pruned = search(&inputs, &bodies, &clouds, margin);
+            let exact = brute_force(&inputs, &bodies, &clouds, margin);
+            prop_assert_eq!(pruned, exact);
+        }
+
+        #[test]
+        fn adding_a_body_never_raises_the_allowed_speed(
+            (q, qd) in joints(),
+            spots in prop::collection::vec(spot(), 1..6),
+            extra in spot(),
+        ) {
+            let (st, track) = robot_at(q, qd, 1.0);
+            let Some(robot) = track.capsules.as_ref() else {
+                return Ok(());
+            };
+            let iso = iso(0.0, 2.0);
+            let inputs = IsoInputs {
+                iso: &iso,
+                arm: arm_motion(&robot.1, &st, 3.0),
+                robot,
+                to_full: 1.0,
+            };
+            let before = search(&inputs, &bodies_at(&spots), &[], 0.0);
+            let mut more = spots.clone();
+            more.push(extra);
+            let after = search(&inputs, &bodies_at(&more), &[], 0.0);
+            // `None` (stop) is the lowest.
+            let rank = |f: Option<f64>| f.unwrap_or(-1.0);
+            prop_assert!(rank(after) <= rank(before), "{before:?} -> {after:?}");
+        }
     }
 }

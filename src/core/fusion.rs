@@ -83,7 +83,8 @@ pub struct Hit {
     pub gap: f64,
 }
 
-fn lower_bound(link: &LinkCapsule, b: &Bound) -> f64 {
+/// A lower bound of the surface gap between a link and any part inside a body bound.
+pub fn lower_bound(link: &LinkCapsule, b: &Bound) -> f64 {
     let (_, _, d2) = geometry::closest_points_segments(link.a, link.b, b.a, b.b);
     d2.sqrt() - link.radius - b.radius
 }

@@ -1,5 +1,14 @@
 //! The separation laws as pure functions of numbers: the thesis zones law (§6.4/§6.5) and the
 //! ISO/TS 15066 §5.5.4 protective separation distance. No state, no geometry.
+//!
+//! The ISO law is evaluated per (robot point, human point) pair as a function of the speed
+//! fraction `f` the core would command (UR time scaling: every joint speed scales with `f`).
+//! What stops is the whole arm, so the stopping time T_s comes from the arm's motion (the
+//! joint-space stop at the commanded deceleration, and the stopping model at the arm's fastest
+//! point), never from the speed toward one person; only S_r and S_s, the robot's own approach,
+//! use the pair's directed speed. During T_r the robot may still speed up: by the program's
+//! acceleration `robot_acceleration_mps2`, or up to `assumed_robot_speed_mps`. See
+//! `docs/safety.md` ("The ISO/TS 15066 law") for the derivation.
 
 use super::config::{Iso15066, StoppingModel, Zones};
 
@@ -64,6 +73,104 @@ pub fn protective_distance(iso: &Iso15066, v_r: f64) -> Option<f64> {
     )
 }
 
+/// The arm's motion at full slider, the same for every pair of one evaluation.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ArmMotion {
+    /// Fastest joint speed extrapolated to full slider, rad/s (the leading axis of a joint
+    /// stop).
+    pub omega_full_rad_s: f64,
+    /// Fastest point speed of the arm's capsule axes extrapolated to full slider, m/s.
+    pub v_arm_full_mps: f64,
+    /// Deceleration of the stop the core commands (`stop_deceleration_rad_s2`), rad/s².
+    pub stop_deceleration_rad_s2: f64,
+}
+
+/// Stopping time T_s (s) of the whole arm when the stop signal comes at the end of T_r with the
+/// slider at `f`: the longer of the joint-space stop (`stopj(a)`, the leading joint at
+/// `f · ω_full` decelerating at `a`) and the stopping model at the arm's fastest point speed
+/// reachable by then. `None` when that speed is beyond the stopping model.
+pub fn arm_stopping_time(iso: &Iso15066, arm: &ArmMotion, f: f64) -> Option<f64> {
+    let joint = if arm.stop_deceleration_rad_s2 > 0.0 {
+        f * arm.omega_full_rad_s / arm.stop_deceleration_rad_s2
+    } else {
+        f64::INFINITY
+    };
+    let v_reach = reach(iso, f * arm.v_arm_full_mps.max(iso.assumed_robot_speed_mps));
+    let (t_model, _) = stopping(&iso.stopping, v_reach)?;
+    Some(joint.max(t_model))
+}
+
+/// The speed reachable by the end of T_r from `v` (program acceleration; 0 when not given).
+fn reach(iso: &Iso15066, v: f64) -> f64 {
+    v + iso.robot_acceleration_mps2 * iso.reaction_time_s
+}
+
+/// S_p of one pair at slider fraction `f`: `v_toward_full` is the pair's robot-point speed
+/// toward its human point at full slider (>= 0). With `v_d = f · max(v_toward_full, v_assumed)`,
+/// `v_+ = v_d + a_r T_r` and the whole-arm stopping time `T_s(f)`:
+///
+/// `S_p = v_h (T_r + T_s) + (v_d T_r + a_r T_r² / 2) + max(v_+ T_s / 2, S_s(v_+)) + C + Z_d + Z_r`.
+///
+/// `None` when the stopping model does not cover the speeds (the robot may not go that fast).
+pub fn pair_protective_distance(
+    iso: &Iso15066,
+    arm: &ArmMotion,
+    v_toward_full: f64,
+    f: f64,
+) -> Option<f64> {
+    let t_r = iso.reaction_time_s;
+    let t_s = arm_stopping_time(iso, arm, f)?;
+    let v_d = f * v_toward_full.max(iso.assumed_robot_speed_mps);
+    let v_plus = reach(iso, v_d);
+    let s_r = v_d * t_r + 0.5 * iso.robot_acceleration_mps2 * t_r * t_r;
+    // Braking toward the person: a linear ramp down over the arm's T_s, or the stopping
+    // model's own distance at that speed, whichever is longer.
+    let (_, s_model) = stopping(&iso.stopping, v_plus)?;
+    let s_s = (0.5 * v_plus * t_s).max(s_model);
+    Some(
+        iso.human_speed_mps * (t_r + t_s)
+            + s_r
+            + s_s
+            + iso.intrusion_distance_m
+            + iso.human_uncertainty_m
+            + iso.robot_uncertainty_m,
+    )
+}
+
+/// Bisection steps of [`max_fraction`]: 2⁻³⁰ of full slider, far below the output deadband.
+const FRACTION_STEPS: u32 = 30;
+
+/// The largest slider fraction in [0, 1] that keeps this pair's `S_p(f) <= separation`, or
+/// `None` when even `f = 0` does not (the robot must stop). `S_p` is non-decreasing in `f`,
+/// so bisection finds it; the result is always on the safe side (`S_p(result) <= d`).
+pub fn max_fraction(
+    iso: &Iso15066,
+    arm: &ArmMotion,
+    v_toward_full: f64,
+    separation_m: f64,
+) -> Option<f64> {
+    let fits = |f: f64| {
+        pair_protective_distance(iso, arm, v_toward_full, f).is_some_and(|s| s <= separation_m)
+    };
+    // Not `!(d >= s)` spelled out: a NaN separation fits nothing.
+    if !fits(0.0) {
+        return None;
+    }
+    if fits(1.0) {
+        return Some(1.0);
+    }
+    let (mut lo, mut hi) = (0.0, 1.0);
+    for _ in 0..FRACTION_STEPS {
+        let mid = 0.5 * (lo + hi);
+        if fits(mid) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Some(lo)
+}
+
 /// The highest robot speed toward the person (m/s) that keeps `S_p(v) <= separation`, or `None`
 /// when even standing still does not (the robot must stop). `S_p` is non-decreasing in `v`.
 pub fn max_robot_speed(iso: &Iso15066, separation_m: f64) -> Option<f64> {
@@ -117,7 +224,80 @@ mod tests {
             human_uncertainty_m: 0.1,
             robot_uncertainty_m: 0.05,
             assumed_robot_speed_mps: 0.0,
+            robot_acceleration_mps2: 0.0,
             stopping,
+        }
+    }
+
+    fn arm(omega: f64, v_arm: f64) -> ArmMotion {
+        ArmMotion {
+            omega_full_rad_s: omega,
+            v_arm_full_mps: v_arm,
+            stop_deceleration_rad_s2: 3.0,
+        }
+    }
+
+    fn decel(a: f64) -> StoppingModel {
+        StoppingModel::Deceleration {
+            deceleration_mps2: a,
+        }
+    }
+
+    #[test]
+    fn a_sideways_sweep_still_needs_its_stopping_time() {
+        // Review F1: the wrist sweeps at 0.924 m/s perpendicular to the person (no speed toward
+        // them). T_s is the arm's: 0.924 / 2 = 0.462 s, so S_p = 1.6 (0.25 + 0.462) + 0.35.
+        let p = iso(decel(2.0));
+        let sp = pair_protective_distance(&p, &arm(1.0, 0.924), 0.0, 1.0).unwrap_or(0.0);
+        assert!((sp - (1.6 * (0.25 + 0.462) + 0.35)).abs() < 1e-9, "{sp}");
+        // The joint-space stop is longer when the leading joint is fast: 2.0 rad/s at 3 rad/s².
+        let sp = pair_protective_distance(&p, &arm(2.0, 0.924), 0.0, 1.0).unwrap_or(0.0);
+        assert!(
+            (sp - (1.6 * (0.25 + 2.0 / 3.0) + 0.35)).abs() < 1e-9,
+            "{sp}"
+        );
+        // The slider scales every speed, and with it T_s.
+        let sp = pair_protective_distance(&p, &arm(1.0, 0.924), 0.0, 0.5).unwrap_or(0.0);
+        assert!((sp - (1.6 * (0.25 + 0.231) + 0.35)).abs() < 1e-9, "{sp}");
+    }
+
+    #[test]
+    fn the_robot_may_speed_up_toward_the_person_during_the_reaction_time() {
+        // At rest, with the program's acceleration a_r = 2 m/s²: S_r = a_r T_r² / 2 and the
+        // speed reached, a_r T_r = 0.5 m/s, must still be braked (T_s from the model).
+        let mut p = iso(decel(2.0));
+        p.robot_acceleration_mps2 = 2.0;
+        let sp = pair_protective_distance(&p, &arm(0.0, 0.0), 0.0, 0.0).unwrap_or(0.0);
+        let (t_s, v_plus) = (0.5 / 2.0, 0.5);
+        let want = 1.6 * (0.25 + t_s) + 0.5 * 2.0 * 0.0625 + (0.5 * v_plus * t_s) + 0.35;
+        assert!((sp - want).abs() < 1e-9, "{sp} vs {want}");
+        // With the program's maximum instead: the robot is taken to move at it already.
+        let mut p = iso(decel(2.0));
+        p.assumed_robot_speed_mps = 1.0;
+        let sp = pair_protective_distance(&p, &arm(0.0, 0.0), 0.0, 1.0).unwrap_or(0.0);
+        let want = 1.6 * (0.25 + 0.5) + 0.25 + 0.25 + 0.35;
+        assert!((sp - want).abs() < 1e-9, "{sp} vs {want}");
+    }
+
+    #[test]
+    fn max_fraction_is_the_largest_safe_fraction() {
+        let mut p = iso(decel(1.5));
+        p.robot_acceleration_mps2 = 1.0;
+        let a = arm(1.2, 1.1);
+        for v in [0.0, 0.3, 0.9, 1.1] {
+            let s0 = pair_protective_distance(&p, &a, v, 0.0).unwrap_or(f64::INFINITY);
+            assert_eq!(max_fraction(&p, &a, v, s0 - 1e-3), None);
+            assert_eq!(max_fraction(&p, &a, v, f64::NAN), None);
+            for d in [s0, s0 + 0.1, s0 + 0.4, s0 + 3.0] {
+                let f = max_fraction(&p, &a, v, d).unwrap_or(-1.0);
+                assert!((0.0..=1.0).contains(&f), "{f}");
+                let sp = pair_protective_distance(&p, &a, v, f).unwrap_or(f64::INFINITY);
+                assert!(sp <= d, "S_p({f}) = {sp} > {d}");
+                if f < 1.0 {
+                    let more = pair_protective_distance(&p, &a, v, f + 1e-6).unwrap_or(0.0);
+                    assert!(more > d - 1e-6, "f = {f} is not the largest for d = {d}");
+                }
+            }
         }
     }
 

@@ -45,6 +45,7 @@ fn iso(a: &Iso15066, b: &Iso15066) -> Iso15066 {
         human_uncertainty_m: a.human_uncertainty_m.max(b.human_uncertainty_m),
         robot_uncertainty_m: a.robot_uncertainty_m.max(b.robot_uncertainty_m),
         assumed_robot_speed_mps: a.assumed_robot_speed_mps.max(b.assumed_robot_speed_mps),
+        robot_acceleration_mps2: a.robot_acceleration_mps2.max(b.robot_acceleration_mps2),
         stopping,
     }
 }

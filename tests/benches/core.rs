@@ -37,6 +37,7 @@ intrusion_distance_m = 0.1
 human_uncertainty_m = 0.05
 robot_uncertainty_m = 0.02
 assumed_robot_speed_mps = 0.0
+robot_acceleration_mps2 = 2.0
 stopping = "deceleration"
 stopping_deceleration_mps2 = 2.0
 [pose_stop]
