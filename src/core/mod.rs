@@ -4,8 +4,13 @@
 //!
 //! Reading order: [`input`] and [`output`] (the contract with the shell), [`config`] (the
 //! `[safety]` section and [`CoreConfig`]), [`state`] (states and causes), [`law`] (the zones
-//! and ISO/TS 15066 formulas), then [`Controller`]. The rules and the hazards they cover are in
-//! `docs/safety.md`.
+//! and ISO/TS 15066 formulas), then [`Controller`] (`controller.rs`: the map of one decision
+//! cycle) and the concerns it composes, each owning its state: [`track`] (per-source data and
+//! plausibility), [`faults`] (fault priority, readiness), [`eval`] and [`fusion`] (separation
+//! law over the fresh data), [`latch`] (one latch type: phases, evidence, release, reset),
+//! [`pose`] (raised hands), [`ramp`] (the speed ramp), [`reconfig`] and [`merge`] (config
+//! changes), [`timer`] (named deadlines), [`snapshot`] (what `/api/status` shows). The rules
+//! and the hazards they cover are in `docs/safety.md`.
 
 #![deny(clippy::disallowed_methods, clippy::disallowed_types)]
 #![warn(missing_docs)]
@@ -13,26 +18,35 @@
 pub mod config;
 mod controller;
 pub mod eval;
+pub mod faults;
 pub mod fusion;
 pub mod input;
+pub mod latch;
 pub mod law;
 pub mod merge;
 pub mod output;
+pub mod pose;
+pub mod ramp;
+pub mod reconfig;
 pub mod snapshot;
 pub mod state;
 pub mod time;
+pub mod timer;
 pub mod track;
 
 pub use config::{CameraRequirement, CoreConfig, SafetyConfig, SafetyConfigRaw};
-pub use controller::{Controller, EVENT_HISTORY, RAMP_TICK};
+pub use controller::{Controller, EVENT_HISTORY, Phase};
 pub use eval::ClosestPair;
 pub use input::{
     Body, CameraObservation, Input, Joint, JointSet, MAX_POINTS, PointCloudObservation, RobotStatus,
 };
+pub use latch::{Evidence, Latch, LatchKind, LatchPhase, Release, ResetRefusal};
 pub use output::{Alarm, Output, RobotCommand};
+pub use ramp::RAMP_TICK;
 pub use snapshot::CoreSnapshot;
-pub use state::{Cause, Implausible, SafetyState};
+pub use state::{Cause, Implausible, SafetyState, StateName};
 pub use time::Time;
+pub use timer::Timer;
 
 #[cfg(test)]
 mod props;

@@ -2,7 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::state::Cause;
+use super::latch::ResetRefusal;
+use super::state::{Cause, StateName};
 use super::time::Time;
 
 /// A command for the robot link. The link turns it into RTDE inputs, URScript or dashboard calls.
@@ -24,11 +25,11 @@ pub enum RobotCommand {
 pub enum Alarm {
     /// The core entered `fault` with this cause.
     Fault(Cause),
-    /// An operator reset was refused (nothing latched, or the hand is still raised, or the
-    /// core is in a state a reset cannot leave).
+    /// An operator reset was refused (nothing latched, the hand is still raised, or the
+    /// camera that saw it is not fresh).
     ResetRejected {
-        /// Why.
-        reason: String,
+        /// Why; `Display` gives the operator-facing sentence.
+        reason: ResetRefusal,
     },
     /// A config change was accepted; `deferred` when it loosens a limit while a hazard is
     /// present, so only its tightening parts apply now.
@@ -47,12 +48,12 @@ pub enum Output {
     Robot(RobotCommand),
     /// The safety state changed (by name, or the cause of a stopped state changed).
     StateChanged {
-        /// When.
+        /// Core time of the change.
         at: Time,
-        /// The previous state name.
-        from: String,
-        /// The new state name.
-        to: String,
+        /// The previous state.
+        from: StateName,
+        /// The new state.
+        to: StateName,
         /// The cause of the new state, if it is a stopped state.
         cause: Option<Cause>,
     },

@@ -7,6 +7,7 @@ use serde::Serialize;
 
 use super::config::{CoreConfig, Law};
 use super::eval::{ClosestPair, Evaluation};
+use super::faults::IgnoreReason;
 use super::input::RobotStatus;
 use super::state::SafetyState;
 use super::time::Time;
@@ -157,7 +158,7 @@ pub(super) struct View<'a> {
     pub(super) cameras: &'a [CameraTrack],
     pub(super) robot: &'a RobotTrack,
     pub(super) events: &'a VecDeque<EventRecord>,
-    pub(super) ignored: &'a BTreeMap<&'static str, u64>,
+    pub(super) ignored: &'a BTreeMap<IgnoreReason, u64>,
 }
 
 fn ms(d: std::time::Duration) -> u64 {
@@ -256,7 +257,7 @@ pub(super) fn build(v: View<'_>) -> CoreSnapshot {
         ignored_inputs: v
             .ignored
             .iter()
-            .map(|(k, n)| ((*k).to_string(), *n))
+            .map(|(k, n)| (k.as_str().to_string(), *n))
             .collect(),
     }
 }

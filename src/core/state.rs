@@ -132,6 +132,54 @@ impl fmt::Display for Cause {
     }
 }
 
+/// The name of a safety state, without its data: what `Output::StateChanged` carries. `as_str`
+/// (and `Display`, and serde) give the spec strings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StateName {
+    /// `startup`.
+    Startup,
+    /// `normal`.
+    Normal,
+    /// `reduced_speed`.
+    ReducedSpeed,
+    /// `monitored_stop`.
+    MonitoredStop,
+    /// `pose_stop`.
+    PoseStop,
+    /// `fault`.
+    Fault,
+}
+
+impl StateName {
+    /// `startup`, `normal`, `reduced_speed`, `monitored_stop`, `pose_stop` or `fault`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            StateName::Startup => "startup",
+            StateName::Normal => "normal",
+            StateName::ReducedSpeed => "reduced_speed",
+            StateName::MonitoredStop => "monitored_stop",
+            StateName::PoseStop => "pose_stop",
+            StateName::Fault => "fault",
+        }
+    }
+
+    /// Whether this is a stop that a protective rule holds (`monitored_stop`, `pose_stop`,
+    /// `fault`); `startup` is stopped too, but no rule fired.
+    pub fn is_protective_stop(self) -> bool {
+        matches!(
+            self,
+            StateName::MonitoredStop | StateName::PoseStop | StateName::Fault
+        )
+    }
+}
+
+impl fmt::Display for StateName {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
 /// The safety state (product spec §6). `name()` gives the spec strings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum SafetyState {
@@ -168,16 +216,21 @@ pub enum SafetyState {
 }
 
 impl SafetyState {
+    /// The state's name without its data.
+    pub fn kind(&self) -> StateName {
+        match self {
+            SafetyState::Startup => StateName::Startup,
+            SafetyState::Normal => StateName::Normal,
+            SafetyState::ReducedSpeed { .. } => StateName::ReducedSpeed,
+            SafetyState::MonitoredStop { .. } => StateName::MonitoredStop,
+            SafetyState::PoseStop { .. } => StateName::PoseStop,
+            SafetyState::Fault { .. } => StateName::Fault,
+        }
+    }
+
     /// `startup`, `normal`, `reduced_speed`, `monitored_stop`, `pose_stop` or `fault`.
     pub fn name(&self) -> &'static str {
-        match self {
-            SafetyState::Startup => "startup",
-            SafetyState::Normal => "normal",
-            SafetyState::ReducedSpeed { .. } => "reduced_speed",
-            SafetyState::MonitoredStop { .. } => "monitored_stop",
-            SafetyState::PoseStop { .. } => "pose_stop",
-            SafetyState::Fault { .. } => "fault",
-        }
+        self.kind().as_str()
     }
 
     /// The cause, for the stopped states.

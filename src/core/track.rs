@@ -334,8 +334,6 @@ impl CameraTrack {
 pub struct RobotTrack {
     /// Link state as last reported.
     pub connected: bool,
-    /// Whether the link was ever up (before that, "down" is startup, not a fault).
-    pub ever_connected: bool,
     /// Latest plausible status and its receive time.
     pub status: Option<(RobotStatus, Time)>,
     /// Capsules at the latest status, and the velocities of each capsule's end points.
@@ -423,7 +421,6 @@ impl RobotTrack {
         geom: &RobotGeometry,
     ) -> Result<(), Implausible> {
         self.connected = true;
-        self.ever_connected = true;
         if let Err(why) = check_robot(&st, model) {
             self.status = None;
             self.capsules = None;
@@ -443,6 +440,11 @@ impl RobotTrack {
         if let Some((st, now)) = self.status.take() {
             let _ = self.offer(st, now, model, geom);
         }
+    }
+
+    /// The link came up (a status follows; until then the state is not fresh).
+    pub fn link_up(&mut self) {
+        self.connected = true;
     }
 
     /// The link went down: forget the state (it no longer describes the robot).

@@ -371,10 +371,7 @@ impl ControllerTask {
                     }
                 }
                 Output::StateChanged {
-                    at,
-                    from,
-                    to,
-                    cause,
+                    from, to, cause, ..
                 } => {
                     state_changed = true;
                     let snapshot = self.core.snapshot();
@@ -386,16 +383,15 @@ impl ControllerTask {
                         separation_m = snapshot.min_separation_m.map(|d| format!("{d:.3}")).as_deref().unwrap_or("none"),
                         "safety state changed"
                     );
-                    self.metrics.set_state(&to);
+                    self.metrics.set_state(to.as_str());
                     if let Some(cause) = &cause
-                        && matches!(to.as_str(), "monitored_stop" | "pose_stop" | "fault")
+                        && to.is_protective_stop()
                     {
                         self.metrics.stopped(cause.kind());
                         if let Some(recorder) = self.recorder.as_mut() {
                             let _ = recorder.write(cause.kind(), false, &self.metrics);
                         }
                     }
-                    let _ = at;
                 }
                 Output::Alarm(alarm) => {
                     tracing::warn!(alarm = ?alarm, "safety alarm");

@@ -1,0 +1,102 @@
+//! Fault priority and readiness: which input problem puts the core in `fault`, in which order,
+//! and when every input the core needs is there for the first start. Also the counters of
+//! inputs the core ignored ([`IgnoreReason`]).
+//!
+//! Priority (the first that holds is the cause): implausible robot data, implausible camera
+//! data, then (once started) robot link down, robot state stale, a required camera stale, no
+//! camera fresh at all. Implausible data outranks link loss and staleness because it is the
+//! more specific diagnosis: a robot reporting impossible joints is also "fresh", and an
+//! operator must see that the data is wrong, not only that it is old.
+
+use std::fmt;
+
+use super::config::CoreConfig;
+use super::state::Cause;
+use super::time::Time;
+use super::track::{CameraTrack, RobotTrack};
+
+/// The first active fault condition, in priority order. Before the first start (`started`
+/// false) missing inputs are `startup`, not a fault; only implausible data faults.
+pub fn condition(
+    cfg: &CoreConfig,
+    cameras: &[CameraTrack],
+    robot: &RobotTrack,
+    started: bool,
+    now: Time,
+) -> Option<Cause> {
+    if let Some(reason) = robot.implausible {
+        return Some(Cause::ImplausibleRobot { reason });
+    }
+    if let Some(c) = cameras.iter().find(|c| c.implausible.is_some()) {
+        return Some(Cause::ImplausibleCamera {
+            camera_id: c.req.id.clone(),
+            reason: c.implausible?,
+        });
+    }
+    if !started {
+        return None;
+    }
+    // Hazard: moving on a robot state that no longer describes the robot.
+    if !robot.connected {
+        return Some(Cause::RobotLinkDown);
+    }
+    if !robot.is_fresh(now, cfg.safety.robot_state_timeout) {
+        return Some(Cause::RobotStateStale);
+    }
+    // Hazard: a blind camera read as an empty cell (the thesis's fail-unsafe path).
+    if let Some(c) = cameras.iter().find(|c| c.req.required && !c.is_fresh(now)) {
+        return Some(Cause::CameraStale {
+            camera_id: c.req.id.clone(),
+        });
+    }
+    if !cameras.iter().any(|c| c.is_fresh(now)) {
+        return Some(Cause::NoFreshCamera);
+    }
+    None
+}
+
+/// Whether every input the first start needs is there: the link up, a fresh robot state,
+/// every required camera fresh and at least one camera fresh. Hazard: an unexpected start on
+/// partial data.
+pub fn all_inputs_ready(
+    cfg: &CoreConfig,
+    cameras: &[CameraTrack],
+    robot: &RobotTrack,
+    now: Time,
+) -> bool {
+    robot.connected
+        && robot.is_fresh(now, cfg.safety.robot_state_timeout)
+        && cameras.iter().all(|c| !c.req.required || c.is_fresh(now))
+        && cameras.iter().any(|c| c.is_fresh(now))
+}
+
+/// Why the core ignored an input (counted, shown in the snapshot as `ignored_inputs`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum IgnoreReason {
+    /// A frame from a camera the config does not name.
+    UnknownCamera,
+    /// A frame at or below the camera's last sequence number or capture time.
+    OutOfOrderFrame,
+    /// A frame that cannot be real (it also faults the core).
+    ImplausibleFrame,
+    /// A robot status that cannot be real (it also faults the core).
+    ImplausibleRobotStatus,
+}
+
+impl IgnoreReason {
+    /// snake_case name (the snapshot's key).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            IgnoreReason::UnknownCamera => "unknown_camera",
+            IgnoreReason::OutOfOrderFrame => "out_of_order_frame",
+            IgnoreReason::ImplausibleFrame => "implausible_frame",
+            IgnoreReason::ImplausibleRobotStatus => "implausible_robot_status",
+        }
+    }
+}
+
+impl fmt::Display for IgnoreReason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}

@@ -1,0 +1,266 @@
+//! Latches: the memory of a protective rule. A rule that stops the robot (a fault, a person
+//! inside the stop distance, a raised hand) does not let go the moment its cause disappears:
+//! its latch holds the stop until the evidence says the cause is gone, and then releases it
+//! the way its [`Release`] says (after the cause stayed clear for a delay, or only on an
+//! operator reset).
+//!
+//! One type for every latch: a [`Latch`] is a [`LatchKind`], the cause that armed it, when, and
+//! its [`LatchPhase`]. Each cycle the owning rule reports an [`Evidence`] and [`Latch::observe`]
+//! advances the phase; the rules differ only in the evidence they compute and the release they
+//! pass, not in hand-written release code.
+//!
+//! Invariants:
+//! - A latch is released only by `observe` (`Clear` evidence held for the release delay) or by
+//!   [`Latch::reset`] (an operator, with `Clear` evidence at that moment). Nothing else drops a
+//!   latch, except the controller when the rule itself is switched off by config (pose stop
+//!   disabled).
+//! - `Unknown` evidence (a hysteresis band, or the camera that saw the cause is not fresh)
+//!   never advances a release: clearing restarts from the next `Clear`.
+//! - A cleared cause that comes back (`Active`) puts the latch back in `Held`.
+
+use std::fmt;
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+
+use super::state::Cause;
+use super::time::Time;
+
+/// Which protective rule a latch belongs to. New latched rules (a start interlock, a stop that
+/// was not effective) add a variant here and a slot in the controller's `Latches`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LatchKind {
+    /// Stale, missing or implausible inputs.
+    Fault,
+    /// A person at or inside the stop (zones) or protective (ISO) distance.
+    Separation,
+    /// A raised hand held for the pose stop's hold time.
+    Pose,
+}
+
+impl LatchKind {
+    /// Whether the latch shows the currently active cause rather than the one that armed it.
+    /// Faults do: an operator must see what is wrong now, not what went wrong first.
+    fn follows_cause(self) -> bool {
+        matches!(self, LatchKind::Fault)
+    }
+}
+
+/// Where a latch is in its release.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LatchPhase {
+    /// The cause is active, or nothing is known about it.
+    Held,
+    /// The cause has been clear continuously since `since`; the latch releases after the
+    /// release delay.
+    Clearing {
+        /// When the cause was first seen clear (continuously since).
+        since: Time,
+    },
+    /// The cause is clear, and only an operator reset releases the latch.
+    AwaitingReset,
+}
+
+/// What the owning rule saw this cycle.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Evidence {
+    /// The cause is present (arms the latch, or keeps it held).
+    Active(Cause),
+    /// Evidence that the cause is gone.
+    Clear,
+    /// Neither: inside a hysteresis band, or the source that saw the cause is not fresh.
+    /// Clearing stops; nothing releases.
+    Unknown,
+}
+
+/// How a latch is released once its cause is clear.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Release {
+    /// After the cause stayed clear for this long.
+    AfterClear(Duration),
+    /// Only by an operator reset.
+    OperatorReset,
+}
+
+/// One protective rule's memory.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Latch {
+    /// The rule.
+    pub kind: LatchKind,
+    /// What armed it (for a fault: what is wrong now).
+    pub cause: Cause,
+    /// When it was armed.
+    pub since: Time,
+    /// Where it is in its release.
+    pub phase: LatchPhase,
+}
+
+/// Why an operator reset was refused. `Display` gives the operator-facing sentence.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ResetRefusal {
+    /// No latch that a reset releases is set.
+    NothingLatched,
+    /// The raised hand that latched the stop is still seen.
+    HandStillRaised,
+    /// The camera that saw the pose is not fresh, so "the hand is down" cannot be known.
+    CameraNotFresh,
+}
+
+impl ResetRefusal {
+    /// The sentence shown to operators and in transcripts.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ResetRefusal::NothingLatched => "nothing is latched",
+            ResetRefusal::HandStillRaised => "a hand is still raised",
+            ResetRefusal::CameraNotFresh => "the camera that saw the pose is not fresh",
+        }
+    }
+}
+
+impl fmt::Display for ResetRefusal {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl Latch {
+    /// Advances the latch in `slot` with this cycle's evidence: `Active` arms or re-holds it,
+    /// `Clear` moves it towards its release, `Unknown` stops the clearing. Returns the latch
+    /// that was released this cycle, if any.
+    pub fn observe(
+        slot: &mut Option<Latch>,
+        kind: LatchKind,
+        evidence: Evidence,
+        now: Time,
+        release: Release,
+    ) -> Option<Latch> {
+        let Some(latch) = slot.as_mut() else {
+            if let Evidence::Active(cause) = evidence {
+                *slot = Some(Latch {
+                    kind,
+                    cause,
+                    since: now,
+                    phase: LatchPhase::Held,
+                });
+            }
+            return None;
+        };
+        match evidence {
+            Evidence::Active(cause) => {
+                latch.phase = LatchPhase::Held;
+                if kind.follows_cause() {
+                    latch.cause = cause;
+                }
+            }
+            Evidence::Unknown => latch.phase = LatchPhase::Held,
+            Evidence::Clear => match release {
+                Release::AfterClear(delay) => {
+                    let since = match latch.phase {
+                        LatchPhase::Clearing { since } => since,
+                        LatchPhase::Held | LatchPhase::AwaitingReset => now,
+                    };
+                    latch.phase = LatchPhase::Clearing { since };
+                    if now >= since.saturating_add(delay) {
+                        return slot.take();
+                    }
+                }
+                Release::OperatorReset => latch.phase = LatchPhase::AwaitingReset,
+            },
+        }
+        None
+    }
+
+    /// An operator reset of the latch in `slot`, given the evidence at the moment of the
+    /// reset. Hazard: an unexpected restart. A reset is a separate, explicit action and is
+    /// accepted only once the cause is known to be gone; motion then still needs every other
+    /// rule.
+    pub fn reset(slot: &mut Option<Latch>, evidence: ResetEvidence) -> Result<Latch, ResetRefusal> {
+        if slot.is_none() {
+            return Err(ResetRefusal::NothingLatched);
+        }
+        match evidence {
+            ResetEvidence::Clear => slot.take().ok_or(ResetRefusal::NothingLatched),
+            ResetEvidence::Refused(why) => Err(why),
+        }
+    }
+
+    /// When the latch releases if its cause stays clear (`None` unless it is clearing).
+    pub fn release_deadline(&self, release: Release) -> Option<Time> {
+        match (self.phase, release) {
+            (LatchPhase::Clearing { since }, Release::AfterClear(delay)) => {
+                Some(since.saturating_add(delay))
+            }
+            _ => None,
+        }
+    }
+}
+
+/// What the owning rule knows when an operator asks for a reset.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ResetEvidence {
+    /// The cause is known to be gone: the reset is accepted.
+    Clear,
+    /// The reset is refused for this reason.
+    Refused(ResetRefusal),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DELAY: Release = Release::AfterClear(Duration::from_millis(500));
+
+    fn ms(t: u64) -> Time {
+        Time::from_millis(t)
+    }
+
+    #[test]
+    fn clear_evidence_releases_after_the_delay_and_unknown_restarts_it() {
+        let mut slot = None;
+        let kind = LatchKind::Separation;
+        let cause = Cause::SeparationBelowStopDistance;
+        Latch::observe(&mut slot, kind, Evidence::Active(cause), ms(0), DELAY);
+        assert_eq!(slot.as_ref().map(|l| l.phase), Some(LatchPhase::Held));
+        Latch::observe(&mut slot, kind, Evidence::Clear, ms(100), DELAY);
+        assert_eq!(
+            slot.as_ref().map(|l| l.phase),
+            Some(LatchPhase::Clearing { since: ms(100) })
+        );
+        Latch::observe(&mut slot, kind, Evidence::Unknown, ms(400), DELAY);
+        Latch::observe(&mut slot, kind, Evidence::Clear, ms(500), DELAY);
+        assert!(Latch::observe(&mut slot, kind, Evidence::Clear, ms(999), DELAY).is_none());
+        let released = Latch::observe(&mut slot, kind, Evidence::Clear, ms(1000), DELAY);
+        assert_eq!(released.map(|l| l.since), Some(ms(0)));
+        assert!(slot.is_none());
+    }
+
+    #[test]
+    fn an_operator_latch_waits_for_a_reset_with_clear_evidence() {
+        let mut slot = None;
+        let kind = LatchKind::Pose;
+        let cause = Cause::HandAboveHead {
+            camera_id: "cam0".into(),
+            body_id: 1,
+        };
+        let manual = Release::OperatorReset;
+        Latch::observe(&mut slot, kind, Evidence::Active(cause), ms(0), manual);
+        Latch::observe(&mut slot, kind, Evidence::Clear, ms(60_000), manual);
+        assert_eq!(
+            slot.as_ref().map(|l| l.phase),
+            Some(LatchPhase::AwaitingReset)
+        );
+        let refused = ResetEvidence::Refused(ResetRefusal::HandStillRaised);
+        assert_eq!(
+            Latch::reset(&mut slot, refused).err(),
+            Some(ResetRefusal::HandStillRaised)
+        );
+        assert!(Latch::reset(&mut slot, ResetEvidence::Clear).is_ok());
+        assert_eq!(
+            Latch::reset(&mut slot, ResetEvidence::Clear).err(),
+            Some(ResetRefusal::NothingLatched)
+        );
+    }
+}
