@@ -39,6 +39,8 @@ pub enum Command {
     Replay(ReplayArgs),
     /// Validate a config file and print every problem with its key path.
     CheckConfig(CheckConfigArgs),
+    /// Solve a camera's [cameras.pose] from robot TCP positions and marker positions.
+    Calibrate(CalibrateArgs),
     /// Kinematics tools.
     #[command(subcommand)]
     Kin(KinCommand),
@@ -141,6 +143,29 @@ pub struct ReplayArgs {
 pub struct CheckConfigArgs {
     /// Config file to validate.
     pub path: PathBuf,
+}
+
+/// `cellguard calibrate`.
+#[derive(Debug, Args)]
+pub struct CalibrateArgs {
+    /// CSV of pairs: tcp_x,tcp_y,tcp_z,cam_x,cam_y,cam_z (metres), one robot pose a line.
+    #[arg(long)]
+    pub pairs: Option<PathBuf>,
+    /// CSV of TCP positions tcp_x,tcp_y,tcp_z (metres, robot base frame), with --markers.
+    #[arg(long)]
+    pub tcp: Option<PathBuf>,
+    /// NDJSON of the bridge's `calib` messages, one per TCP position, in the same order.
+    #[arg(long)]
+    pub markers: Option<PathBuf>,
+    /// Only markers of this camera.
+    #[arg(long)]
+    pub camera_id: Option<String>,
+    /// Config whose [geometry.robot] base pose maps TCP positions into the world frame.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Refuse a solution whose RMS residual is above this (mm).
+    #[arg(long, default_value_t = 10.0)]
+    pub max_rms_mm: f64,
 }
 
 /// `cellguard kin ...`.

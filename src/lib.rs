@@ -18,10 +18,12 @@
 //! - [`sim`]: the simulated UR controller and simulated cameras (never imported by the control path).
 //! - [`app`]: wiring of tasks, shutdown order, the `run` and `demo` commands.
 //! - [`cli`]: the command line as the product spec defines it.
+//! - [`calibrate`]: `cellguard calibrate`, camera extrinsics from robot TCP positions.
 //! - [`build_info`]: version, git commit and config format of this binary.
 
 pub mod app;
 pub mod build_info;
+pub mod calibrate;
 pub mod cli;
 pub mod config;
 pub mod config_problem;

@@ -32,6 +32,7 @@ fn main() -> ExitCode {
         Command::SimCamera(args) => cellguard::sim::camera::run_cli(&args),
         Command::Replay(args) => cellguard::recording::run_cli(&args),
         Command::CheckConfig(args) => cellguard::config::run_check_cli(&args),
+        Command::Calibrate(args) => cellguard::calibrate::run_cli(&args),
         Command::Kin(KinCommand::Fk(args)) => cellguard::kinematics::cli::fk(&args),
         Command::Kin(KinCommand::Ik(args)) => cellguard::kinematics::cli::ik(&args),
     };

@@ -1,4 +1,4 @@
-//! Perception (pure): joint-set tables, camera extrinsics, skeleton validation, frozen-tracker
+//! Perception (pure): joint-set tables, camera extrinsics and their calibration, skeleton validation, frozen-tracker
 //! detection, depth deprojection, and the point-cloud pipeline (crop, background, robot
 //! self-filter, outlier guard, separation).
 //!
@@ -9,6 +9,7 @@
 #![deny(clippy::disallowed_methods, clippy::disallowed_types)]
 #![warn(missing_docs)]
 
+pub mod calibration;
 pub mod depth;
 pub mod extrinsics;
 pub mod freeze;

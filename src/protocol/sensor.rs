@@ -348,6 +348,81 @@ pub fn decode_line(line: &[u8]) -> Result<SensorMessage, DecodeError> {
     }
 }
 
+/// A calibration marker as a bridge saw it: `{"v":1,"type":"calib","camera_id":..,"seq":..,
+/// "t_capture_ns":..,"units":"m"|"mm","marker":[x,y,z]}`, in the camera's frame. Read by
+/// `cellguard calibrate`; the daemon's skeleton port does not take it (`unknown_type`), since
+/// a marker is not an observation of the cell.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Calib {
+    /// Protocol version, 1.
+    pub v: u64,
+    /// Camera id.
+    pub camera_id: String,
+    /// Sequence number, informational.
+    #[serde(default)]
+    pub seq: Option<u64>,
+    /// Capture time, CLOCK_REALTIME ns, informational.
+    #[serde(default)]
+    pub t_capture_ns: Option<u64>,
+    /// `m` (default) or `mm`.
+    #[serde(default)]
+    pub units: Option<String>,
+    /// Marker position in the camera frame, in `units`.
+    pub marker: [f64; 3],
+}
+
+impl Calib {
+    /// The marker in metres.
+    pub fn marker_m(&self) -> [f64; 3] {
+        let s = if self.units.as_deref() == Some("mm") {
+            1e-3
+        } else {
+            1.0
+        };
+        self.marker.map(|v| v * s)
+    }
+}
+
+/// Decodes a `calib` line: `Ok(None)` for any other valid message type (a bridge's stream
+/// mixes them), an error for a malformed line, bad units or a non-finite marker.
+pub fn decode_calib(line: &[u8]) -> Result<Option<Calib>, DecodeError> {
+    let envelope: Envelope<'_> = serde_json::from_slice(line)
+        .map_err(|e| DecodeError::new(RejectReason::MalformedJson, None, e.to_string()))?;
+    let camera_id = envelope.camera_id.as_deref().map(str::to_owned);
+    if envelope.v != Some(PROTOCOL_VERSION) {
+        return Err(DecodeError::new(
+            RejectReason::UnsupportedVersion,
+            camera_id,
+            format!("v = {:?}", envelope.v),
+        ));
+    }
+    if envelope.kind.as_deref() != Some("calib") {
+        return Ok(None);
+    }
+    let calib: Calib = serde_json::from_slice(line).map_err(|e| {
+        DecodeError::new(
+            RejectReason::MalformedJson,
+            camera_id.clone(),
+            e.to_string(),
+        )
+    })?;
+    if !matches!(calib.units.as_deref(), None | Some("m") | Some("mm")) {
+        return Err(DecodeError::new(
+            RejectReason::BadUnits,
+            camera_id,
+            format!("units {:?}", calib.units),
+        ));
+    }
+    if !calib.marker.iter().all(|v| v.is_finite()) {
+        return Err(DecodeError::new(
+            RejectReason::NonFinite,
+            camera_id,
+            "marker",
+        ));
+    }
+    Ok(Some(calib))
+}
+
 /// Encodes a skeleton-port message as one line, newline included.
 pub fn encode_line(message: &SensorMessage) -> Vec<u8> {
     #[derive(Serialize)]

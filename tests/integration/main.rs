@@ -11,6 +11,7 @@
 
 mod util;
 
+mod calibrate;
 mod config_files;
 mod daemon;
 mod dashboard;

@@ -1,0 +1,115 @@
+//! `cellguard calibrate` end to end: TCP positions from the UR10 model the simulator runs
+//! (forward kinematics of a set of joint poses), the marker's camera-frame positions as a
+//! bridge would report them in `calib` messages (the demo camera's pose, a few mm of noise),
+//! through the binary; the printed `[cameras.pose]` must be the pose the data was made with,
+//! and noisy data must be refused.
+
+use std::process::Command;
+
+use cellguard::kinematics::RobotModel;
+use cellguard::perception::extrinsics::Extrinsics;
+
+fn demo_pose() -> Extrinsics {
+    Extrinsics::from_euler_xyz_deg([2.5, 1.0, 2.2], 113.429, -37.403, -165.254).unwrap()
+}
+
+/// Joint poses (degrees) a commissioning engineer might teach: spread over the reach.
+const POSES_DEG: [[f64; 6]; 8] = [
+    [0.0, -90.0, 90.0, -90.0, -90.0, 0.0],
+    [40.0, -70.0, 80.0, -100.0, -90.0, 0.0],
+    [-40.0, -110.0, 100.0, -80.0, -90.0, 0.0],
+    [90.0, -60.0, 60.0, -90.0, -90.0, 0.0],
+    [-90.0, -120.0, 110.0, -80.0, -90.0, 0.0],
+    [150.0, -80.0, 120.0, -130.0, -90.0, 0.0],
+    [-150.0, -50.0, 40.0, -80.0, -90.0, 0.0],
+    [20.0, -130.0, 130.0, -90.0, -90.0, 0.0],
+];
+
+fn write_inputs(dir: &std::path::Path, noise_m: f64) -> (std::path::PathBuf, std::path::PathBuf) {
+    let model = RobotModel::by_name("ur10").unwrap();
+    let pose = demo_pose();
+    let mut tcp = String::from("tcp_x,tcp_y,tcp_z\n");
+    let mut markers = String::new();
+    for (i, deg) in POSES_DEG.iter().enumerate() {
+        let q = deg.map(f64::to_radians);
+        let t = model.fk_flange(&q).translation.vector;
+        tcp.push_str(&format!("{},{},{}\n", t.x, t.y, t.z));
+        // The demo config's robot base is the world origin.
+        let c = pose.to_camera([t.x, t.y, t.z]);
+        let e = |k: usize| noise_m * (((i * 7 + k * 3) % 5) as f64 / 2.0 - 1.0);
+        markers.push_str(&format!(
+            "{{\"v\":1,\"type\":\"calib\",\"camera_id\":\"cam0\",\"seq\":{i},\"t_capture_ns\":1,\"units\":\"mm\",\"marker\":[{},{},{}]}}\n",
+            (c[0] + e(0)) * 1000.0,
+            (c[1] + e(1)) * 1000.0,
+            (c[2] + e(2)) * 1000.0
+        ));
+        markers.push_str("{\"v\":1,\"type\":\"heartbeat\",\"camera_id\":\"cam0\",\"seq\":99}\n");
+    }
+    let (t, m) = (dir.join("tcp.csv"), dir.join("markers.ndjson"));
+    std::fs::write(&t, tcp).unwrap();
+    std::fs::write(&m, markers).unwrap();
+    (t, m)
+}
+
+fn calibrate(dir: &std::path::Path, noise_m: f64) -> std::process::Output {
+    let (tcp, markers) = write_inputs(dir, noise_m);
+    Command::new(env!("CARGO_BIN_EXE_cellguard"))
+        .arg("calibrate")
+        .arg("--tcp")
+        .arg(&tcp)
+        .arg("--markers")
+        .arg(&markers)
+        .arg("--camera-id")
+        .arg("cam0")
+        .arg("--config")
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/config/demo.toml"))
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn calibrate_recovers_the_camera_pose_from_tcp_and_marker_positions() {
+    let dir = std::env::temp_dir().join(format!("cellguard-calibrate-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = calibrate(&dir, 0.002);
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("# 8 point pairs"), "{text}");
+    assert!(text.contains("# RMS "), "{text}");
+    // The block parses as the config's pose and maps camera points like the true pose.
+    let block = &text[text.find("[cameras.pose]").expect("a pose block")..];
+    let table: toml::Table = toml::from_str(block).unwrap();
+    let p = &table["cameras"]["pose"];
+    let f = |k: &str| p[k].as_float().unwrap();
+    let q: Vec<f64> = p["quaternion_wxyz"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_float().unwrap())
+        .collect();
+    let solved =
+        Extrinsics::from_quaternion_wxyz([f("x_m"), f("y_m"), f("z_m")], [q[0], q[1], q[2], q[3]])
+            .unwrap();
+    let truth = demo_pose();
+    for c in [[0.0, 0.0, 2.0], [0.5, -0.3, 4.0]] {
+        let (a, b) = (solved.to_world(c), truth.to_world(c));
+        let err = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+        assert!(err < 0.01, "{err} m at {c:?}\n{text}");
+    }
+
+    // 25 mm of noise: refused with the reason, exit 64, and no block to paste.
+    let out = calibrate(&dir, 0.025);
+    assert_eq!(out.status.code(), Some(64));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(!text.contains("[cameras.pose]"), "{text}");
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("above the 10.0 mm limit"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
