@@ -28,10 +28,12 @@ Vec = Tuple[float, float, float]
 # The demo camera: at (2.5, 1.0, 2.2) m looking at (0, -2, 0.9), optical frame.
 DEMO_POSE = {"x_m": 2.5, "y_m": 1.0, "z_m": 2.2, "alpha_deg": 113.429, "beta_deg": -37.403, "gamma_deg": -165.254}
 
-# Floor waypoints (t_s, y_m) on the line x = 0, and the time the right hand is up.
-WALK = [(0.0, -3.5), (3.0, -0.75), (4.0, -0.75), (5.0, -1.8), (9.0, -1.8)]
-HAND_UP = (5.5, 7.5)
-DURATION_S = 9.0
+# Floor waypoints (t_s, y_m) on the line x = 0, and the time the right hand is up: 2 s far
+# away (cellguard starts up and runs normally), in to 0.75 m from the base (slow, then stop),
+# back to 1.8 m (slow zone), the right hand up for 2 s (pose stop), down again.
+WALK = [(0.0, -3.5), (2.0, -3.5), (5.0, -0.75), (6.0, -0.75), (7.0, -1.8), (11.0, -1.8)]
+HAND_UP = (7.5, 9.5)
+DURATION_S = 11.0
 
 
 def _lerp_walk(t: float) -> float:
@@ -57,7 +59,12 @@ def person(t: float, hand_up: Optional[bool] = None) -> Dict[str, Vec]:
     d = math.hypot(px, py) or 1.0
     f = (-px / d, -py / d)  # facing the robot
     lv = (-f[1], f[0])  # the person's left, seen from above (z up)
-    up = hand_up if hand_up is not None else HAND_UP[0] <= t < HAND_UP[1]
+    # How far the right arm is raised, 0..1: blended over 0.6 s each way, because a real hand
+    # cannot jump (cellguard refuses a joint faster than max_human_speed_mps as a teleport).
+    if hand_up is not None:
+        up = 1.0 if hand_up else 0.0
+    else:
+        up = max(0.0, min(1.0, (t - HAND_UP[0]) / 0.6, (HAND_UP[1] + 0.6 - t) / 0.6))
 
     def at(lat: float, fwd: float, z: float) -> Vec:
         return (px + lat * lv[0] + fwd * f[0], py + lat * lv[1] + fwd * f[1], z)
@@ -79,19 +86,12 @@ def person(t: float, hand_up: Optional[bool] = None) -> Dict[str, Vec]:
     for side, s in (("left", 1.0), ("right", -1.0)):
         p[f"clavicle_{side}"] = at(0.08 * s, 0, 1.42)
         p[f"shoulder_{side}"] = at(0.19 * s, 0, 1.42)
-        raised = up and side == "right"
-        if raised:
-            p[f"elbow_{side}"] = at(0.21 * s, 0, 1.70)
-            p[f"wrist_{side}"] = at(0.21 * s, 0, 1.94)
-            p[f"hand_{side}"] = at(0.21 * s, 0, 2.02)
-            p[f"handtip_{side}"] = at(0.21 * s, 0, 2.10)
-            p[f"thumb_{side}"] = at(0.21 * s, 0.04, 2.00)
-        else:
-            p[f"elbow_{side}"] = at(0.21 * s, 0, 1.12)
-            p[f"wrist_{side}"] = at(0.21 * s, 0, 0.87)
-            p[f"hand_{side}"] = at(0.21 * s, 0, 0.80)
-            p[f"handtip_{side}"] = at(0.21 * s, 0, 0.72)
-            p[f"thumb_{side}"] = at(0.21 * s, 0.04, 0.80)
+        f_up = up if side == "right" else 0.0
+        for joint, fwd, z_down, z_up in (
+            ("elbow", 0.0, 1.12, 1.70), ("wrist", 0.0, 0.87, 1.94), ("hand", 0.0, 0.80, 2.02),
+            ("handtip", 0.0, 0.72, 2.10), ("thumb", 0.04, 0.80, 2.00),
+        ):
+            p[f"{joint}_{side}"] = at(0.21 * s, fwd, z_down + (z_up - z_down) * f_up)
         p[f"hip_{side}"] = at(0.10 * s, 0, 0.92)
         p[f"knee_{side}"] = at(0.10 * s, 0.02, 0.50)
         p[f"ankle_{side}"] = at(0.10 * s, 0, 0.08)

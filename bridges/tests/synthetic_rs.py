@@ -1,6 +1,8 @@
 """A RealSense without hardware: pyrealsense2's software device fed synthetic frames, and the
 synthetic person drawn into its depth image (the stand-in for a camera looking at a person)."""
 
+import time
+
 import numpy as np
 
 from cellguard_bridges import fixture
@@ -57,14 +59,18 @@ class SoftwareCamera:
         s.type, s.width, s.height, s.fps, s.bpp, s.fmt, s.intrinsics, s.index, s.uid = kind, self.w, self.h, 30, bpp, fmt, i, 0, uid
         return s
 
-    def push(self, depth_mm_u16, color, ts_ms):
+    def push(self, depth_mm_u16, color, ts_ms=None):
+        ts_ms = time.time() * 1000.0 if ts_ms is None else ts_ms
         for sensor, prof, pix, bpp in ((self.ds, self.dp, depth_mm_u16, 2), (self.cs, self.cp, color, 3)):
             f = rs.software_video_frame()
             f.pixels = np.ascontiguousarray(pix)
             f.bpp = bpp
             f.stride = self.w * bpp
             f.timestamp = ts_ms
-            f.domain = rs.timestamp_domain.hardware_clock
+            # librealsense's syncer pairs software frames reliably only with system-time
+            # stamps near the host's clock (found by trying; hardware-clock stamps from 0 pair
+            # once and then never), so the tests stamp frames with the wall clock.
+            f.domain = rs.timestamp_domain.system_time
             f.frame_number = self.n
             f.profile = prof.as_video_stream_profile()
             sensor.on_video_frame(f)

@@ -1,6 +1,7 @@
 """RealSense + 2D pose: the lift (pure) and the glue through pyrealsense2's software device."""
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -58,7 +59,8 @@ def test_software_device_frames_lift_to_the_person():
     src = RealSenseSource(cam.pipeline, send_depth=True)
     src.open()
     for i in range(3):
-        cam.push(depth, color, 1000.0 + 33.3 * i)
+        cam.push(depth, color)
+        time.sleep(0.033)
     frame = src.read(2.0)
     assert frame is not None
     assert frame.device_ns == pytest.approx(frame.native["timestamp_ms"] * 1e6)
@@ -79,17 +81,20 @@ def test_software_device_nan_region_gives_null_joints():
     cam = SoftwareCamera()
     lm = person_landmarks(2.0)
     depth = cam.render(lm)
-    # The camera cannot measure the whole left half of the image (0 = no depth).
-    depth[:, : cam.w // 2] = 0
+    # The camera cannot measure the left part of the person (0 = no depth, as for IR shadow).
+    us = sorted(cam.project(p)[0] for p in lm.values())
+    cut = int(us[len(us) // 2])
+    depth[:, :cut] = 0
     src = RealSenseSource(cam.pipeline)
     src.open()
     for i in range(3):
-        cam.push(depth, np.zeros((cam.h, cam.w, 3), dtype=np.uint8), 2000.0 + 33.3 * i)
+        cam.push(depth, np.zeros((cam.h, cam.w, 3), dtype=np.uint8))
+        time.sleep(0.033)
     frame = src.read(2.0)
     [body] = RealSenseMapping(ProjectedEstimator(cam, lambda ts: lm), [0.05] * 33).bodies(frame.native)
     for name, j in zip(MEDIAPIPE_33, body.joints):
         u, _ = cam.project(lm[__import__("synthetic_rs").FROM_PERSON[name]])
-        if u < cam.w // 2 - 3:
+        if u < cut - 3:
             assert j is None, name
     assert any(j is not None for j in body.joints)
     src.close()

@@ -78,7 +78,7 @@ def test_fixtures_are_the_synthetic_person_in_the_camera_frame():
 
 
 def test_synthetic_person_raises_the_right_hand_above_the_head():
-    up = fixture.person(6.0)
+    up = fixture.person(8.5)
     down = fixture.person(2.0)
     assert up["hand_right"][2] > up["head"][2] + 0.3
     assert down["hand_right"][2] < down["head"][2]
