@@ -387,7 +387,7 @@ async fn supervise(
                         Ok(()) => "ended".to_owned(),
                         Err(err) => format!("failed: {err:#}"),
                     };
-                    tracing::error!(task = name, reason = %reason, "a task ended unexpectedly; stopping the robot and exiting");
+                    tracing::error!(audit = %crate::telemetry::audit::STOP, cause = "task_ended", task = name, reason = %reason, "a task ended unexpectedly; stopping the robot and exiting");
                     Some(anyhow::anyhow!("task {name} {reason}"))
                 }
                 None => Some(anyhow::anyhow!("every task ended")),

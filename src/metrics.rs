@@ -154,6 +154,11 @@ pub struct Metrics {
     pub robot_state_age_seconds: GaugeF64,
     /// `cellguard_robot_commands_total`: commands written to the robot.
     pub robot_commands: Counter,
+    /// `cellguard_robot_speed_scaling`: the controller's reported `speed_scaling` (NaN without
+    /// a sample), to set beside the commanded fraction on a dashboard.
+    pub robot_speed_scaling: GaugeF64,
+    /// `cellguard_robot_target_speed_fraction`: the controller's reported slider value.
+    pub robot_target_speed_fraction: GaugeF64,
     /// `cellguard_stops_total{cause}`: entries into a stopping state, by cause.
     pub stops: Family<CauseLabels, Counter>,
     /// `cellguard_config_reloads_total{result}`.
@@ -284,6 +289,20 @@ impl Metrics {
             "Commands the controller sent to the robot link",
             robot_commands.clone(),
         );
+        let robot_speed_scaling = GaugeF64::default();
+        robot_speed_scaling.set(f64::NAN);
+        registry.register(
+            "robot_speed_scaling",
+            "speed_scaling the robot controller reports, 0..1 (NaN before the first sample)",
+            robot_speed_scaling.clone(),
+        );
+        let robot_target_speed_fraction = GaugeF64::default();
+        robot_target_speed_fraction.set(f64::NAN);
+        registry.register(
+            "robot_target_speed_fraction",
+            "target_speed_fraction (the speed slider) the robot controller reports, 0..1",
+            robot_target_speed_fraction.clone(),
+        );
         let stops = Family::<CauseLabels, Counter>::default();
         registry.register(
             "stops",
@@ -371,6 +390,8 @@ impl Metrics {
             robot_connected,
             robot_state_age_seconds,
             robot_commands,
+            robot_speed_scaling,
+            robot_target_speed_fraction,
             stops,
             config_reloads,
             config_last_reload_successful,

@@ -264,7 +264,7 @@ impl ControllerTask {
                 biased;
                 () = shutdown.cancelled() => {
                     let now = self.clock.now();
-                    tracing::info!("shutdown: stopping the robot");
+                    tracing::info!(audit = %crate::telemetry::audit::STOP, cause = "shutdown", "shutdown: stopping the robot");
                     self.record(now, &Input::ShutdownRequested);
                     self.core.handle_input(now, Input::ShutdownRequested);
                     let drained = self.drain(None);
@@ -280,7 +280,7 @@ impl ControllerTask {
                     started = Instant::now();
                     let Some(stamped) = stamped else {
                         let now = self.clock.now();
-                        tracing::error!("every input source is gone; stopping the robot");
+                        tracing::error!(audit = %crate::telemetry::audit::STOP, cause = "inputs_gone", "every input source is gone; stopping the robot");
                         self.core.handle_input(now, Input::ShutdownRequested);
                         let _ = self.drain(None);
                         return Err(ControllerError::InputsClosed);
@@ -300,7 +300,7 @@ impl ControllerTask {
                     match request {
                         Some(Request::OperatorReset) => {
                             let now = self.clock.now();
-                            tracing::info!("operator reset");
+                            tracing::info!(audit = %crate::telemetry::audit::RESET, result = "handed_to_core", "operator reset");
                             self.record(now, &Input::OperatorReset);
                             self.core.handle_input(now, Input::OperatorReset);
                             state_changed = self.drain(None)?;
@@ -377,6 +377,8 @@ impl ControllerTask {
                     let snapshot = self.core.snapshot();
                     let cause_text = cause.as_ref().map(|c| c.to_string());
                     tracing::info!(
+                        audit = %crate::telemetry::audit::STATE_CHANGE,
+                        state = %to,
                         from = %from,
                         to = %to,
                         cause = cause_text.as_deref().unwrap_or("none"),
@@ -424,6 +426,12 @@ impl ControllerTask {
         self.metrics
             .robot_connected
             .set(i64::from(status.robot.connected));
+        self.metrics
+            .robot_speed_scaling
+            .set(status.robot.speed_scaling.unwrap_or(f64::NAN));
+        self.metrics
+            .robot_target_speed_fraction
+            .set(status.robot.target_speed_fraction.unwrap_or(f64::NAN));
         self.metrics
             .robot_state_age_seconds
             .set(status.robot.age_ms.map_or(f64::NAN, |ms| ms / 1e3));

@@ -646,7 +646,7 @@ async fn reset(State(state): State<HttpState>, request: HttpRequest) -> Response
     {
         state.metrics.http_reset("forbidden");
         tracing::warn!(
-            source = %peer,
+            audit = %crate::telemetry::audit::RESET, peer = %peer,
             origin = %origin,
             result = "forbidden",
             reason = refusal.message(),
@@ -662,7 +662,7 @@ async fn reset(State(state): State<HttpState>, request: HttpRequest) -> Response
             state.metrics.reset_rejected.inc();
             state.metrics.http_reset("unauthorized");
             tracing::warn!(
-                source = %peer,
+                audit = %crate::telemetry::audit::RESET, peer = %peer,
                 result = "unauthorized",
                 "operator reset refused over http: missing or wrong bearer token"
             );
@@ -682,7 +682,7 @@ async fn reset(State(state): State<HttpState>, request: HttpRequest) -> Response
     rx.borrow_and_update();
     if state.requests.try_send(Request::OperatorReset).is_err() {
         state.metrics.http_reset("unavailable");
-        tracing::warn!(source = %peer, result = "unavailable", "operator reset over http not queued: controller busy or stopped");
+        tracing::warn!(audit = %crate::telemetry::audit::RESET, peer = %peer, result = "unavailable", "operator reset over http not queued: controller busy or stopped");
         return reset_refused(
             &state,
             StatusCode::SERVICE_UNAVAILABLE,
@@ -690,7 +690,7 @@ async fn reset(State(state): State<HttpState>, request: HttpRequest) -> Response
         );
     }
     state.metrics.http_reset("queued");
-    tracing::info!(source = %peer, result = "queued", "operator reset requested over http");
+    tracing::info!(audit = %crate::telemetry::audit::RESET, peer = %peer, result = "queued", "operator reset requested over http");
     // Report the state after the core has seen the reset: wait for the next two snapshots (the
     // one in flight may predate the reset), bounded so a wedged controller cannot hang us.
     let _ = tokio::time::timeout(Duration::from_millis(500), async {

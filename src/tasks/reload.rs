@@ -176,6 +176,8 @@ impl Reloader {
                     .config_last_reload_success_timestamp_seconds
                     .set(unix_seconds_now());
                 tracing::info!(
+                    audit = %crate::telemetry::audit::RELOAD,
+                    result = "applied",
                     trigger,
                     path = %self.path.display(),
                     sha256 = %sha256,
@@ -196,6 +198,8 @@ impl Reloader {
                     tracing::error!(trigger, problem = %problem, "config reload rejected");
                 }
                 tracing::error!(
+                    audit = %crate::telemetry::audit::RELOAD,
+                    result = "rejected",
                     trigger,
                     path = %self.path.display(),
                     problems = problems.len(),

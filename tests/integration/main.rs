@@ -16,6 +16,7 @@ mod config_files;
 mod daemon;
 mod dashboard;
 mod http;
+mod journald;
 mod kinematics;
 mod replay;
 mod robot_interop;
