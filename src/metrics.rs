@@ -6,8 +6,8 @@
 //! without a lock and `/metrics` encodes from `&Registry` without blocking anyone.
 //!
 //! Histogram buckets put a boundary exactly on every threshold that an alerting rule in
-//! `docs/operations.md` uses (for example 2 ms for the decision latency target), so the share
-//! of samples under a threshold is exact rather than interpolated.
+//! `contrib/prometheus/cellguard.rules.yml` uses (for example 2 ms for the decision latency
+//! target), so the share of samples under a threshold is exact rather than interpolated.
 
 use std::sync::atomic::AtomicU64;
 
