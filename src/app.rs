@@ -32,7 +32,7 @@ use crate::metrics::{Metrics, ReloadResult};
 use crate::sim::camera::{Scenario, SimCamera, SimCameraOptions};
 use crate::sim::robot::{SimPorts, SimRobot, SimRobotHandle, SimRobotOptions};
 use crate::tasks::controller::{
-    Clock, Command, ControllerTask, FlightRecorder, Request, Stamped, StatusSource,
+    Clock, Command, ControllerTask, FlightRecorder, Liveness, Request, Stamped, StatusSource,
 };
 use crate::tasks::http::{self, ConfigStatus, HttpState, Status, ZonesStatus};
 use crate::tasks::reload::{self, ConfigState, ReloadTriggers, Reloader};
@@ -81,6 +81,8 @@ pub struct Daemon {
     pub status: watch::Receiver<Arc<Status>>,
     shutdown: CancellationToken,
     supervisor: JoinHandle<anyhow::Result<()>>,
+    liveness: Liveness,
+    robot_stats: Arc<RobotLinkStats>,
 }
 
 impl Daemon {
@@ -167,6 +169,8 @@ impl Daemon {
 
         // Controller.
         let core = Controller::new(config.core.clone(), clock.now());
+        let liveness = Liveness::new();
+        let robot_stats = Arc::new(RobotLinkStats::default());
         let controller = ControllerTask {
             core,
             clock,
@@ -183,6 +187,7 @@ impl Daemon {
                 .recording
                 .enabled
                 .then(|| FlightRecorder::new(config.recording.clone(), &config.source)),
+            liveness: liveness.clone(),
             watchdog: if systemd_watchdog {
                 Watchdog::from_env()
             } else {
@@ -203,7 +208,8 @@ impl Daemon {
                 commands_rx,
                 inputs_tx: inputs_tx.clone(),
                 metrics: Arc::clone(&metrics),
-                stats: Arc::new(RobotLinkStats::default()),
+                stats: Arc::clone(&robot_stats),
+                liveness: Some(liveness.clone()),
             };
             async move { task.run().await.map_err(anyhow::Error::from) }
                 .instrument(tracing::info_span!("robot", host = %config.robot.host))
@@ -317,7 +323,21 @@ impl Daemon {
             status: status_rx,
             shutdown,
             supervisor,
+            liveness,
+            robot_stats,
         })
+    }
+
+    /// Test hook: wedges the controller task (it stops cycling; every other task runs on), to
+    /// show that the robot's watchdog then stops the arm.
+    #[doc(hidden)]
+    pub fn wedge_controller_for_tests(&self) {
+        self.liveness.wedge_for_tests();
+    }
+
+    /// The robot link's counters (packets, refusals, escalations, withheld heartbeats).
+    pub fn robot_stats(&self) -> Arc<RobotLinkStats> {
+        Arc::clone(&self.robot_stats)
     }
 
     /// Asks for an orderly shutdown (robot stopped first).

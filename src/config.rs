@@ -349,8 +349,11 @@ impl Config {
                         .as_ref()
                         .map(|p| p.self_filter_margin_m),
                 },
+                robot: RobotLinkConfig {
+                    floor_speed_fraction: safety.min_speed_fraction,
+                    ..robot
+                },
                 safety,
-                robot,
                 robot_model,
                 robot_model_name,
                 geometry,

@@ -150,6 +150,63 @@ pub struct ControllerTask {
     pub watchdog: Watchdog,
     /// The flight recorder, when `[recording] enabled`.
     pub recorder: Option<FlightRecorder>,
+    /// Renewed after every completed cycle; the robot task writes the RTDE heartbeat only
+    /// while it is fresh.
+    pub liveness: Liveness,
+}
+
+/// How old the controller's liveness token may be before the robot task withholds the RTDE
+/// heartbeat: two expected cycle times (the loop completes a cycle at least every
+/// [`PUBLISH_INTERVAL`], and on every robot sample).
+pub const LIVENESS_MAX_AGE: Duration =
+    Duration::from_millis(2 * PUBLISH_INTERVAL.as_millis() as u64);
+
+/// The controller task's liveness token (safety review F6): the controller renews it after each
+/// completed cycle, and the robot task writes its heartbeat only while it is fresh, so a wedged
+/// controller stops the heartbeat and the robot's own watchdog stops the arm. Cloning shares it.
+#[derive(Debug, Clone, Default)]
+pub struct Liveness {
+    /// Time of the last completed cycle in µs since the clock's origin, plus one (0 = never).
+    last_us: Arc<std::sync::atomic::AtomicU64>,
+    /// Test-only hook: when set, the controller stops cycling (as a deadlocked await would)
+    /// while every other task runs on.
+    wedged: Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl Liveness {
+    /// A token never renewed (stale until the first cycle).
+    pub fn new() -> Liveness {
+        Liveness::default()
+    }
+
+    /// A cycle completed at `now`.
+    pub fn renew(&self, now: Time) {
+        let us = (now.as_secs_f64() * 1e6) as u64;
+        self.last_us
+            .store(us.saturating_add(1), std::sync::atomic::Ordering::Release);
+    }
+
+    /// Whether a cycle completed within `max_age` before `now`.
+    pub fn is_fresh(&self, now: Time, max_age: Duration) -> bool {
+        match self.last_us.load(std::sync::atomic::Ordering::Acquire) {
+            0 => false,
+            stamp => {
+                let now_us = (now.as_secs_f64() * 1e6) as u64;
+                now_us.saturating_sub(stamp - 1) <= max_age.as_micros() as u64
+            }
+        }
+    }
+
+    /// Test hook: wedges the controller loop (it completes no more cycles until shutdown).
+    #[doc(hidden)]
+    pub fn wedge_for_tests(&self) {
+        self.wedged
+            .store(true, std::sync::atomic::Ordering::Release);
+    }
+
+    fn is_wedged(&self) -> bool {
+        self.wedged.load(std::sync::atomic::Ordering::Acquire)
+    }
 }
 
 /// The flight recorder and where its recordings go.
@@ -250,7 +307,13 @@ impl ControllerTask {
         self.metrics.set_state(self.core.state().name());
         self.drain(None)?;
         self.publish();
+        self.liveness.renew(self.clock.now());
         loop {
+            if self.liveness.is_wedged() {
+                tracing::error!("controller wedged by the test hook: no more cycles");
+                shutdown.cancelled().await;
+                return Ok(());
+            }
             let deadline = self.core.poll_timeout().map(|t| self.clock.instant(t));
             let timer = async {
                 match deadline {
@@ -351,6 +414,7 @@ impl ControllerTask {
                 .control_cycle_duration_seconds
                 .observe(started.elapsed().as_secs_f64());
             self.watchdog.cycle_completed(Instant::now());
+            self.liveness.renew(self.clock.now());
         }
     }
 

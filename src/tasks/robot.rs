@@ -32,16 +32,16 @@ pub use config::{
     ControlStyle, RobotLinkConfig, RobotLinkConfigRaw, SuperviseStop, TaskConfig, TaskConfigRaw,
     WatchdogAction, validate,
 };
-pub use control::{Action, Control, Sample};
+pub use control::{Action, Control, ESCALATION_LADDER, Escalation, Sample};
 pub use dashboard::DashboardClient;
 
 use crate::core::{Input, RobotStatus};
 use crate::metrics::Metrics;
-use crate::protocol::dashboard::Command as DashboardCommand;
+use crate::protocol::dashboard::{Command as DashboardCommand, ProgramState};
 use crate::protocol::rtde::{
     self, ClientMessage, ControllerVersion, RtdeType, ServerMessage, Value,
 };
-use crate::tasks::controller::{Clock, Command, Stamped};
+use crate::tasks::controller::{Clock, Command, LIVENESS_MAX_AGE, Liveness, Stamped};
 
 /// The output recipe cellguard asks for, in order.
 pub const OUTPUT_RECIPE: &[&str] = &[
@@ -135,6 +135,14 @@ pub struct RobotLinkStats {
     pub superseded: AtomicU64,
     /// Output frequency of the current session, Hz (as f64 bits).
     pub frequency_hz_bits: AtomicU64,
+    /// Protective commands the controller refused (dashboard replies other than UR's
+    /// success string).
+    pub refusals: AtomicU64,
+    /// Stops re-sent or escalated because the arm kept moving.
+    pub escalations: AtomicU64,
+    /// Input packages not written because the controller task had not renewed its liveness
+    /// token (the heartbeat stops so the robot's watchdog acts).
+    pub heartbeats_withheld: AtomicU64,
 }
 
 impl RobotLinkStats {
@@ -159,6 +167,10 @@ pub struct RobotTask {
     pub metrics: Arc<Metrics>,
     /// Link counters.
     pub stats: Arc<RobotLinkStats>,
+    /// The controller task's liveness token: input packages (and so the heartbeat) are
+    /// written only while it is fresh ([`LIVENESS_MAX_AGE`]). `None` only where no controller
+    /// task exists (link tests that play the controller themselves).
+    pub liveness: Option<Liveness>,
 }
 
 async fn connect(
@@ -205,34 +217,41 @@ pub struct InputValues {
     pub slider: Option<f64>,
     /// Heartbeat counter.
     pub heartbeat: i32,
-    /// Standard digital output mask.
-    pub digital_mask: u8,
-    /// Standard digital output values.
-    pub digital_value: u8,
+    /// Standard digital output mask and values; `None` when no output is configured (then the
+    /// recipe does not claim the outputs at all).
+    pub digital: Option<(u8, u8)>,
 }
 
 impl InputValues {
-    /// The package values in the input recipe's order.
-    pub fn values(&self) -> [Value; 5] {
-        [
+    /// The package values in the input recipe's order ([`input_recipe`]).
+    pub fn values(&self) -> Vec<Value> {
+        let mut v = vec![
             Value::Uint32(u32::from(self.slider.is_some())),
             Value::Double(self.slider.unwrap_or(0.0)),
             Value::Int32(self.heartbeat),
-            Value::Uint8(self.digital_mask),
-            Value::Uint8(self.digital_value),
-        ]
+        ];
+        if let Some((mask, value)) = self.digital {
+            v.push(Value::Uint8(mask));
+            v.push(Value::Uint8(value));
+        }
+        v
     }
 }
 
-/// The input recipe's field names for a heartbeat register.
-pub fn input_recipe(heartbeat_input: &str) -> Vec<String> {
-    vec![
+/// The input recipe's field names: the slider pair and the heartbeat register, and the
+/// standard digital outputs only when cellguard drives one (claim only what is in use, so a
+/// fieldbus or the UR ROS 2 driver can keep the rest).
+pub fn input_recipe(heartbeat_input: &str, digital_outputs: bool) -> Vec<String> {
+    let mut names = vec![
         "speed_slider_mask".to_owned(),
         "speed_slider_fraction".to_owned(),
         heartbeat_input.to_owned(),
-        "standard_digital_output_mask".to_owned(),
-        "standard_digital_output".to_owned(),
-    ]
+    ];
+    if digital_outputs {
+        names.push("standard_digital_output_mask".to_owned());
+        names.push("standard_digital_output".to_owned());
+    }
+    names
 }
 
 impl RtdeSession {
@@ -242,6 +261,7 @@ impl RtdeSession {
         timeout: Duration,
         frequency: Option<f64>,
         heartbeat_input: &str,
+        digital_outputs: bool,
     ) -> Result<RtdeSession, RobotLinkError> {
         let stream = connect("RTDE", addr, timeout).await?;
         let (reader, writer) = stream.into_split();
@@ -303,7 +323,7 @@ impl RtdeSession {
                 }
                 other => return Err(RobotLinkError::Unexpected(format!("{other:?}"))),
             }
-            let names = input_recipe(heartbeat_input);
+            let names = input_recipe(heartbeat_input, digital_outputs);
             match s
                 .request(ClientMessage::SetupInputs {
                     names: names.clone(),
@@ -575,6 +595,7 @@ impl RobotTask {
             timeout,
             self.config.rtde_frequency_hz,
             &self.config.heartbeat_input(),
+            self.config.stop_signal_output.is_some(),
         )
         .await?;
         let script = connect("script", &self.addr(self.config.script_port), timeout).await?;
@@ -618,15 +639,14 @@ impl RobotTask {
     }
 
     fn inputs(&self, control: &Control, heartbeat: i32) -> InputValues {
-        let (digital_mask, digital_value) = match self.config.stop_signal_output {
-            Some(n) => (1u8 << n, if control.stopped { 1u8 << n } else { 0 }),
-            None => (0, 0),
-        };
+        let digital = self
+            .config
+            .stop_signal_output
+            .map(|n| (1u8 << n, if control.stopped { 1u8 << n } else { 0 }));
         InputValues {
             slider: control.slider,
             heartbeat,
-            digital_mask,
-            digital_value,
+            digital,
         }
     }
 
@@ -646,12 +666,7 @@ impl RobotTask {
         let mut script_chunk = vec![0u8; 4096];
         let mut rtde_chunk = vec![0u8; 64 * 1024];
         // Re-assert what the core last asked for (slider, stop signal) at once.
-        *heartbeat = heartbeat.wrapping_add(1);
-        if let Err(e) = link
-            .rtde
-            .write_inputs(&self.inputs(control, *heartbeat))
-            .await
-        {
+        if let Err(e) = self.write_inputs(link, control, heartbeat).await {
             return SessionEnd::Failed(e);
         }
         loop {
@@ -731,7 +746,40 @@ impl RobotTask {
             {
                 return SessionEnd::Failed(e);
             }
+            self.stats
+                .escalations
+                .store(control.escalations, Ordering::Relaxed);
         }
+    }
+
+    /// Writes one input package with the next heartbeat, unless the controller task has not
+    /// completed a cycle within [`LIVENESS_MAX_AGE`]: then nothing is written, so the robot's
+    /// `rtde_set_watchdog` sees the heartbeat stop.
+    async fn write_inputs(
+        &self,
+        link: &mut Link,
+        control: &Control,
+        heartbeat: &mut i32,
+    ) -> Result<(), RobotLinkError> {
+        if let Some(liveness) = &self.liveness
+            && !liveness.is_fresh(self.clock.now(), LIVENESS_MAX_AGE)
+        {
+            let n = self
+                .stats
+                .heartbeats_withheld
+                .fetch_add(1, Ordering::Relaxed);
+            if n.is_power_of_two() || n == 0 {
+                tracing::error!(
+                    withheld = n + 1,
+                    "controller task silent: heartbeat withheld so the robot's watchdog stops it"
+                );
+            }
+            return Ok(());
+        }
+        *heartbeat = heartbeat.wrapping_add(1);
+        link.rtde
+            .write_inputs(&self.inputs(control, *heartbeat))
+            .await
     }
 
     fn count(
@@ -771,7 +819,7 @@ impl RobotTask {
     async fn execute(
         &self,
         link: &mut Link,
-        control: &Control,
+        control: &mut Control,
         heartbeat: &mut i32,
         actions: Vec<Action>,
         decided_from: Option<crate::core::Time>,
@@ -779,32 +827,80 @@ impl RobotTask {
         if actions.is_empty() {
             return Ok(());
         }
-        for action in actions {
+        let mut queue: std::collections::VecDeque<Action> = actions.into();
+        // A refused stop climbs the ladder at once; bounded so a robot refusing everything
+        // cannot keep this loop busy (the samples re-trigger the ladder every 100 ms anyway).
+        let mut refusals = 0;
+        while let Some(action) = queue.pop_front() {
             match action {
                 Action::Program(program) => {
                     link.script.write_all(program.as_bytes()).await?;
                     link.script.flush().await?;
                 }
-                Action::WriteInputs => {
-                    *heartbeat = heartbeat.wrapping_add(1);
-                    link.rtde
-                        .write_inputs(&self.inputs(control, *heartbeat))
+                Action::DashboardStop if link.dashboard.is_none() => {
+                    // Task style has no dashboard connection: the ladder's last rung there
+                    // is the stopj program again.
+                    let a = control.last_deceleration();
+                    link.script
+                        .write_all(control.stop_program(a).as_bytes())
                         .await?;
+                    link.script.flush().await?;
                 }
-                Action::DashboardPause | Action::DashboardPlay => {
+                Action::WriteInputs => self.write_inputs(link, control, heartbeat).await?,
+                Action::DashboardPause | Action::DashboardStop => {
+                    let Some(d) = link.dashboard.as_mut() else {
+                        tracing::error!("dashboard action without a dashboard connection");
+                        continue;
+                    };
+                    let before = d.program_state().await?;
+                    if before.0 == ProgramState::Stopped {
+                        // Nothing runs: nothing to pause or stop (UR refuses `pause` here).
+                        continue;
+                    }
                     let cmd = if action == Action::DashboardPause {
                         DashboardCommand::Pause
                     } else {
-                        DashboardCommand::Play
+                        DashboardCommand::Stop
                     };
-                    match link.dashboard.as_mut() {
-                        Some(d) => {
-                            if let Err(e) = d.expect_success(&cmd).await {
-                                // `pause` with nothing running is refused; that is not a link failure.
-                                tracing::warn!(error = %e, "dashboard command not executed");
+                    match d.expect_success(&cmd).await {
+                        Ok(()) => {
+                            if action == Action::DashboardPause && before.0 == ProgramState::Playing
+                            {
+                                control.own_pause = Some(before.1);
                             }
                         }
-                        None => tracing::error!("dashboard action without a dashboard connection"),
+                        Err(RobotLinkError::Dashboard(reply)) => {
+                            tracing::error!(%reply, "stop command refused; escalating");
+                            self.stats.refusals.fetch_add(1, Ordering::Relaxed);
+                            refusals += 1;
+                            if refusals <= ESCALATION_LADDER.len() {
+                                queue.extend(control.escalate_after_refusal());
+                            }
+                        }
+                        Err(e) => return Err(e),
+                    }
+                }
+                Action::DashboardPlay => {
+                    let Some(d) = link.dashboard.as_mut() else {
+                        tracing::error!("dashboard action without a dashboard connection");
+                        continue;
+                    };
+                    // Supervise style never starts a program: `play` only undoes cellguard's
+                    // own pause, while the same program is still PAUSED.
+                    let (state, program) = d.program_state().await?;
+                    match control.own_pause.take() {
+                        Some(own) if state == ProgramState::Paused && own == program => {
+                            if let Err(e) = d.expect_success(&DashboardCommand::Play).await {
+                                tracing::error!(error = %e, "play refused");
+                                self.stats.refusals.fetch_add(1, Ordering::Relaxed);
+                            }
+                        }
+                        own => tracing::info!(
+                            own_pause = ?own,
+                            state = state.as_str(),
+                            %program,
+                            "not sending play: cellguard did not pause this program"
+                        ),
                     }
                 }
             }

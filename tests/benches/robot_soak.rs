@@ -57,7 +57,8 @@ fn main() -> anyhow::Result<()> {
             inputs_tx,
             metrics: Arc::new(Metrics::new()),
             stats: stats.clone(),
-        };
+        liveness: None,
+    };
         let link = tokio::spawn(task.run());
         let consumer = tokio::spawn(async move {
             let mut n = 0u64;

@@ -57,8 +57,7 @@ fn bench(c: &mut Criterion) {
     let inputs = InputValues {
         slider: Some(0.35),
         heartbeat: 1234,
-        digital_mask: 1,
-        digital_value: 1,
+        digital: Some((1, 1)),
     };
     let mut out = Vec::with_capacity(64);
     c.bench_function("rtde_encode_input_package", |b| {

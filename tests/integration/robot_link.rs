@@ -446,6 +446,7 @@ fn client(sim: &SimRobotHandle, control: ControlStyle) -> Client {
         inputs_tx,
         metrics: Arc::new(Metrics::new()),
         stats: stats.clone(),
+        liveness: None,
     };
     Client {
         commands_tx,
@@ -901,4 +902,143 @@ async fn shared_inputs_and_a_pinned_slider_model_a_second_writer() {
     write(&mut a, 0.2).await;
     let (_, ok) = sim.wait_for(WAIT, |s| s.target_speed_fraction == 0.2).await;
     assert!(ok);
+}
+
+// ---- verification and escalation in the robot task (issue 10) ----
+
+const CUSTOMER: &str = "def customer():\n  movej([1.2, -1.57, 1.57, -1.57, -1.57, 0.0], a=1.4, v=1.0)\n  movej([-1.2, -1.57, 1.57, -1.57, -1.57, 0.0], a=1.4, v=1.0)\nend\n";
+
+fn pendant_program(sim: &SimRobotHandle, text: &str) {
+    assert_eq!(
+        sim.control(&format!("program {}", text.replace('\n', "\\n"))),
+        "ok"
+    );
+}
+
+fn max_qd(s: &SimState) -> f64 {
+    s.qd.iter().fold(0.0f64, |m, v| m.max(v.abs()))
+}
+
+fn supervise_pause() -> ControlStyle {
+    ControlStyle::Supervise {
+        stop: cellguard::tasks::robot::SuperviseStop::Pause,
+    }
+}
+
+#[tokio::test]
+async fn a_foreign_program_started_while_stopped_is_stopped_by_the_task() {
+    let sim = sim("5.11.0.108249");
+    let mut c = client(&sim, task_style());
+    c.until_link_up().await;
+    // cellguard has not resumed: it holds its startup stop. A second client starts a program.
+    pendant_program(&sim, CUSTOMER);
+    let (first, ok) = sim.wait_for(WAIT, |s| max_qd(s) > 0.01).await;
+    assert!(ok, "the foreign program moves");
+    let (still, ok) = sim
+        .wait_for(WAIT, |s| {
+            s.program.as_deref() == Some("cellguard_stop") && max_qd(s) == 0.0
+        })
+        .await;
+    assert!(ok, "stopped: {still:?}");
+    assert_eq!(still.program.as_deref(), Some("cellguard_stop"));
+    let travelled = (still.q[0] - first.q[0]).abs();
+    assert!(
+        travelled < 0.5,
+        "stopped long before the 1.2 rad target: {travelled}"
+    );
+    assert!(
+        c.stats
+            .escalations
+            .load(std::sync::atomic::Ordering::Relaxed)
+            >= 1
+    );
+    // Reported, not asserted (timing is a benchmark): docs/benchmarks.md.
+    eprintln!(
+        "foreign motion to standstill: {:.3} s controller time, {travelled:.3} rad",
+        still.timestamp - first.timestamp
+    );
+}
+
+#[tokio::test]
+async fn a_refused_pause_escalates_to_a_stopj_program() {
+    let sim = sim("5.11.0.108249");
+    assert_eq!(sim.control("refuse_pause on"), "ok");
+    pendant_program(&sim, CUSTOMER);
+    let mut c = client(&sim, supervise_pause());
+    c.until_link_up().await;
+    c.command(RobotCommand::Resume).await;
+    let (moving, ok) = sim.wait_for(WAIT, |s| max_qd(s) > 0.5).await;
+    assert!(ok, "the pendant program runs after the resume: {moving:?}");
+    c.command(RobotCommand::Stop { deceleration: 2.0 }).await;
+    let (s, ok) = sim
+        .wait_for(WAIT, |s| {
+            s.program.as_deref() == Some("cellguard_stop") && max_qd(s) == 0.0
+        })
+        .await;
+    assert!(ok, "escalated to stopj: {s:?}");
+    assert_eq!(s.target_speed_fraction, 0.05, "slider at the floor");
+    assert!(c.stats.refusals.load(std::sync::atomic::Ordering::Relaxed) >= 1);
+    eprintln!(
+        "stop command to standstill with a refused pause: {:.3} s controller time",
+        s.timestamp - moving.timestamp
+    );
+}
+
+#[tokio::test]
+async fn supervise_style_plays_only_what_it_paused_itself() {
+    let sim = sim("3.15.0.1");
+    pendant_program(&sim, CUSTOMER);
+    assert_eq!(
+        sim.control("pause"),
+        "ok",
+        "the operator pauses on the pendant"
+    );
+    let (_, ok) = sim
+        .wait_for(WAIT, |s| s.runtime_state == runtime_state::PAUSED)
+        .await;
+    assert!(ok);
+    let mut c = client(&sim, supervise_pause());
+    c.until_link_up().await;
+    c.command(RobotCommand::Resume).await;
+    let (s, resumed) = sim
+        .wait_for(Duration::from_millis(500), |s| {
+            s.runtime_state != runtime_state::PAUSED
+        })
+        .await;
+    assert!(
+        !resumed,
+        "cellguard played a program it did not pause: {s:?}"
+    );
+    // The operator plays; cellguard pauses it, then may undo its own pause.
+    assert_eq!(sim.control("play"), "ok");
+    let (_, ok) = sim.wait_for(WAIT, |s| max_qd(s) > 0.3).await;
+    assert!(ok);
+    c.command(RobotCommand::Stop { deceleration: 2.0 }).await;
+    let (_, ok) = sim
+        .wait_for(WAIT, |s| s.runtime_state == runtime_state::PAUSED)
+        .await;
+    assert!(ok, "paused by cellguard");
+    c.command(RobotCommand::Resume).await;
+    let (s, ok) = sim
+        .wait_for(WAIT, |s| s.runtime_state == runtime_state::PLAYING)
+        .await;
+    assert!(ok, "its own pause undone: {s:?}");
+    // The operator stops the program: a later resume must not start it again.
+    c.command(RobotCommand::Stop { deceleration: 2.0 }).await;
+    let (_, ok) = sim
+        .wait_for(WAIT, |s| s.runtime_state == runtime_state::PAUSED)
+        .await;
+    assert!(ok);
+    assert_eq!(sim.control("stop"), "ok");
+    let (_, ok) = sim
+        .wait_for(WAIT, |s| s.runtime_state == runtime_state::STOPPED)
+        .await;
+    assert!(ok);
+    c.command(RobotCommand::Resume).await;
+    let (s, started) = sim
+        .wait_for(Duration::from_millis(500), |s| {
+            s.runtime_state != runtime_state::STOPPED
+        })
+        .await;
+    assert!(!started, "started from STOPPED: {s:?}");
 }

@@ -46,6 +46,8 @@ pub struct RobotLinkConfigRaw {
     pub supervise_stop: Option<String>,
     /// `stop_signal_output`: a standard digital output held high while cellguard stops the robot.
     pub stop_signal_output: Option<i64>,
+    /// `max_speed_fraction`: cellguard never commands a higher slider (default 1.0).
+    pub max_speed_fraction: Option<f64>,
     /// `connect_timeout_ms` (default 2000).
     pub connect_timeout_ms: Option<u64>,
     /// `link_timeout_ms`: no RTDE data for this long drops the link (default 500).
@@ -93,6 +95,11 @@ pub struct RobotLinkConfig {
     pub watchdog_action: WatchdogAction,
     /// Standard digital output held high while stopped.
     pub stop_signal_output: Option<u8>,
+    /// The highest slider cellguard commands (`max_speed_fraction`).
+    pub max_speed_fraction: f64,
+    /// The slider every stop drives to and holds (`[safety] min_speed_fraction`, filled in by
+    /// `Config`): a second channel beside the stop command.
+    pub floor_speed_fraction: f64,
     /// TCP connect timeout.
     pub connect_timeout: Duration,
     /// No data for this long drops the link.
@@ -122,6 +129,8 @@ impl RobotLinkConfig {
             watchdog_min_frequency_hz: 10.0,
             watchdog_action: WatchdogAction::Stop,
             stop_signal_output: None,
+            max_speed_fraction: 1.0,
+            floor_speed_fraction: 0.05,
             connect_timeout: Duration::from_secs(2),
             link_timeout: Duration::from_millis(500),
             reconnect_backoff_max: Duration::from_secs(2),
@@ -183,6 +192,8 @@ impl WatchdogAction {
 /// Highest heartbeat watchdog frequency accepted: the heartbeat is sent at up to 125 Hz, and
 /// the watchdog needs a margin of at least two heartbeats.
 pub const MAX_WATCHDOG_FREQUENCY_HZ: f64 = 50.0;
+/// Lowest `watchdog_min_frequency_hz`: a dead-man slower than 200 ms is not one.
+pub const MIN_WATCHDOG_FREQUENCY_HZ: f64 = 5.0;
 
 /// A required value in `(0, max]`.
 fn positive(
@@ -291,6 +302,29 @@ pub fn validate(
         MAX_WATCHDOG_FREQUENCY_HZ,
         problems,
     );
+    let watchdog_min_frequency_hz = match watchdog_min_frequency_hz {
+        Some(f) if f < MIN_WATCHDOG_FREQUENCY_HZ => {
+            problems.push(ConfigProblem::new(
+                key("watchdog_min_frequency_hz"),
+                format!(
+                    "{f} Hz is too slow: at least {MIN_WATCHDOG_FREQUENCY_HZ} Hz (a dead-man slower than 200 ms is not one)"
+                ),
+            ));
+            None
+        }
+        f => f,
+    };
+    let max_speed_fraction = match raw.max_speed_fraction {
+        None => 1.0,
+        Some(f) if f.is_finite() && f > 0.0 && f <= 1.0 => f,
+        Some(_) => {
+            problems.push(ConfigProblem::new(
+                key("max_speed_fraction"),
+                "must be in (0, 1]",
+            ));
+            1.0
+        }
+    };
     let watchdog_action = match raw.watchdog_action.as_deref() {
         None | Some("stop") => WatchdogAction::Stop,
         Some("pause") => WatchdogAction::Pause,
@@ -390,6 +424,9 @@ pub fn validate(
         watchdog_min_frequency_hz: watchdog_min_frequency_hz?,
         watchdog_action,
         stop_signal_output,
+        max_speed_fraction,
+        // Filled in from `[safety] min_speed_fraction` by `Config`.
+        floor_speed_fraction: 0.0,
         connect_timeout,
         link_timeout,
         reconnect_backoff_max,

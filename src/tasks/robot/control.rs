@@ -17,6 +17,13 @@ pub const WAYPOINT_TOLERANCE_RAD: f64 = 1e-3;
 /// Controller time after sending a task program before a `STOPPED` away from the waypoint
 /// means the program failed (covers packets already in flight when it was sent).
 pub const PROGRAM_START_GRACE_S: f64 = 0.1;
+/// Joint speed below which the arm counts as standing still (rad/s).
+pub const STANDSTILL_RAD_S: f64 = 0.01;
+/// What a stop is allowed on top of `v0 / a` before it counts as not taking effect (s): the
+/// controller's reaction plus the dashboard pause ramp (0.3 s on the simulator) plus margin.
+pub const STOP_REACTION_ALLOWANCE_S: f64 = 0.5;
+/// Shortest spacing of re-sent stops (controller time, s).
+pub const STOP_RESEND_SPACING_S: f64 = 0.1;
 
 /// One state sample as the task reads it from RTDE.
 #[derive(Debug, Clone, PartialEq)]
@@ -56,8 +63,44 @@ pub enum Action {
     DashboardPause,
     /// Dashboard `play`.
     DashboardPlay,
+    /// Dashboard `stop` (an escalation step: ends whatever program runs).
+    DashboardStop,
     /// Write the RTDE inputs now (slider or stop signal changed).
     WriteInputs,
+}
+
+/// One rung of the stop escalation ladder (`docs/robot-link.md` "What cellguard verifies").
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Escalation {
+    /// The style's own stop channel again (dashboard `pause` or a `stopj` program).
+    StyleChannel,
+    /// A `stopj(a)` program on the script port (replaces any program).
+    StopjProgram,
+    /// Dashboard `stop`.
+    DashboardStop,
+}
+
+/// The ladder, in order; the last two rungs repeat while the arm keeps moving.
+pub const ESCALATION_LADDER: [Escalation; 3] = [
+    Escalation::StyleChannel,
+    Escalation::StopjProgram,
+    Escalation::DashboardStop,
+];
+
+/// A stop in force: when it was asserted and what the arm was doing then.
+#[derive(Debug, Clone, PartialEq)]
+struct Asserted {
+    /// Controller time of the first sample after the stop (None until one arrives).
+    since: Option<f64>,
+    /// Fastest joint speed at that moment, rad/s.
+    v0: f64,
+    /// Last time a stop was re-sent, controller s.
+    last_resend: Option<f64>,
+    /// Next rung of the ladder.
+    rung: usize,
+    /// The arm has been seen standing still since the stop: any motion now is new motion,
+    /// outside every envelope at once.
+    settled: bool,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -82,6 +125,14 @@ pub struct Control {
     waypoint: usize,
     sent: Option<Sent>,
     last_timestamp: Option<f64>,
+    max_speed_fraction: f64,
+    floor_speed_fraction: f64,
+    asserted: Option<Asserted>,
+    /// The program cellguard paused itself (supervise style), by its dashboard name: the only
+    /// one `play` may resume.
+    pub own_pause: Option<String>,
+    /// Stops re-sent because the arm kept moving (every rung counts).
+    pub escalations: u64,
 }
 
 impl Control {
@@ -98,7 +149,102 @@ impl Control {
             waypoint: 0,
             sent: None,
             last_timestamp: None,
+            max_speed_fraction: cfg.max_speed_fraction,
+            floor_speed_fraction: cfg.floor_speed_fraction.min(cfg.max_speed_fraction),
+            // cellguard starts stopped, and supervises that stop from the first sample.
+            asserted: Some(Asserted {
+                since: None,
+                v0: 0.0,
+                last_resend: None,
+                rung: 0,
+                settled: false,
+            }),
+            own_pause: None,
+            escalations: 0,
         }
+    }
+
+    fn style_stop(&self, a: f64) -> Action {
+        match &self.style {
+            ControlStyle::Supervise {
+                stop: SuperviseStop::Pause,
+            } => Action::DashboardPause,
+            _ => Action::Program(self.stop_program(a)),
+        }
+    }
+
+    /// The deceleration of the stop in force (the last `Stop`'s, or the default).
+    pub fn last_deceleration(&self) -> f64 {
+        self.deceleration()
+    }
+
+    fn deceleration(&self) -> f64 {
+        self.last_deceleration
+            .unwrap_or(DEFAULT_FINAL_STOP_DECELERATION)
+    }
+
+    /// The stop command just sent was refused outright (a `pause` answered `Failed to
+    /// execute`, or UR's local-control refusal): skip re-sending it and take the next rung.
+    pub fn escalate_after_refusal(&mut self) -> Vec<Action> {
+        if let Some(asserted) = &mut self.asserted {
+            asserted.rung = asserted.rung.max(1);
+        }
+        self.escalate(None)
+    }
+
+    /// The next rung of the escalation ladder, as actions.
+    pub fn escalate(&mut self, now: Option<f64>) -> Vec<Action> {
+        let a = self.deceleration();
+        let Some(asserted) = &mut self.asserted else {
+            return Vec::new();
+        };
+        let rung = ESCALATION_LADDER[asserted.rung.min(ESCALATION_LADDER.len() - 1)];
+        // After the last rung, alternate the two that do not depend on the style.
+        asserted.rung = if asserted.rung + 1 < ESCALATION_LADDER.len() {
+            asserted.rung + 1
+        } else {
+            1
+        };
+        if now.is_some() {
+            asserted.last_resend = now;
+        }
+        self.escalations += 1;
+        tracing::warn!(?rung, "stop not taking effect: escalating");
+        match rung {
+            Escalation::StyleChannel => vec![self.style_stop(a), Action::WriteInputs],
+            Escalation::StopjProgram => vec![Action::Program(self.stop_program(a))],
+            Escalation::DashboardStop => vec![Action::DashboardStop],
+        }
+    }
+
+    /// While stopped: re-assert the stop when the arm moves outside what the stop allows
+    /// (`v0 / a` plus [`STOP_REACTION_ALLOWANCE_S`]), at most every [`STOP_RESEND_SPACING_S`].
+    fn supervise_stop(&mut self, s: &Sample) -> Vec<Action> {
+        let a = self.deceleration();
+        let v = s.qd.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let Some(asserted) = &mut self.asserted else {
+            return Vec::new();
+        };
+        let since = *asserted.since.get_or_insert_with(|| {
+            asserted.v0 = v;
+            s.timestamp
+        });
+        let moving = v > STANDSTILL_RAD_S || !v.is_finite();
+        if !moving {
+            // Standing still: a later motion starts the ladder from the bottom.
+            asserted.rung = 0;
+            asserted.settled = true;
+            return Vec::new();
+        }
+        let allowed = asserted.v0 / a + STOP_REACTION_ALLOWANCE_S;
+        let late = asserted.settled || s.timestamp - since > allowed;
+        let spaced = asserted
+            .last_resend
+            .is_none_or(|t| s.timestamp - t >= STOP_RESEND_SPACING_S);
+        if late && spaced {
+            return self.escalate(Some(s.timestamp));
+        }
+        Vec::new()
     }
 
     /// The waypoint the task cycle is heading for.
@@ -163,7 +309,13 @@ impl Control {
         match cmd {
             RobotCommand::SetSpeedFraction(f) => {
                 if f.is_finite() {
-                    self.slider = Some(f.clamp(0.0, 1.0));
+                    // Never above the cap; while stopped the slider stays at the floor.
+                    let ceiling = if self.stopped {
+                        self.floor_speed_fraction
+                    } else {
+                        self.max_speed_fraction
+                    };
+                    self.slider = Some(f.clamp(0.0, ceiling));
                 }
                 vec![Action::WriteInputs]
             }
@@ -176,16 +328,23 @@ impl Control {
                 self.last_deceleration = Some(a);
                 self.stopped = true;
                 self.sent = None;
-                let stop = match &self.style {
-                    ControlStyle::Supervise {
-                        stop: SuperviseStop::Pause,
-                    } => Action::DashboardPause,
-                    _ => Action::Program(self.stop_program(a)),
-                };
-                vec![stop, Action::WriteInputs]
+                // The slider is a second channel: down to the floor with every stop.
+                self.slider = Some(self.floor_speed_fraction);
+                // A stop while stopped keeps the running supervision (its start time).
+                if self.asserted.is_none() {
+                    self.asserted = Some(Asserted {
+                        since: None,
+                        v0: 0.0,
+                        last_resend: None,
+                        rung: 0,
+                        settled: false,
+                    });
+                }
+                vec![self.style_stop(a), Action::WriteInputs]
             }
             RobotCommand::Resume => {
                 let was_stopped = std::mem::replace(&mut self.stopped, false);
+                self.asserted = None;
                 let mut actions = vec![Action::WriteInputs];
                 match &self.style {
                     ControlStyle::Supervise { .. } => actions.push(Action::DashboardPlay),
@@ -215,6 +374,9 @@ impl Control {
     /// Follows the task cycle on each new sample.
     pub fn on_sample(&mut self, s: &Sample) -> Vec<Action> {
         self.last_timestamp = Some(s.timestamp);
+        if self.stopped {
+            return self.supervise_stop(s);
+        }
         let ControlStyle::Task(task) = &self.style else {
             return Vec::new();
         };
@@ -393,5 +555,79 @@ mod tests {
         let mut t = Control::new(&task_cfg());
         assert!(matches!(&t.final_stop()[0], Action::Program(p) if p.contains("stopj(3.0)")));
         assert!(t.stopped);
+    }
+    fn moving(t: f64, qd: f64) -> Sample {
+        let mut s = sample(t, 0.0, runtime_state::PLAYING);
+        s.qd[0] = qd;
+        s
+    }
+
+    #[test]
+    fn every_stop_drives_the_slider_to_the_floor_and_holds_it_there() {
+        let mut cfg = task_cfg();
+        cfg.max_speed_fraction = 0.8;
+        cfg.floor_speed_fraction = 0.05;
+        let mut c = Control::new(&cfg);
+        c.on_command(&RobotCommand::Resume, None);
+        c.on_command(&RobotCommand::SetSpeedFraction(1.0), None);
+        assert_eq!(c.slider, Some(0.8), "never above max_speed_fraction");
+        c.on_command(&RobotCommand::Stop { deceleration: 2.0 }, None);
+        assert_eq!(c.slider, Some(0.05));
+        c.on_command(&RobotCommand::SetSpeedFraction(0.6), None);
+        assert_eq!(c.slider, Some(0.05), "held at the floor while stopped");
+        c.on_command(&RobotCommand::Resume, None);
+        c.on_command(&RobotCommand::SetSpeedFraction(0.6), None);
+        assert_eq!(c.slider, Some(0.6));
+    }
+
+    #[test]
+    fn a_stop_that_does_not_take_effect_climbs_the_ladder_at_most_every_100_ms() {
+        let mut c = Control::new(&RobotLinkConfig::for_sim(
+            "h",
+            1,
+            ControlStyle::Supervise {
+                stop: SuperviseStop::Pause,
+            },
+        ));
+        c.on_command(&RobotCommand::Resume, None);
+        c.on_command(&RobotCommand::Stop { deceleration: 2.0 }, None);
+        // 1 rad/s at the stop: allowed 1/2 + 0.5 = 1 s of deceleration.
+        assert!(c.on_sample(&moving(10.0, 1.0)).is_empty());
+        assert!(
+            c.on_sample(&moving(10.9, 0.2)).is_empty(),
+            "inside the envelope"
+        );
+        let first = c.on_sample(&moving(11.1, 0.2));
+        assert_eq!(
+            first[0],
+            Action::DashboardPause,
+            "the style's channel first"
+        );
+        assert!(
+            c.on_sample(&moving(11.15, 0.2)).is_empty(),
+            "100 ms spacing"
+        );
+        let second = c.on_sample(&moving(11.21, 0.2));
+        assert!(matches!(&second[0], Action::Program(p) if p.contains("stopj(2.0)")));
+        let third = c.on_sample(&moving(11.32, 0.2));
+        assert_eq!(third, vec![Action::DashboardStop]);
+        let fourth = c.on_sample(&moving(11.43, 0.2));
+        assert!(
+            matches!(&fourth[0], Action::Program(_)),
+            "the top rungs repeat"
+        );
+        assert_eq!(c.escalations, 4);
+        // Standstill resets the ladder; new motion later starts it again from the bottom.
+        assert!(c.on_sample(&moving(12.0, 0.0)).is_empty());
+        assert_eq!(c.on_sample(&moving(20.0, 0.5))[0], Action::DashboardPause);
+    }
+
+    #[test]
+    fn the_startup_stop_is_supervised_too() {
+        let mut c = Control::new(&task_cfg());
+        assert!(c.on_sample(&moving(1.0, 0.0)).is_empty());
+        // A foreign program starts moving the arm before cellguard ever resumed.
+        let a = c.on_sample(&moving(5.0, 0.4));
+        assert!(matches!(&a[0], Action::Program(p) if p.contains("stopj(3.0)")));
     }
 }

@@ -72,6 +72,23 @@ impl DashboardClient {
         }
     }
 
+    /// `programState`: the state and the loaded program's name.
+    pub async fn program_state(
+        &mut self,
+    ) -> Result<(dashboard::ProgramState, String), RobotLinkError> {
+        let reply = self.command(&Command::ProgramState).await?;
+        dashboard::parse_program_state_reply(&reply).ok_or(RobotLinkError::Dashboard(format!(
+            "programState answered {reply:?}"
+        )))
+    }
+
+    /// `is in remote control` (PolyScope 5.6+): `None` when the controller does not know the
+    /// query (CB3, older e-Series), which have no local/remote distinction to check.
+    pub async fn is_in_remote_control(&mut self) -> Result<Option<bool>, RobotLinkError> {
+        let reply = self.command(&Command::IsInRemoteControl).await?;
+        Ok(dashboard::parse_remote_control_reply(&reply))
+    }
+
     /// `robotmode`.
     pub async fn robot_mode(&mut self) -> Result<i32, RobotLinkError> {
         let reply = self.command(&Command::RobotMode).await?;
