@@ -504,6 +504,8 @@ async fn client_streams_at_500_hz_and_drives_the_slider() {
         (min_step - 0.002).abs() < 1e-6,
         "consecutive packages 2 ms apart: {min_step}"
     );
+    // While stopped the slider is held at the floor: resume first.
+    c.command(RobotCommand::Resume).await;
     c.command(RobotCommand::SetSpeedFraction(0.4)).await;
     let (s, ok) = sim.wait_for(WAIT, |s| s.target_speed_fraction == 0.4).await;
     assert!(ok, "slider {}", s.target_speed_fraction);
@@ -550,8 +552,14 @@ async fn task_cycle_stop_resume_and_final_stop() {
     assert!(ok, "stopped");
     assert_eq!(s.program.as_deref(), Some("cellguard_stop"));
     assert!(!near(&s.q, &wps[1]), "stopped before the waypoint");
+    assert_eq!(
+        s.target_speed_fraction, 0.05,
+        "the stop took the slider to the floor"
+    );
 
+    // As the core does: resume, then raise the slider (it stays at the floor until told).
     c.command(RobotCommand::Resume).await;
+    c.command(RobotCommand::SetSpeedFraction(1.0)).await;
     let (_, ok) = sim
         .wait_for(WAIT, |s| near(&s.q, &wps[1]) && s.qd == [0.0; 6])
         .await;
@@ -652,6 +660,8 @@ async fn client_falls_back_to_protocol_v1_at_125_hz() {
         .map(|w| w[1] - w[0])
         .fold(f64::INFINITY, f64::min);
     assert!((min_step - 0.008).abs() < 1e-6, "125 Hz: {min_step}");
+    // While stopped the slider is held at the floor: resume first.
+    c.command(RobotCommand::Resume).await;
     c.command(RobotCommand::SetSpeedFraction(0.5)).await;
     let (_, ok) = sim.wait_for(WAIT, |s| s.target_speed_fraction == 0.5).await;
     assert!(ok, "inputs work on protocol v1");
@@ -952,11 +962,8 @@ async fn a_foreign_program_started_while_stopped_is_stopped_by_the_task() {
             .load(std::sync::atomic::Ordering::Relaxed)
             >= 1
     );
-    // Reported, not asserted (timing is a benchmark): docs/benchmarks.md.
-    eprintln!(
-        "foreign motion to standstill: {:.3} s controller time, {travelled:.3} rad",
-        still.timestamp - first.timestamp
-    );
+    // The time to standstill is a benchmark figure (docs/benchmarks.md, "Stop verification"),
+    // not asserted here.
 }
 
 #[tokio::test]
@@ -978,10 +985,6 @@ async fn a_refused_pause_escalates_to_a_stopj_program() {
     assert!(ok, "escalated to stopj: {s:?}");
     assert_eq!(s.target_speed_fraction, 0.05, "slider at the floor");
     assert!(c.stats.refusals.load(std::sync::atomic::Ordering::Relaxed) >= 1);
-    eprintln!(
-        "stop command to standstill with a refused pause: {:.3} s controller time",
-        s.timestamp - moving.timestamp
-    );
 }
 
 #[tokio::test]
