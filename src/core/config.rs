@@ -46,6 +46,63 @@ pub struct SafetyConfigRaw {
     pub iso15066: Option<Iso15066Raw>,
     /// `[safety.pose_stop]`.
     pub pose_stop: Option<PoseStopRaw>,
+    /// `[safety.persistence]`: persons the tracker lost (optional; defaults below).
+    pub persistence: Option<PersistenceRaw>,
+}
+
+/// `[safety.persistence]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PersistenceRaw {
+    /// How fast a lost person's reach grows, m/s. Default: `iso15066.human_speed_mps` when that
+    /// section is written, else 1.6 (the ISO 13855 walking speed).
+    pub human_speed_mps: Option<f64>,
+    /// Floor areas where people leave the cell: a body lost inside one leaves no ghost.
+    pub exit_areas: Option<Vec<ExitAreaRaw>>,
+}
+
+/// One exit area as written: an axis-aligned box of the floor, world frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExitAreaRaw {
+    /// Lower x bound, m.
+    pub x_min_m: Option<f64>,
+    /// Upper x bound, m.
+    pub x_max_m: Option<f64>,
+    /// Lower y bound, m.
+    pub y_min_m: Option<f64>,
+    /// Upper y bound, m.
+    pub y_max_m: Option<f64>,
+}
+
+/// Validated exit area (world frame, any height).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ExitArea {
+    /// Lower x bound, m.
+    pub x_min_m: f64,
+    /// Upper x bound, m.
+    pub x_max_m: f64,
+    /// Lower y bound, m.
+    pub y_min_m: f64,
+    /// Upper y bound, m.
+    pub y_max_m: f64,
+}
+
+impl ExitArea {
+    /// Whether a point's floor projection is inside.
+    pub fn contains(&self, p: [f64; 3]) -> bool {
+        (self.x_min_m..=self.x_max_m).contains(&p[0])
+            && (self.y_min_m..=self.y_max_m).contains(&p[1])
+    }
+}
+
+/// Validated `[safety.persistence]`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Persistence {
+    /// Reach growth of a lost person, m/s.
+    pub human_speed_mps: f64,
+    /// Where people leave.
+    pub exit_areas: Vec<ExitArea>,
 }
 
 /// `[safety.zones]`.
@@ -245,6 +302,8 @@ pub struct SafetyConfig {
     pub max_human_speed_mps: f64,
     /// Pose stop, `None` when disabled.
     pub pose_stop: Option<PoseStop>,
+    /// Persons the tracker lost (ghosts).
+    pub persistence: Persistence,
 }
 
 /// What the core needs to know about one configured camera.
@@ -448,6 +507,13 @@ pub fn validate(
         Some(p) => validate_pose(p, &format!("{path}.pose_stop"), problems),
     };
 
+    let persistence = validate_persistence(
+        raw.persistence.as_ref(),
+        iso.as_ref().map(|i| i.human_speed_mps),
+        &format!("{path}.persistence"),
+        problems,
+    );
+
     if problems.len() != before {
         return None;
     }
@@ -463,7 +529,82 @@ pub fn validate(
         robot_state_timeout: robot_timeout?,
         max_human_speed_mps: max_human?,
         pose_stop: pose_stop.flatten(),
+        persistence: persistence?,
     })
+}
+
+/// The ISO 13855 walking speed: the reach growth of a lost person when nothing else is written.
+pub const DEFAULT_GHOST_SPEED_MPS: f64 = 1.6;
+
+fn validate_persistence(
+    raw: Option<&PersistenceRaw>,
+    iso_speed: Option<f64>,
+    path: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<Persistence> {
+    let default_speed = iso_speed.unwrap_or(DEFAULT_GHOST_SPEED_MPS);
+    let Some(raw) = raw else {
+        return Some(Persistence {
+            human_speed_mps: default_speed,
+            exit_areas: Vec::new(),
+        });
+    };
+    let speed = match raw.human_speed_mps {
+        None => Some(default_speed),
+        Some(_) => above(&raw.human_speed_mps, path, "human_speed_mps", 0.0, problems),
+    };
+    let mut areas = Vec::new();
+    let mut ok = true;
+    for (i, a) in raw.exit_areas.iter().flatten().enumerate() {
+        let p = format!("{path}.exit_areas[{i}]");
+        let v = [
+            finite(&a.x_min_m, &p, "x_min_m", problems),
+            finite(&a.x_max_m, &p, "x_max_m", problems),
+            finite(&a.y_min_m, &p, "y_min_m", problems),
+            finite(&a.y_max_m, &p, "y_max_m", problems),
+        ];
+        match v {
+            [Some(x0), Some(x1), Some(y0), Some(y1)] => {
+                ok &= check(
+                    x0 < x1 && y0 < y1,
+                    &p,
+                    "x_max_m",
+                    "needs x_min_m < x_max_m and y_min_m < y_max_m",
+                    problems,
+                );
+                areas.push(ExitArea {
+                    x_min_m: x0,
+                    x_max_m: x1,
+                    y_min_m: y0,
+                    y_max_m: y1,
+                });
+            }
+            _ => ok = false,
+        }
+    }
+    ok.then_some(())?;
+    Some(Persistence {
+        human_speed_mps: speed?,
+        exit_areas: areas,
+    })
+}
+
+/// A required finite number.
+fn finite(
+    v: &Option<f64>,
+    path: &str,
+    key: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<f64> {
+    let x = need(v, path, key, problems)?;
+    check(
+        x.is_finite(),
+        path,
+        key,
+        "must be a finite number",
+        problems,
+    )
+    .then_some(x)
 }
 
 fn validate_zones(raw: &ZonesRaw, path: &str, problems: &mut Vec<ConfigProblem>) -> Option<Zones> {

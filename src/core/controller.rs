@@ -21,6 +21,7 @@ use std::collections::{BTreeMap, VecDeque};
 use super::config::{CoreConfig, Law, PoseStop, ResetPolicy};
 use super::eval::{self, Evaluation};
 use super::faults::{self, IgnoreReason};
+use super::ghosts::Ghosts;
 use super::input::{CameraObservation, Input};
 use super::latch::{Evidence, Latch, LatchKind, Release, ResetEvidence};
 use super::output::{Alarm, Output, RobotCommand};
@@ -28,7 +29,7 @@ use super::pose::RaisedHands;
 use super::ramp::SpeedRamp;
 use super::reconfig;
 use super::snapshot::{self, CoreSnapshot, EventRecord};
-use super::state::{Cause, SafetyState};
+use super::state::{Cause, Implausible, SafetyState};
 use super::time::Time;
 use super::timer::Timer;
 use super::track::{CameraTrack, FrameVerdict, RobotTrack};
@@ -78,6 +79,8 @@ pub struct Controller {
     robot: RobotTrack,
     latches: Latches,
     raised: RaisedHands,
+    /// Persons the tracker lost.
+    ghosts: Ghosts,
     ramp: SpeedRamp,
     eval: Option<Evaluation>,
     events: VecDeque<EventRecord>,
@@ -108,6 +111,7 @@ impl Controller {
             robot: RobotTrack::default(),
             latches: Latches::default(),
             raised: RaisedHands::default(),
+            ghosts: Ghosts::default(),
             ramp: SpeedRamp::stopped(now),
             eval: None,
             events: VecDeque::new(),
@@ -308,11 +312,26 @@ impl Controller {
         let bound = self.cfg.safety.max_human_speed_mps;
         let v = self.cameras[i].offer_skeleton(obs, now, human, bound);
         self.count_verdict(v);
+        let persistence = &self.cfg.safety.persistence;
         match v {
             FrameVerdict::Accepted => {
+                if let Some(f) = &self.cameras[i].skeleton {
+                    let id = &self.cameras[i].req.id;
+                    self.ghosts
+                        .on_frame(id, f.obs.t_capture, &f.capsules, persistence);
+                }
                 if let Some(pose) = &self.cfg.safety.pose_stop {
                     self.raised.observe(&self.cameras[i], pose, now);
                 }
+            }
+            FrameVerdict::Implausible(Implausible::Teleport) => {
+                // Hazard: a tracking error read as "the person left" (review F8). The last
+                // plausible position stays, as a ghost.
+                if let Some(body) = self.cameras[i].teleported.take() {
+                    self.ghosts
+                        .on_teleport(&self.cameras[i].req.id, body, persistence);
+                }
+                self.raised.forget_camera(&self.cameras[i].req.id);
             }
             // An implausible frame is no evidence of anything, raised hands included; the
             // fault it raises stops the robot anyway.
@@ -324,6 +343,16 @@ impl Controller {
     /// An operator reset releases the pose latch once the pose is known to be gone. Hazard: an
     /// unexpected restart; the release is explicit, and motion still needs every other rule.
     fn on_reset(&mut self, now: Time) {
+        // Persons the tracker lost go only with the cell in view: every required camera fresh
+        // (and some camera at all). The separation latch then still needs its clear delay.
+        let in_view = self
+            .cameras
+            .iter()
+            .all(|c| !c.req.required || c.is_fresh(now))
+            && self.cameras.iter().any(|c| c.is_fresh(now));
+        if in_view {
+            self.ghosts.reset();
+        }
         let evidence = match &self.latches.pose {
             Some(latch) => self.raised.reset_evidence(&latch.cause, &self.cameras, now),
             None => ResetEvidence::Clear,
@@ -442,6 +471,7 @@ impl Controller {
                     &self.cfg.safety,
                     self.cfg.cloud_self_filter_margin_m,
                     &self.cameras,
+                    &self.ghosts.bodies(now, &self.cfg.safety.persistence),
                     caps,
                     st,
                     self.ramp.commanded(),
@@ -459,9 +489,18 @@ impl Controller {
             Law::Zones(_) => Cause::SeparationBelowStopDistance,
             Law::Iso15066(_) => Cause::SeparationBelowProtectiveDistance,
         };
+        // Clearance needs evidence: fresh frames from every required camera (and from some
+        // camera at all). Stale or missing data never advances the resume timer, so after a
+        // camera fault a full resume delay of fresh evidence is needed.
+        let now = self.now;
+        let evidence = self
+            .cameras
+            .iter()
+            .all(|c| !c.req.required || c.is_fresh(now))
+            && self.cameras.iter().any(|c| c.is_fresh(now));
         match &self.eval {
             Some(e) if e.stop => Evidence::Active(cause),
-            Some(e) if e.clear => Evidence::Clear,
+            Some(e) if e.clear && evidence => Evidence::Clear,
             _ => Evidence::Unknown,
         }
     }

@@ -7,6 +7,7 @@ use crate::perception::pointcloud;
 
 use super::config::{Iso15066, Law, MIN_SPEED_FLOOR, SafetyConfig};
 use super::fusion;
+use super::ghosts::GhostBody;
 use super::input::RobotStatus;
 use super::law::{self, ArmMotion};
 use super::time::Time;
@@ -125,12 +126,15 @@ fn point_velocity(link: &LinkCapsule, v: &LinkVelocity, p: [f64; 3]) -> [f64; 3]
     ]
 }
 
-/// Fuses the fresh cameras against the robot and applies the law.
+/// Fuses the fresh cameras and the ghosts (persons the tracker lost, inflated by their reach)
+/// against the robot and applies the law.
+#[allow(clippy::too_many_arguments)]
 pub fn evaluate(
     now: Time,
     cfg: &SafetyConfig,
     cloud_margin_m: Option<f64>,
     cameras: &[CameraTrack],
+    ghosts: &[GhostBody],
     robot: &(RobotCapsules, Vec<LinkVelocity>),
     status: &RobotStatus,
     commanded: f64,
@@ -157,6 +161,25 @@ pub fn evaluate(
             human_point: c.human_point,
             distance_m: c.distance_m,
         });
+    }
+    // Hazard: a person the tracker lost is still there. A ghost counts like a person.
+    if !ghosts.is_empty() {
+        let caps_list: Vec<BodyCapsules> = ghosts.iter().map(|g| g.capsules.clone()).collect();
+        if let Some(c) = geometry::min_separation(caps, &caps_list) {
+            let camera = ghosts
+                .iter()
+                .find(|g| g.capsules.body_id == c.body_id)
+                .map_or_else(String::new, |g| g.camera_id.clone());
+            consider(ClosestPair {
+                camera,
+                link: c.link.as_str().to_string(),
+                body_id: c.body_id,
+                part: format!("ghost {}", c.part),
+                robot_point: c.robot_point,
+                human_point: c.human_point,
+                distance_m: c.distance_m,
+            });
+        }
     }
     // Point clouds: the robot's own points are removed with the robot state of this cycle.
     // Hazard: the robot hiding a person. Only points within the small margin of the robot's
@@ -216,6 +239,7 @@ pub fn evaluate(
         Law::Iso15066(iso) => iso_evaluation(
             now,
             cameras,
+            ghosts,
             robot,
             cloud_margin_m,
             status,
@@ -425,6 +449,7 @@ fn fresh_bodies(
 fn iso_evaluation(
     now: Time,
     cameras: &[CameraTrack],
+    ghosts: &[GhostBody],
     robot: &(RobotCapsules, Vec<LinkVelocity>),
     cloud_margin_m: Option<f64>,
     status: &RobotStatus,
@@ -441,7 +466,8 @@ fn iso_evaluation(
         robot,
         to_full: 1.0 / effective_slider(status),
     };
-    let bodies = fresh_bodies(now, cameras);
+    let mut bodies = fresh_bodies(now, cameras);
+    bodies.extend(ghosts.iter().map(|g| (&g.capsules, g.bound.as_ref())));
     let clouds = filtered_clouds(now, cameras, &robot.0, cloud_margin_m);
     let search = iso_search(&inputs, &bodies, &clouds, 0.0);
     // Hazard: a floor speed that is still too fast. When the law allows less than the floor

@@ -6,7 +6,7 @@
 //! robot is stopped or the cell is clear (`Controller` decides when).
 
 use super::config::{
-    CameraRequirement, CoreConfig, Iso15066, Law, PoseStop, ResetPolicy, SafetyConfig,
+    CameraRequirement, CoreConfig, Iso15066, Law, Persistence, PoseStop, ResetPolicy, SafetyConfig,
     StoppingModel, Zones,
 };
 
@@ -47,6 +47,19 @@ fn iso(a: &Iso15066, b: &Iso15066) -> Iso15066 {
         assumed_robot_speed_mps: a.assumed_robot_speed_mps.max(b.assumed_robot_speed_mps),
         robot_acceleration_mps2: a.robot_acceleration_mps2.max(b.robot_acceleration_mps2),
         stopping,
+    }
+}
+
+/// Faster reach growth and fewer exit areas (only those in both) are the stricter side.
+fn persistence(a: &Persistence, b: &Persistence) -> Persistence {
+    Persistence {
+        human_speed_mps: a.human_speed_mps.max(b.human_speed_mps),
+        exit_areas: a
+            .exit_areas
+            .iter()
+            .filter(|x| b.exit_areas.contains(x))
+            .copied()
+            .collect(),
     }
 }
 
@@ -97,6 +110,7 @@ fn safety(a: &SafetyConfig, b: &SafetyConfig) -> SafetyConfig {
         robot_state_timeout: a.robot_state_timeout.min(b.robot_state_timeout),
         max_human_speed_mps: a.max_human_speed_mps.min(b.max_human_speed_mps),
         pose_stop: pose(&a.pose_stop, &b.pose_stop),
+        persistence: persistence(&a.persistence, &b.persistence),
     }
 }
 

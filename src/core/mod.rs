@@ -20,6 +20,7 @@ mod controller;
 pub mod eval;
 pub mod faults;
 pub mod fusion;
+pub mod ghosts;
 pub mod input;
 pub mod latch;
 pub mod law;

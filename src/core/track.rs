@@ -60,6 +60,8 @@ pub struct CameraTrack {
     pub cloud: Option<CloudFrame>,
     /// Set by an implausible frame, cleared by the next plausible one.
     pub implausible: Option<Implausible>,
+    /// Body id of the latest rejected teleport (its last plausible position is a ghost).
+    pub teleported: Option<u64>,
     /// Ordering state of the skeleton stream.
     pub skeleton_order: StreamOrder,
     /// Ordering state of the depth stream (its own connection, epoch and `seq`).
@@ -171,6 +173,7 @@ impl CameraTrack {
             skeleton: None,
             cloud: None,
             implausible: None,
+            teleported: None,
             skeleton_order: StreamOrder::default(),
             cloud_order: StreamOrder::default(),
             accepted: 0,
@@ -242,7 +245,12 @@ impl CameraTrack {
                     && prev.obs.joint_set == obs.joint_set
                     && body_speed(old, body, dt).is_some_and(|v| v > max_human_speed_mps)
                 {
-                    return self.reject(Implausible::Teleport);
+                    // The last plausible frame stays the reference (review F8): the jumped body
+                    // is accepted only once consistent with it, and the controller turns the
+                    // old position into a ghost. The frame itself renews nothing.
+                    self.implausible = Some(Implausible::Teleport);
+                    self.teleported = Some(body.id);
+                    return FrameVerdict::Implausible(Implausible::Teleport);
                 }
             }
         }

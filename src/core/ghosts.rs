@@ -1,0 +1,390 @@
+//! Persons the tracker lost: ghosts. Absence of detection is not evidence of clearance, so a
+//! body that disappears from a camera whose frames stay fresh (what Kinect and k4abt do with a
+//! person occluded by the arm) is kept as a *ghost*: held at its last plausible position, its
+//! reach growing at the configured human speed from the time it was last seen, and counted by
+//! every law exactly like a person.
+//!
+//! A ghost is dropped only on evidence:
+//! - a tracked body that can account for it appears within its reach (a body the tracker
+//!   acquired after the ghost was made: a new id in its camera, or the lost id again);
+//! - it was lost where people leave: inside a configured exit area;
+//! - an operator reset with every required camera fresh (the controller calls [`Ghosts::reset`]).
+//!
+//! Not implemented (the ghost then stays, the safe direction): a loss at the edge of a camera's
+//! field of view (the core does not know the camera frustums) and depth evidence of free space.
+
+use std::collections::BTreeSet;
+
+use crate::geometry::BodyCapsules;
+
+use super::config::Persistence;
+use super::fusion::{Bound, body_bound};
+use super::time::Time;
+
+/// A body that claims a ghost may be this much farther from the ghost's last position than the
+/// ghost's reach: tracker noise and the difference between a lost and a re-acquired skeleton's
+/// joint centroid.
+pub const REASSOCIATION_SLACK_M: f64 = 0.3;
+
+/// A body another camera still sees this close to a lost body is the same person: no ghost.
+pub const SAME_PERSON_M: f64 = 0.5;
+
+/// One body as last seen by one camera.
+#[derive(Debug, Clone)]
+struct Seen {
+    id: u64,
+    centroid: [f64; 3],
+    capsules: BodyCapsules,
+    t: Time,
+}
+
+/// A person the tracker lost.
+#[derive(Debug, Clone)]
+pub struct Ghost {
+    /// The camera that lost it.
+    pub camera_id: String,
+    /// Its tracker id in that camera.
+    pub body_id: u64,
+    /// Capsules at its last plausible position.
+    pub capsules: BodyCapsules,
+    /// Joint centroid at that position (m).
+    pub centroid: [f64; 3],
+    /// Capture time of the last frame that showed it.
+    pub last_seen: Time,
+    /// Bodies tracked when it was made: they are other people and cannot claim it.
+    known: BTreeSet<(String, u64)>,
+}
+
+impl Ghost {
+    /// How far the person may have walked since last seen (m).
+    pub fn reach_m(&self, now: Time, human_speed_mps: f64) -> f64 {
+        human_speed_mps * now.saturating_duration_since(self.last_seen).as_secs_f64()
+    }
+
+    /// Its capsules inflated by its reach at `now`, and their bound.
+    pub fn inflated(&self, now: Time, human_speed_mps: f64) -> (BodyCapsules, Option<Bound>) {
+        let reach = self.reach_m(now, human_speed_mps);
+        let mut caps = self.capsules.clone();
+        for p in &mut caps.parts {
+            p.radius += reach;
+        }
+        let bound = body_bound(&caps);
+        (caps, bound)
+    }
+}
+
+/// A ghost as the laws see it: a body whose parts are inflated by its reach.
+#[derive(Debug, Clone)]
+pub struct GhostBody {
+    /// The camera that lost it.
+    pub camera_id: String,
+    /// Inflated capsules (the body id is the lost body's).
+    pub capsules: BodyCapsules,
+    /// Their bound.
+    pub bound: Option<Bound>,
+}
+
+/// Why ghosts went away (counters for the snapshot and the tests).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct GhostCounts {
+    /// Ghosts made.
+    pub made: u64,
+    /// Claimed by a tracked body within reach.
+    pub reassociated: u64,
+    /// Bodies lost inside an exit area (no ghost made).
+    pub exited: u64,
+    /// Cleared by an operator reset.
+    pub reset: u64,
+}
+
+/// The ghosts of every camera, and what each camera last showed.
+#[derive(Debug, Clone, Default)]
+pub struct Ghosts {
+    seen: Vec<(String, Vec<Seen>)>,
+    ghosts: Vec<Ghost>,
+    /// Counters.
+    pub counts: GhostCounts,
+}
+
+fn centroid(b: &BodyCapsules) -> Option<[f64; 3]> {
+    let n = b.parts.len();
+    if n == 0 {
+        return None;
+    }
+    let mut c = [0.0; 3];
+    for p in &b.parts {
+        for (k, ck) in c.iter_mut().enumerate() {
+            *ck += 0.5 * (p.a[k] + p.b[k]);
+        }
+    }
+    Some(c.map(|v| v / n as f64))
+}
+
+fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+impl Ghosts {
+    /// The current ghosts.
+    pub fn list(&self) -> &[Ghost] {
+        &self.ghosts
+    }
+
+    fn known(&self) -> BTreeSet<(String, u64)> {
+        self.seen
+            .iter()
+            .flat_map(|(cam, bodies)| bodies.iter().map(move |s| (cam.clone(), s.id)))
+            .collect()
+    }
+
+    /// An accepted skeleton frame of `camera` captured at `t`, with its bodies' capsules.
+    pub fn on_frame(&mut self, camera: &str, t: Time, bodies: &[BodyCapsules], cfg: &Persistence) {
+        let now: Vec<Seen> = bodies
+            .iter()
+            .filter_map(|b| {
+                Some(Seen {
+                    id: b.body_id,
+                    centroid: centroid(b)?,
+                    capsules: b.clone(),
+                    t,
+                })
+            })
+            .collect();
+        // Claims first: a body the tracker (re)acquired within a ghost's reach accounts for
+        // it. Each body claims at most one ghost, the nearest.
+        for s in &now {
+            let key = (camera.to_owned(), s.id);
+            let claim = self
+                .ghosts
+                .iter()
+                .enumerate()
+                .filter(|(_, g)| !g.known.contains(&key))
+                .map(|(i, g)| (i, dist(g.centroid, s.centroid), g))
+                .filter(|(_, d, g)| *d <= g.reach_m(t, cfg.human_speed_mps) + REASSOCIATION_SLACK_M)
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .map(|(i, _, _)| i);
+            if let Some(i) = claim {
+                self.ghosts.remove(i);
+                self.counts.reassociated += 1;
+            }
+        }
+        let previous = match self.seen.iter().position(|(c, _)| c == camera) {
+            Some(i) => std::mem::replace(&mut self.seen[i].1, now),
+            None => {
+                self.seen.push((camera.to_owned(), now));
+                Vec::new()
+            }
+        };
+        let current: Vec<u64> = bodies.iter().map(|b| b.body_id).collect();
+        for lost in previous.into_iter().filter(|s| !current.contains(&s.id)) {
+            self.lose(camera, lost, cfg);
+        }
+    }
+
+    /// A body of `camera` jumped beyond the human speed bound: its last plausible position
+    /// becomes a ghost (the jumped body is another body until it is consistent).
+    pub fn on_teleport(&mut self, camera: &str, body_id: u64, cfg: &Persistence) {
+        let Some(i) = self.seen.iter().position(|(c, _)| c == camera) else {
+            return;
+        };
+        let bodies = &mut self.seen[i].1;
+        if let Some(j) = bodies.iter().position(|s| s.id == body_id) {
+            let lost = bodies.remove(j);
+            self.lose(camera, lost, cfg);
+        }
+    }
+
+    fn lose(&mut self, camera: &str, lost: Seen, cfg: &Persistence) {
+        // Where people leave: no ghost.
+        if cfg.exit_areas.iter().any(|a| a.contains(lost.centroid)) {
+            self.counts.exited += 1;
+            return;
+        }
+        // Another camera still sees this person.
+        let still_seen = self.seen.iter().any(|(c, bodies)| {
+            c != camera
+                && bodies
+                    .iter()
+                    .any(|s| dist(s.centroid, lost.centroid) <= SAME_PERSON_M)
+        });
+        if still_seen {
+            return;
+        }
+        let known = self.known();
+        self.counts.made += 1;
+        self.ghosts.push(Ghost {
+            camera_id: camera.to_owned(),
+            body_id: lost.id,
+            capsules: lost.capsules,
+            centroid: lost.centroid,
+            last_seen: lost.t,
+            known,
+        });
+    }
+
+    /// An operator reset with the cell in view: every ghost goes.
+    pub fn reset(&mut self) {
+        self.counts.reset += self.ghosts.len() as u64;
+        self.ghosts.clear();
+    }
+
+    /// A camera left the config: what it showed is forgotten, its ghosts stay.
+    pub fn forget_camera(&mut self, camera: &str) {
+        self.seen.retain(|(c, _)| c != camera);
+    }
+
+    /// Every ghost inflated by its reach at `now`, as the laws take them.
+    pub fn bodies(&self, now: Time, cfg: &Persistence) -> Vec<GhostBody> {
+        self.ghosts
+            .iter()
+            .map(|g| {
+                let (capsules, bound) = g.inflated(now, cfg.human_speed_mps);
+                GhostBody {
+                    camera_id: g.camera_id.clone(),
+                    capsules,
+                    bound,
+                }
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::config::ExitArea;
+    use crate::core::tests::standing;
+    use crate::geometry::{HumanModel, body_capsules};
+
+    fn caps(id: u64, x: f64, y: f64) -> BodyCapsules {
+        body_capsules(
+            &HumanModel::example(),
+            crate::core::JointSet::KinectV2_25,
+            &standing(id, x, y, false),
+        )
+    }
+
+    fn cfg() -> Persistence {
+        Persistence {
+            human_speed_mps: 1.6,
+            exit_areas: vec![ExitArea {
+                x_min_m: 3.0,
+                x_max_m: 5.0,
+                y_min_m: -5.0,
+                y_max_m: 5.0,
+            }],
+        }
+    }
+
+    #[test]
+    fn a_lost_body_is_a_ghost_until_a_new_body_within_reach_claims_it() {
+        let mut g = Ghosts::default();
+        let t = Time::from_millis;
+        g.on_frame(
+            "cam0",
+            t(0),
+            &[caps(1, 0.3, 0.0), caps(2, -2.0, 0.0)],
+            &cfg(),
+        );
+        g.on_frame("cam0", t(100), &[caps(2, -2.0, 0.0)], &cfg());
+        assert_eq!(g.list().len(), 1);
+        assert_eq!(g.list()[0].body_id, 1);
+        // Person 2, tracked all along, never claims it, however far its reach grows.
+        g.on_frame("cam0", t(5000), &[caps(2, -2.0, 0.0)], &cfg());
+        assert_eq!(g.list().len(), 1);
+        // A new id 1.5 m away 0.5 s after the loss: beyond reach (0.8 + 0.3 m).
+        g.on_frame(
+            "cam0",
+            t(500),
+            &[caps(2, -2.0, 0.0), caps(7, 1.8, 0.0)],
+            &cfg(),
+        );
+        assert_eq!(g.list().len(), 1);
+        // A new id next to the last position: re-acquired.
+        g.on_frame(
+            "cam0",
+            t(5100),
+            &[caps(2, -2.0, 0.0), caps(7, 1.8, 0.0), caps(8, 0.4, 0.0)],
+            &cfg(),
+        );
+        assert!(g.list().is_empty());
+        assert_eq!(g.counts.reassociated, 1);
+    }
+
+    #[test]
+    fn a_body_lost_in_an_exit_area_leaves_no_ghost() {
+        let mut g = Ghosts::default();
+        let t = Time::from_millis;
+        g.on_frame("cam0", t(0), &[caps(1, 4.0, 0.0)], &cfg());
+        g.on_frame("cam0", t(100), &[], &cfg());
+        assert!(g.list().is_empty());
+        assert_eq!(g.counts.exited, 1);
+    }
+
+    #[test]
+    fn reach_grows_at_human_speed_and_inflates_every_part() {
+        let mut g = Ghosts::default();
+        let t = Time::from_millis;
+        g.on_frame("cam0", t(0), &[caps(1, 1.0, 0.0)], &cfg());
+        g.on_frame("cam0", t(100), &[], &cfg());
+        let inflated = &g.bodies(t(1000), &cfg())[0].capsules;
+        let base = caps(1, 1.0, 0.0);
+        for (a, b) in inflated.parts.iter().zip(&base.parts) {
+            assert!((a.radius - b.radius - 1.6).abs() < 1e-9);
+        }
+        g.reset();
+        assert!(g.list().is_empty());
+    }
+
+    #[test]
+    fn a_body_another_camera_still_sees_is_not_a_ghost() {
+        let mut g = Ghosts::default();
+        let t = Time::from_millis;
+        g.on_frame("cam1", t(0), &[caps(5, 1.0, 0.1)], &cfg());
+        g.on_frame("cam0", t(0), &[caps(1, 1.0, 0.0)], &cfg());
+        g.on_frame("cam0", t(100), &[], &cfg());
+        assert!(g.list().is_empty());
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn a_ghost_is_never_dropped_without_evidence(
+            frames in proptest::collection::vec(
+                (0usize..2, proptest::collection::vec((1u64..6, -3.0f64..3.0, -3.0f64..3.0), 0..4)),
+                1..30,
+            ),
+        ) {
+            // No exit areas, no reset, no depth: a ghost may go only when a body within its
+            // reach (plus the slack) appears in the frame that drops it.
+            let cfg = Persistence { human_speed_mps: 1.6, exit_areas: Vec::new() };
+            let mut g = Ghosts::default();
+            for (k, (cam, bodies)) in frames.iter().enumerate() {
+                let t = Time::from_millis(100 * k as u64);
+                let mut seen_ids = Vec::new();
+                let caps_list: Vec<BodyCapsules> = bodies
+                    .iter()
+                    .filter(|(id, _, _)| {
+                        let fresh = !seen_ids.contains(id);
+                        seen_ids.push(*id);
+                        fresh
+                    })
+                    .map(|(id, x, y)| caps(*id, *x, *y))
+                    .collect();
+                let before: Vec<Ghost> = g.list().to_vec();
+                let camera = ["cam0", "cam1"][*cam];
+                g.on_frame(camera, t, &caps_list, &cfg);
+                for gone in before.iter().filter(|b| {
+                    !g.list().iter().any(|a| a.camera_id == b.camera_id
+                        && a.body_id == b.body_id && a.last_seen == b.last_seen)
+                }) {
+                    let reach = gone.reach_m(t, cfg.human_speed_mps) + REASSOCIATION_SLACK_M;
+                    let claimed = caps_list
+                        .iter()
+                        .filter_map(centroid)
+                        .any(|c| dist(c, gone.centroid) <= reach + 1e-9);
+                    proptest::prop_assert!(claimed, "ghost {} dropped without a body in reach", gone.body_id);
+                }
+            }
+        }
+    }
+}
