@@ -39,6 +39,9 @@ pub enum Command {
     Replay(ReplayArgs),
     /// Validate a config file and print every problem with its key path.
     CheckConfig(CheckConfigArgs),
+    /// Measure whether this host can run the configured cell (scheduling latency at the RTDE
+    /// period, a core step, RTDE round trips) and suggest timing lower bounds.
+    Selftest(SelftestArgs),
     /// Solve a camera's [cameras.pose] from robot TCP positions and marker positions.
     Calibrate(CalibrateArgs),
     /// Kinematics tools.
@@ -168,6 +171,17 @@ pub struct CalibrateArgs {
     pub max_rms_mm: f64,
 }
 
+/// `cellguard selftest`.
+#[derive(Debug, Args)]
+pub struct SelftestArgs {
+    /// Config file whose RTDE frequency, model, cameras and core are measured.
+    #[arg(long, default_value = "/etc/cellguard/cellguard.toml")]
+    pub config: PathBuf,
+    /// Seconds of the scheduling-latency loop (default 5).
+    #[arg(long)]
+    pub duration: Option<f64>,
+}
+
 /// `cellguard kin ...`.
 #[derive(Debug, Subcommand)]
 pub enum KinCommand {
@@ -206,4 +220,6 @@ pub enum Outcome {
     Ok,
     /// Exit 64 with this message (bad arguments or config).
     Usage(String),
+    /// Exit 1 with this message: the command ran and its check failed (`selftest`).
+    Failed(String),
 }

@@ -17,6 +17,7 @@
 //! - [`tasks`]: one tokio task per concern (controller, robot link, sensors, HTTP, reload, systemd).
 //! - [`sim`]: the simulated UR controller and simulated cameras (never imported by the control path).
 //! - [`app`]: wiring of tasks, shutdown order, the `run` and `demo` commands.
+//! - [`selftest`]: `cellguard selftest`, the host's timing measured for commissioning.
 //! - [`cli`]: the command line as the product spec defines it.
 //! - [`calibrate`]: `cellguard calibrate`, camera extrinsics from robot TCP positions.
 //! - [`build_info`]: version, git commit and config format of this binary.
@@ -34,6 +35,7 @@ pub mod metrics;
 pub mod perception;
 pub mod protocol;
 pub mod recording;
+pub mod selftest;
 pub mod sim;
 pub mod tasks;
 pub mod telemetry;

@@ -32,6 +32,7 @@ fn main() -> ExitCode {
         Command::SimCamera(args) => cellguard::sim::camera::run_cli(&args),
         Command::Replay(args) => cellguard::recording::run_cli(&args),
         Command::CheckConfig(args) => cellguard::config::run_check_cli(&args),
+        Command::Selftest(args) => cellguard::selftest::run_cli(&args),
         Command::Calibrate(args) => cellguard::calibrate::run_cli(&args),
         Command::Kin(KinCommand::Fk(args)) => cellguard::kinematics::cli::fk(&args),
         Command::Kin(KinCommand::Ik(args)) => cellguard::kinematics::cli::ik(&args),
@@ -41,6 +42,10 @@ fn main() -> ExitCode {
         Ok(Outcome::Usage(message)) => {
             let _ = writeln!(std::io::stderr(), "cellguard: {message}");
             ExitCode::from(EXIT_USAGE)
+        }
+        Ok(Outcome::Failed(message)) => {
+            let _ = writeln!(std::io::stderr(), "cellguard: {message}");
+            ExitCode::from(EXIT_RUNTIME)
         }
         Err(err) => {
             let _ = writeln!(std::io::stderr(), "cellguard: {err:#}");

@@ -370,3 +370,37 @@ fn version_prints_the_crate_version_and_the_git_commit() {
     );
     assert!(stdout.trim_end().ends_with("config_version 1)"), "{stdout}");
 }
+
+#[test]
+fn selftest_measures_the_host_and_suggests_timing_bounds() {
+    // Timings are not asserted (they depend on the machine and its load): only that every
+    // measurement ran, the bounds were printed, and the exit code matches the verdict.
+    let output = Command::new(env!("CARGO_BIN_EXE_cellguard"))
+        .args(["selftest", "--duration", "0.5", "--config"])
+        .arg(root().join("config/demo.toml"))
+        .output()
+        .expect("run cellguard");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    for line in [
+        "scheduling latency ",
+        "core step ",
+        "RTDE round trip ",
+        "suggested lower bounds: robot_state_timeout_ms >= ",
+        "reaction_time_ms >= ",
+    ] {
+        assert!(stdout.contains(line), "missing {line:?}:\n{stdout}");
+    }
+    match output.status.code() {
+        Some(0) => assert!(stdout.contains("ok: this host holds 125 Hz"), "{stdout}"),
+        Some(1) => assert!(
+            stdout.contains("FAIL: this host cannot hold 125 Hz"),
+            "{stdout}"
+        ),
+        other => panic!("exit {other:?}: {output:?}"),
+    }
+    let output = Command::new(env!("CARGO_BIN_EXE_cellguard"))
+        .args(["selftest", "--config", "/nonexistent/cellguard.toml"])
+        .output()
+        .expect("run cellguard");
+    assert_eq!(output.status.code(), Some(64), "{output:?}");
+}
