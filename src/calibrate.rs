@@ -62,11 +62,93 @@ fn markers(text: &str, camera_id: Option<&str>) -> anyhow::Result<Vec<[f64; 3]>>
     Ok(out)
 }
 
+/// A joint speed below this (rad/s) on every joint counts as "at rest".
+const AT_REST_RAD_S: f64 = 0.01;
+/// A new pose must be this far (m) from the last collected one.
+const MIN_POSE_DISTANCE_M: f64 = 0.05;
+
+/// Live collection: `actual_TCP_pose` over RTDE and the bridge's `calib` messages on one TCP
+/// connection. A marker is paired with the robot's latest sample when the robot is at rest and
+/// at least 5 cm from the previously collected pose (one pair per pose; markers while moving,
+/// or again at the same pose, are skipped with a note on stderr). Run it with the daemon
+/// stopped: the RTDE session claims the same inputs as the daemon's.
+async fn live(args: &CalibrateArgs) -> anyhow::Result<Vec<([f64; 3], [f64; 3])>> {
+    use tokio::io::AsyncBufReadExt;
+
+    let robot = args.robot.as_deref().unwrap_or_default();
+    let addr = if robot.contains(':') {
+        robot.to_owned()
+    } else {
+        format!("{robot}:30004")
+    };
+    let listen = args.listen.context("--listen")?;
+    let mut rtde = crate::tasks::robot::RtdeSession::connect(
+        &addr,
+        std::time::Duration::from_secs(2),
+        Some(125.0),
+        "input_int_register_24",
+    )
+    .await
+    .with_context(|| format!("RTDE at {addr}"))?;
+    let listener = tokio::net::TcpListener::bind(listen).await?;
+    let _ = writeln!(
+        std::io::stderr(),
+        "calibrate: RTDE connected to {addr}; waiting for the bridge on {listen}"
+    );
+    let (stream, peer) = listener.accept().await?;
+    let _ = writeln!(std::io::stderr(), "calibrate: bridge connected from {peer}");
+    let mut lines = tokio::io::BufReader::new(stream).lines();
+    let mut latest: Option<crate::tasks::robot::Sample> = None;
+    let mut pairs: Vec<([f64; 3], [f64; 3])> = Vec::new();
+    while pairs.len() < args.poses {
+        tokio::select! {
+            sample = rtde.next_sample() => latest = Some(sample?),
+            line = lines.next_line() => {
+                let Some(line) = line? else {
+                    anyhow::bail!("the bridge closed the connection after {} of {} poses", pairs.len(), args.poses);
+                };
+                let Some(calib) = crate::protocol::sensor::decode_calib(line.as_bytes())? else {
+                    continue;
+                };
+                if args.camera_id.as_deref().is_some_and(|id| id != calib.camera_id) {
+                    continue;
+                }
+                let Some(s) = &latest else { continue };
+                if s.qd.iter().any(|v| v.abs() > AT_REST_RAD_S) {
+                    let _ = writeln!(std::io::stderr(), "calibrate: robot moving, marker skipped");
+                    continue;
+                }
+                let tcp = [s.tcp_pose[0], s.tcp_pose[1], s.tcp_pose[2]];
+                let near = pairs.last().is_some_and(|(t, _)| {
+                    let d = (0..3).map(|k| (t[k] - tcp[k]).powi(2)).sum::<f64>().sqrt();
+                    d < MIN_POSE_DISTANCE_M
+                });
+                if near {
+                    continue;
+                }
+                let marker = calib.marker_m();
+                let _ = writeln!(std::io::stderr(),
+                    "calibrate: pose {} tcp [{:.3}, {:.3}, {:.3}] marker [{:.3}, {:.3}, {:.3}]",
+                    pairs.len() + 1, tcp[0], tcp[1], tcp[2], marker[0], marker[1], marker[2]
+                );
+                pairs.push((tcp, marker));
+            }
+        }
+    }
+    Ok(pairs)
+}
+
 /// `cellguard calibrate`.
 pub fn run_cli(args: &CalibrateArgs) -> anyhow::Result<Outcome> {
     let read =
         |p: &Path| std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()));
     let raw_pairs: Vec<([f64; 3], [f64; 3])> = match (&args.pairs, &args.tcp, &args.markers) {
+        (None, None, None) if args.robot.is_some() && args.listen.is_some() => {
+            let runtime = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()?;
+            runtime.block_on(live(args))?
+        }
         (Some(p), None, None) => csv_rows(&read(p)?, 6, "pairs")?
             .into_iter()
             .map(|r| ([r[0], r[1], r[2]], [r[3], r[4], r[5]]))
@@ -88,7 +170,9 @@ pub fn run_cli(args: &CalibrateArgs) -> anyhow::Result<Outcome> {
         }
         _ => {
             return Ok(Outcome::Usage(
-                "give --pairs FILE.csv, or --tcp FILE.csv with --markers FILE.ndjson".into(),
+                "give --pairs FILE.csv, or --tcp FILE.csv with --markers FILE.ndjson, or --robot HOST \
+                 with --listen ADDR"
+                    .into(),
             ));
         }
     };

@@ -169,6 +169,15 @@ pub struct CalibrateArgs {
     /// Refuse a solution whose RMS residual is above this (mm).
     #[arg(long, default_value_t = 10.0)]
     pub max_rms_mm: f64,
+    /// Live: the controller (host[:rtde_port]) to read actual_TCP_pose from over RTDE.
+    #[arg(long)]
+    pub robot: Option<String>,
+    /// Live: where the bridge sends its `calib` messages (NDJSON over TCP).
+    #[arg(long)]
+    pub listen: Option<SocketAddr>,
+    /// Live: how many robot poses to collect.
+    #[arg(long, default_value_t = 6)]
+    pub poses: usize,
 }
 
 /// `cellguard selftest`.

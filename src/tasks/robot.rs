@@ -426,6 +426,19 @@ impl RtdeSession {
         Ok(())
     }
 
+    /// The next state sample (the newest of what has arrived; older ones in the same read are
+    /// superseded). For tools that only watch the robot (`cellguard calibrate`).
+    pub async fn next_sample(&mut self) -> Result<Sample, RobotLinkError> {
+        let mut out = Vec::new();
+        loop {
+            self.drain_samples(&mut out)?;
+            if let Some(s) = out.pop() {
+                return Ok(s);
+            }
+            self.read_more().await?;
+        }
+    }
+
     /// Writes one input package.
     pub async fn write_inputs(&mut self, inputs: &InputValues) -> Result<(), RobotLinkError> {
         let mut out = Vec::with_capacity(32);

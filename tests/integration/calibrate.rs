@@ -113,3 +113,148 @@ fn calibrate_recovers_the_camera_pose_from_tcp_and_marker_positions() {
     );
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// Eight consecutive free ports for sim-robot (dashboard .. RTDE, its control port), and one
+/// elsewhere for calibrate's listener.
+fn free_ports() -> (u16, u16) {
+    for _ in 0..100 {
+        let probe = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let base = probe.local_addr().unwrap().port() & !7;
+        drop(probe);
+        if base < 1024 {
+            continue;
+        }
+        let held: Vec<_> = (base..base + 8)
+            .map(|p| std::net::TcpListener::bind(("127.0.0.1", p)))
+            .collect();
+        if held.iter().all(Result::is_ok) {
+            let other = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+            let listen = other.local_addr().unwrap().port();
+            if !(base..base + 8).contains(&listen) {
+                return (base, listen);
+            }
+        }
+    }
+    panic!("no free port range");
+}
+
+struct Kill(std::process::Child);
+impl Drop for Kill {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[test]
+fn calibrate_live_against_the_simulated_robot() {
+    use std::io::Write as _;
+    use std::time::{Duration, Instant};
+
+    let (base, listen) = free_ports();
+    let bin = env!("CARGO_BIN_EXE_cellguard");
+    let _robot = Kill(
+        Command::new(bin)
+            .args(["sim-robot", "--port-base", &base.to_string()])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    let calib = Command::new(bin)
+        .args([
+            "calibrate",
+            "--robot",
+            &format!("127.0.0.1:{}", base + 4),
+            "--listen",
+            &format!("127.0.0.1:{listen}"),
+            "--camera-id",
+            "cam0",
+            "--poses",
+            "6",
+            "--config",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/config/demo.toml"),
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The bridge's side: connect once calibrate says it listens (probing the port earlier
+    // could take it, or connect a socket to itself: it is in the ephemeral range).
+    let mut calib = calib;
+    let stderr = calib.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel::<String>();
+    let reader = std::thread::spawn(move || {
+        use std::io::BufRead as _;
+        let mut all = String::new();
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
+            let _ = tx.send(line.clone());
+            all.push_str(&line);
+            all.push('\n');
+        }
+        all
+    });
+    let start = Instant::now();
+    loop {
+        let line = rx
+            .recv_timeout(Duration::from_secs(10).saturating_sub(start.elapsed()))
+            .expect("calibrate never said it listens");
+        if line.contains("waiting for the bridge") {
+            break;
+        }
+    }
+    let mut bridge = std::net::TcpStream::connect(("127.0.0.1", listen)).unwrap();
+    let model = RobotModel::by_name("ur10").unwrap();
+    let pose = demo_pose();
+    // Neighbouring joint poses, so that each move is short.
+    let poses: [[f64; 6]; 6] = [
+        [0.0, -90.0, 90.0, -90.0, -90.0, 0.0],
+        [30.0, -80.0, 80.0, -100.0, -90.0, 0.0],
+        [60.0, -60.0, 60.0, -90.0, -90.0, 0.0],
+        [30.0, -110.0, 110.0, -80.0, -90.0, 0.0],
+        [0.0, -120.0, 100.0, -80.0, -90.0, 0.0],
+        [-30.0, -70.0, 120.0, -120.0, -90.0, 0.0],
+    ];
+    let mut seq = 0;
+    for deg in poses {
+        let q = deg.map(f64::to_radians);
+        let program = format!(
+            "def calib_pose():\n  movej([{}], a=8.0, v=3.0)\nend\n",
+            q.map(|v| format!("{v:.6}")).join(", ")
+        );
+        let mut script = std::net::TcpStream::connect(("127.0.0.1", base + 2)).unwrap();
+        script.write_all(program.as_bytes()).unwrap();
+        drop(script);
+        // The bridge reports the marker ten times a second; calibrate takes one once the robot
+        // is at rest at the new pose.
+        let t = model.fk_flange(&q).translation.vector;
+        let c = pose.to_camera([t.x, t.y, t.z]);
+        for _ in 0..25 {
+            seq += 1;
+            let line = format!(
+                "{{\"v\":1,\"type\":\"calib\",\"camera_id\":\"cam0\",\"seq\":{seq},\"t_capture_ns\":1,\"marker\":[{},{},{}]}}\n",
+                c[0], c[1], c[2]
+            );
+            if bridge.write_all(line.as_bytes()).is_err() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+    let out = calib.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = reader.join().unwrap();
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    assert!(stdout.contains("# 6 point pairs"), "{stdout}\n{stderr}");
+    let block = &stdout[stdout.find("[cameras.pose]").expect("a pose block")..];
+    let table: toml::Table = toml::from_str(block).unwrap();
+    let p = &table["cameras"]["pose"];
+    for (k, want) in [("x_m", 2.5), ("y_m", 1.0), ("z_m", 2.2)] {
+        let got = p[k].as_float().unwrap();
+        assert!((got - want).abs() < 0.01, "{k} {got}\n{stdout}\n{stderr}");
+    }
+}
