@@ -87,6 +87,8 @@ async fn live(args: &CalibrateArgs) -> anyhow::Result<Vec<([f64; 3], [f64; 3])>>
         std::time::Duration::from_secs(2),
         Some(125.0),
         "input_int_register_24",
+        // Claim no digital outputs: the tool only watches the robot.
+        false,
     )
     .await
     .with_context(|| format!("RTDE at {addr}"))?;
