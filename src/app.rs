@@ -79,6 +79,7 @@ pub struct Daemon {
     pub metrics: Arc<Metrics>,
     /// The latest status snapshot.
     pub status: watch::Receiver<Arc<Status>>,
+    requests: mpsc::Sender<Request>,
     shutdown: CancellationToken,
     supervisor: JoinHandle<anyhow::Result<()>>,
     liveness: Liveness,
@@ -285,7 +286,7 @@ impl Daemon {
         let http_state = HttpState {
             status: status_rx.clone(),
             metrics: Arc::clone(&metrics),
-            requests: requests_tx,
+            requests: requests_tx.clone(),
             reset_token: token_rx,
             clock,
             shutdown: root.child_token(),
@@ -321,6 +322,7 @@ impl Daemon {
             depth_addr,
             metrics,
             status: status_rx,
+            requests: requests_tx,
             shutdown,
             supervisor,
             liveness,
@@ -343,6 +345,13 @@ impl Daemon {
     /// Asks for an orderly shutdown (robot stopped first).
     pub fn request_shutdown(&self) {
         self.shutdown.cancel();
+    }
+
+    /// Asks the controller to write a flight recording now (the spec's "on demand"; `cellguard
+    /// run` does this on SIGUSR1). Dropped when the request queue is full: a recording is
+    /// never worth delaying a safety request for.
+    pub fn request_recording(&self) {
+        let _ = self.requests.try_send(Request::WriteRecording);
     }
 
     /// The token that [`Daemon::request_shutdown`] cancels.
@@ -510,10 +519,20 @@ pub fn run_daemon(args: &RunArgs) -> anyhow::Result<Outcome> {
             systemd_watchdog: true,
         })
         .await?;
-        tokio::select! {
-            _ = sigterm.recv() => tracing::info!("SIGTERM"),
-            _ = sigint.recv() => tracing::info!("SIGINT"),
-            result = daemon.finished() => return result.map(|()| Outcome::Ok),
+        let mut sigusr1 =
+            signal(SignalKind::user_defined1()).context("installing SIGUSR1 handler")?;
+        loop {
+            tokio::select! {
+                _ = sigterm.recv() => tracing::info!("SIGTERM"),
+                _ = sigint.recv() => tracing::info!("SIGINT"),
+                _ = sigusr1.recv() => {
+                    tracing::info!("SIGUSR1: writing a flight recording");
+                    daemon.request_recording();
+                    continue;
+                }
+                result = daemon.finished() => return result.map(|()| Outcome::Ok),
+            }
+            break;
         }
         daemon.request_shutdown();
         daemon.finished().await.map(|()| Outcome::Ok)

@@ -297,15 +297,39 @@ impl Recording {
         Ok(Recording { header, events })
     }
 
-    /// Writes the recording atomically (temporary file, then rename).
+    /// Writes the recording atomically: a temporary file in the same directory, flushed to
+    /// disk, renamed over `path`, then the directory flushed. A process killed at any moment
+    /// leaves `path` complete or absent (its old content, if any); at worst a temporary
+    /// `.cellguard-*.tmp` remains, which [`remove_stale_temporaries`] deletes at the next start.
     pub fn write(&self, path: &Path) -> std::io::Result<()> {
-        let tmp = path.with_extension("ndjson.tmp");
-        {
+        static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        let dir = path
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        let name = path
+            .file_name()
+            .and_then(|n| n.to_str())
+            .unwrap_or("recording");
+        // Unique per process and write, so two writers never share a temporary file.
+        let tmp = dir.join(format!(
+            ".{name}.{}.{}.tmp",
+            std::process::id(),
+            NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+        ));
+        let result = (|| {
             let mut f = std::fs::File::create(&tmp)?;
             f.write_all(&self.to_ndjson())?;
             f.sync_all()?;
+            drop(f);
+            std::fs::rename(&tmp, path)?;
+            // The rename itself is durable only once the directory is flushed (power loss).
+            std::fs::File::open(dir)?.sync_all()
+        })();
+        if result.is_err() {
+            let _ = std::fs::remove_file(&tmp);
         }
-        std::fs::rename(&tmp, path)
+        result
     }
 
     /// Writes into `dir` as `cellguard-<label>-<reason>.ndjson` and returns the path.
@@ -324,6 +348,23 @@ impl Recording {
         let path = dir.join(format!("{safe}.ndjson"));
         self.write(&path)?;
         Ok(path)
+    }
+}
+
+/// Deletes the temporary files an interrupted [`Recording::write`] left in `dir` (a process
+/// killed between create and rename). Only for startup, when no writer of this daemon runs.
+pub fn remove_stale_temporaries(dir: &Path) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let stale = entry
+            .file_name()
+            .to_str()
+            .is_some_and(|n| n.starts_with(".cellguard-") && n.ends_with(".tmp"));
+        if stale {
+            let _ = std::fs::remove_file(entry.path());
+        }
     }
 }
 

@@ -222,6 +222,7 @@ pub struct FlightRecorder {
 impl FlightRecorder {
     /// A recorder keeping `config.window` of inputs, starting under `config_text`.
     pub fn new(config: RecordingConfig, config_text: &str) -> FlightRecorder {
+        crate::recording::remove_stale_temporaries(&config.dir);
         FlightRecorder {
             recorder: Recorder::new(config.window, config_text),
             config,
