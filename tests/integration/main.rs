@@ -17,6 +17,7 @@ mod daemon;
 mod dashboard;
 mod http;
 mod journald;
+mod kill_during_write;
 mod kinematics;
 mod replay;
 mod robot_interop;
