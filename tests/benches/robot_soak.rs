@@ -3,6 +3,10 @@
 //! draining the inputs like the controller does. Prints packets received, packets the
 //! controller timestamps say were skipped, late packets (receive gap > 2 periods = 4 ms) and
 //! the largest gap. Run: `CELLGUARD_SOAK_SECS=600 cargo bench --bench robot_soak`.
+//!
+//! With `CELLGUARD_SOAK_PORT_BASE=N` it connects to a `cellguard sim-robot --port-base N`
+//! running in its own process instead (the shape: simulator and link do not share a
+//! runtime); the real-time variant runs this under `chrt -f 50` (docs/reliability.md).
 
 use std::io::Write as _;
 use std::sync::Arc;
@@ -23,8 +27,13 @@ fn main() -> anyhow::Result<()> {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(60);
-    let sim = SimRobot::start(SimRobotOptions::default())?;
-    let p = sim.ports();
+    let external: Option<u16> = std::env::var("CELLGUARD_SOAK_PORT_BASE")
+        .ok()
+        .and_then(|s| s.parse().ok());
+    let sim = match external {
+        Some(_) => None,
+        None => Some(SimRobot::start(SimRobotOptions::default())?),
+    };
     let waypoints = vec![
         [0.0, -1.5, 1.5, -1.5, -1.5, 0.0],
         [0.8, -1.2, 1.2, -1.5, -1.5, 0.5],
@@ -38,9 +47,21 @@ fn main() -> anyhow::Result<()> {
             joint_acceleration_rad_s2: 3.0,
         }),
     );
-    config.rtde_port = p.rtde.port();
-    config.dashboard_port = p.dashboard.port();
-    config.script_port = p.secondary.port();
+    match (&sim, external) {
+        (Some(sim), _) => {
+            let p = sim.ports();
+            config.rtde_port = p.rtde.port();
+            config.dashboard_port = p.dashboard.port();
+            config.script_port = p.secondary.port();
+        }
+        (None, Some(base)) => {
+            // sim-robot's layout: N dashboard, N+1 primary, N+2 secondary, N+3 realtime, N+4 RTDE.
+            config.rtde_port = base + 4;
+            config.dashboard_port = base;
+            config.script_port = base + 2;
+        }
+        (None, None) => anyhow::bail!("no simulator"),
+    }
     let stats = Arc::new(RobotLinkStats::default());
     // The daemon's layout: a multi-threaded runtime shared with the other tasks.
     let runtime = tokio::runtime::Builder::new_multi_thread()
