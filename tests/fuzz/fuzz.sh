@@ -31,8 +31,11 @@ max_len() {
 }
 
 build() {
+  # Not --locked: the lock is main's plus the fuzz-only crates, and cargo may have to follow
+  # main (cellguard's own version, a new dependency) without anyone regenerating it; it only
+  # changes what it must, so everything else stays on the versions `cargo test` built.
   (cd "$here" && RUSTC_WRAPPER="$here/rustc-sancov.sh" CARGO_TARGET_DIR="$root/target" \
-    cargo build --locked --bins --quiet)
+    cargo build --bins --quiet)
 }
 
 # Runs one target; extra arguments go to libFuzzer.
