@@ -5,10 +5,11 @@
 //! the next start removes it. The kill count is 200 (`CELLGUARD_KILLS` overrides it); the
 //! seed is printed so a failure can be replayed with `CELLGUARD_KILL_SEED`.
 
+use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader, Write as _};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 
 use cellguard::app::{DEMO_CONFIG, sim_config_text};
 use cellguard::recording::Recording;
@@ -107,8 +108,10 @@ struct Check {
     temporaries: usize,
 }
 
-/// Every recording in `dir` must parse completely; counts them and the temporaries.
-fn check_dir(dir: &Path) -> Check {
+/// Every recording in `dir` must parse completely; counts them and the temporaries. A file
+/// already verified with the same length and modification time is not parsed again (the
+/// directory grows by hundreds of recordings; a rewrite in place would change both).
+fn check_dir(dir: &Path, verified: &mut BTreeMap<String, (u64, SystemTime)>) -> Check {
     let mut check = Check::default();
     for entry in std::fs::read_dir(dir)
         .expect("read recordings dir")
@@ -123,6 +126,12 @@ fn check_dir(dir: &Path) -> Check {
             name.starts_with("cellguard-") && name.ends_with(".ndjson"),
             "unexpected file {name}"
         );
+        let meta = entry.metadata().expect("stat recording");
+        let stamp = (meta.len(), meta.modified().expect("mtime"));
+        check.recordings += 1;
+        if verified.get(&name) == Some(&stamp) {
+            continue;
+        }
         let bytes = std::fs::read(entry.path()).expect("read recording");
         assert!(
             bytes.ends_with(b"\n"),
@@ -133,7 +142,7 @@ fn check_dir(dir: &Path) -> Check {
         let recording =
             Recording::parse(text).unwrap_or_else(|e| panic!("{name}: corrupt recording: {e}"));
         assert_eq!(recording.header.reason, "request", "{name}");
-        check.recordings += 1;
+        verified.insert(name, stamp);
     }
     check
 }
@@ -181,12 +190,13 @@ fn sigkill_during_recording_writes_leaves_every_file_complete_or_absent() {
     std::fs::write(&config, &text).expect("write config");
 
     let (mut during_write, mut total_recordings) = (0usize, 0usize);
+    let mut verified = BTreeMap::new();
     let started = Instant::now();
     for _ in 0..kills {
         let child = spawn(&config);
         // The previous run's interrupted temporary is gone once the daemon started.
         assert_eq!(
-            check_dir(&recordings).temporaries,
+            check_dir(&recordings, &mut verified).temporaries,
             0,
             "stale temporary kept"
         );
@@ -200,7 +210,7 @@ fn sigkill_during_recording_writes_leaves_every_file_complete_or_absent() {
         let mut child = child;
         let _ = child.kill();
         let _ = child.wait();
-        let check = check_dir(&recordings);
+        let check = check_dir(&recordings, &mut verified);
         during_write += usize::from(check.temporaries > 0);
         total_recordings = check.recordings;
     }
