@@ -17,7 +17,8 @@ takes to brake, when an expected stop does not come, when the robot moves while 
 holds a stop, or when the cell does not recover. Needs root (CAP_NET_ADMIN), ip, nft, tc;
 without them it fails, it never skips.
 """
-import argparse, ctypes, json, os, random, signal, socket, struct, subprocess, sys, tempfile
+import argparse, ctypes, json, os, random, shutil, signal, socket, struct, subprocess, sys
+import tempfile
 import threading, time, tomllib, urllib.request
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -657,7 +658,9 @@ def main():
         print(f"FAIL: {len(not_run)} of {len(rows)} rows could not run (the cell never ran); "
               f"logs in {workdir}")
         sys.exit(1)
-    print(f"fault matrix: {len(rows)} rows ok (logs in {workdir})")
+    print(f"fault matrix: {len(rows)} rows ok")
+    # The logs and flight recordings of a passing run are hundreds of MB; a failing run keeps them.
+    shutil.rmtree(workdir, ignore_errors=True)
 
 
 if __name__ == "__main__":
