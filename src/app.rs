@@ -240,6 +240,8 @@ impl Daemon {
             let mut rx = config_rx.clone();
             async move {
                 let mut generation = rx.borrow_and_update().generation;
+                // The camera table the sensors task started with: its restart-only keys stay.
+                let started_with = rx.borrow().config.cameras.clone();
                 loop {
                     tokio::select! {
                         () = token.cancelled() => return Ok(()),
@@ -252,7 +254,12 @@ impl Daemon {
                             let state = Arc::clone(&rx.borrow_and_update());
                             if state.generation != generation {
                                 generation = state.generation;
-                                sensors_reconfigure.set_cameras(state.config.cameras.clone());
+                                sensors_reconfigure.set_cameras(
+                                    crate::tasks::sensors::config::keep_restart_only(
+                                        &started_with,
+                                        &state.config.cameras,
+                                    ),
+                                );
                             }
                         }
                     }

@@ -462,6 +462,10 @@ impl Config {
         {
             changed.push("sensors".to_owned());
         }
+        changed.extend(crate::tasks::sensors::config::restart_only_camera_changes(
+            &self.cameras,
+            &new.cameras,
+        ));
         if self.logging.format != new.logging.format {
             changed.push("logging.format".to_owned());
         }
@@ -1065,6 +1069,32 @@ mod tests {
             old.restart_only_changes(&new),
             vec!["http.listen".to_owned()]
         );
+    }
+
+    #[test]
+    fn camera_pose_units_and_clock_are_restart_only() {
+        // Review F11: a saved pose typo would move everyone that camera sees at once.
+        let old =
+            Config::from_toml_str(EXAMPLE).unwrap_or_else(|e| panic!("{:?}", e.problem_lines()));
+        let text = EXAMPLE
+            .replace("x_m = 3.0", "x_m = 4.0")
+            .replace("clock = \"synchronized\"", "clock = \"unsynchronized\"")
+            .replace("timeout_ms = 150", "timeout_ms = 120");
+        let new =
+            Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{:?}", e.problem_lines()));
+        assert_eq!(
+            old.restart_only_changes(&new),
+            vec![
+                "cameras[cam0] pose / units / joint_set".to_owned(),
+                "cameras[cam0].clock".to_owned()
+            ]
+        );
+        // What the sensors task gets on reload: the running pose and clock, the new timeout.
+        let applied = crate::tasks::sensors::config::keep_restart_only(&old.cameras, &new.cameras);
+        assert_eq!(applied[0].spec, old.cameras[0].spec);
+        assert_eq!(applied[0].clock, old.cameras[0].clock);
+        assert_eq!(applied[0].timeout, new.cameras[0].timeout);
+        assert_ne!(new.cameras[0].spec, old.cameras[0].spec);
     }
 
     #[test]

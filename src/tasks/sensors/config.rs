@@ -260,6 +260,41 @@ impl CameraConfig {
     }
 }
 
+/// Config reload: a camera's pose, units, joint set and capture clock are restart-only. They
+/// would move or re-time everyone that camera sees in the world frame at once, bypassing the
+/// core's "loosening waits while someone is near" rule (review F11), so a reload keeps the
+/// running values for every camera that was already configured; everything else (timeouts,
+/// sources, the frozen-tracker limit, new cameras) applies.
+pub fn keep_restart_only(running: &[CameraConfig], new: &[CameraConfig]) -> Vec<CameraConfig> {
+    new.iter()
+        .map(|c| match running.iter().find(|r| r.id == c.id) {
+            Some(r) => CameraConfig {
+                spec: r.spec,
+                clock: r.clock,
+                ..c.clone()
+            },
+            None => c.clone(),
+        })
+        .collect()
+}
+
+/// The restart-only keys (see [`keep_restart_only`]) that differ between the running and a
+/// newly loaded camera table, as key paths.
+pub fn restart_only_camera_changes(running: &[CameraConfig], new: &[CameraConfig]) -> Vec<String> {
+    let mut changed = Vec::new();
+    for c in new {
+        if let Some(r) = running.iter().find(|r| r.id == c.id) {
+            if r.spec != c.spec {
+                changed.push(format!("cameras[{}] pose / units / joint_set", c.id));
+            }
+            if r.clock != c.clock {
+                changed.push(format!("cameras[{}].clock", c.id));
+            }
+        }
+    }
+    changed
+}
+
 /// Validates `[sensors]` (a missing section is all defaults).
 pub fn validate(
     raw: &SensorsConfigRaw,
