@@ -8,6 +8,8 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
+pub mod kin;
+
 /// Exit code for a clean exit.
 pub const EXIT_OK: u8 = 0;
 /// Exit code for a runtime failure.

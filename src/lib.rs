@@ -23,12 +23,14 @@
 //! - [`build_info`]: version, git commit and config format of this binary.
 
 pub mod app;
+pub mod body;
 pub mod build_info;
 pub mod calibrate;
 pub mod cli;
 pub mod config;
 pub mod config_problem;
 pub mod core;
+pub mod demo;
 pub mod geometry;
 pub mod kinematics;
 pub mod metrics;

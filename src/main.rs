@@ -27,15 +27,15 @@ fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::Run(args) => cellguard::app::run_daemon(&args),
-        Command::Demo(args) => cellguard::app::run_demo(&args),
+        Command::Demo(args) => cellguard::demo::run_demo(&args),
         Command::SimRobot(args) => cellguard::sim::robot::run_cli(&args),
         Command::SimCamera(args) => cellguard::sim::camera::run_cli(&args),
         Command::Replay(args) => cellguard::recording::run_cli(&args),
         Command::CheckConfig(args) => cellguard::config::run_check_cli(&args),
         Command::Selftest(args) => cellguard::selftest::run_cli(&args),
         Command::Calibrate(args) => cellguard::calibrate::run_cli(&args),
-        Command::Kin(KinCommand::Fk(args)) => cellguard::kinematics::cli::fk(&args),
-        Command::Kin(KinCommand::Ik(args)) => cellguard::kinematics::cli::ik(&args),
+        Command::Kin(KinCommand::Fk(args)) => cellguard::cli::kin::fk(&args),
+        Command::Kin(KinCommand::Ik(args)) => cellguard::cli::kin::ik(&args),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::from(EXIT_OK),

@@ -11,8 +11,8 @@
 use serde::Deserialize;
 
 use super::robot::{length, positive_length, required};
+use crate::body::{Body, JointSet};
 use crate::config_problem::ConfigProblem;
-use crate::core::{Body, JointSet};
 
 /// Body region of a part; each region has its own radius.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -553,7 +553,7 @@ pub const COCO_JOINTS: [&str; 17] = [
 ];
 
 /// Names of the generic `points` set: by position, `p0` ... `p63`.
-pub const POINT_NAMES: [&str; crate::core::MAX_POINTS] = [
+pub const POINT_NAMES: [&str; crate::body::MAX_POINTS] = [
     "p0", "p1", "p2", "p3", "p4", "p5", "p6", "p7", "p8", "p9", "p10", "p11", "p12", "p13", "p14",
     "p15", "p16", "p17", "p18", "p19", "p20", "p21", "p22", "p23", "p24", "p25", "p26", "p27",
     "p28", "p29", "p30", "p31", "p32", "p33", "p34", "p35", "p36", "p37", "p38", "p39", "p40",
@@ -640,8 +640,8 @@ const COCO_SPHERES: [Sphere; 3] = [
     sphere(10, PartKind::Hand, "hand_right"),
 ];
 
-const POINT_SPHERES: [Sphere; crate::core::MAX_POINTS] = {
-    let mut out = [sphere(0, PartKind::Point, "p0"); crate::core::MAX_POINTS];
+const POINT_SPHERES: [Sphere; crate::body::MAX_POINTS] = {
+    let mut out = [sphere(0, PartKind::Point, "p0"); crate::body::MAX_POINTS];
     let mut i = 0;
     while i < out.len() {
         out[i] = sphere(i, PartKind::Point, POINT_NAMES[i]);
@@ -929,7 +929,7 @@ pub fn body_capsules(model: &HumanModel, set: JointSet, body: &Body) -> BodyCaps
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::core::Joint;
+    use crate::body::Joint;
 
     fn body(n: usize, conf: f64) -> Body {
         Body {

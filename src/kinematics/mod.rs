@@ -8,7 +8,6 @@
 #![deny(clippy::disallowed_methods, clippy::disallowed_types)]
 #![warn(missing_docs)]
 
-pub mod cli;
 mod ik;
 mod model;
 mod transform;

@@ -8,7 +8,7 @@
 //! Invariant: the detector only sees accepted frames of one camera, in arrival order; it keeps
 //! a copy of the last one and a count of consecutive identical frames, nothing else.
 
-use crate::core::Body;
+use crate::body::Body;
 
 /// Default `max_identical_frames` (a third of a second at 30 Hz).
 pub const DEFAULT_MAX_IDENTICAL_FRAMES: u32 = 10;
@@ -96,7 +96,7 @@ impl FreezeDetector {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::core::Joint;
+    use crate::body::Joint;
 
     fn body(id: u64, x: f64) -> Body {
         let mut joints = vec![

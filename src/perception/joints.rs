@@ -5,7 +5,7 @@
 //! because the wire carries no per-joint names. The generic `points` set has no hierarchy:
 //! its points are named by position (`p0`, `p1`, ...).
 
-use crate::core::JointSet;
+use crate::body::JointSet;
 
 /// Joint names, index = wire position: one table for the whole crate, kept with the bone
 /// hierarchy in `geometry` (Kinect v2 `JointType`, thesis §2.6; `k4abt_joint_id_t`).
@@ -140,7 +140,7 @@ pub const COCO_17_PARENT: [Option<usize>; 17] = [
 ];
 
 /// The `points` set: every point is its own root.
-pub const POINTS_PARENT: [Option<usize>; crate::core::MAX_POINTS] = [None; crate::core::MAX_POINTS];
+pub const POINTS_PARENT: [Option<usize>; crate::body::MAX_POINTS] = [None; crate::body::MAX_POINTS];
 
 /// Named anatomical landmarks that every supported joint set provides; simulators and pose
 /// rules work with these and map them to wire indices per joint set.

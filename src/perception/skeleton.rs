@@ -5,7 +5,7 @@
 //! frame (and so does not renew the camera's freshness) rather than being dropped, because a
 //! silently dropped joint could be the hand that is closest to the robot.
 
-use crate::core::{Body, Joint, JointSet, MAX_POINTS};
+use crate::body::{Body, Joint, JointSet, MAX_POINTS};
 use crate::protocol::sensor::{
     DecodeError, MAX_ABS_COORDINATE_M, MAX_BODIES, RejectReason, Skeleton,
 };

@@ -13,8 +13,9 @@ use std::io::Write;
 use std::sync::Arc;
 use std::time::Duration;
 
-use cellguard::app::{DEMO_CONFIG, Daemon, DaemonOptions, sim_config_text};
+use cellguard::app::{Daemon, DaemonOptions};
 use cellguard::config::Config;
+use cellguard::demo::{DEMO_CONFIG, sim_config_text};
 use cellguard::metrics::DECISION_LATENCY_BUCKETS;
 use cellguard::sim::camera::{Scenario, SimCamera, SimCameraOptions};
 use cellguard::sim::robot::{SimRobot, SimRobotOptions};

@@ -301,7 +301,7 @@ fn the_demo_config_adapts_to_every_builtin_scenario() {
     use cellguard::sim::camera::Scenario;
     for (name, _) in cellguard::sim::camera::scenario::BUILTIN {
         let scenario = Scenario::builtin(name).unwrap_or_else(|| panic!("builtin {name} loads"));
-        let text = cellguard::app::sim_config_text(cellguard::app::DEMO_CONFIG, &scenario, None)
+        let text = cellguard::demo::sim_config_text(cellguard::demo::DEMO_CONFIG, &scenario, None)
             .unwrap_or_else(|e| panic!("{name}: {e:#}"));
         let config = Config::from_toml_str(&text)
             .unwrap_or_else(|e| panic!("{name}: {}", e.problem_lines().join("\n")));

@@ -18,8 +18,9 @@ use tokio::net::TcpListener;
 use tokio::sync::watch;
 use tokio_util::sync::CancellationToken;
 
-use cellguard::app::{DEMO_CONFIG, Daemon, DaemonOptions, sim_config_text};
+use cellguard::app::{Daemon, DaemonOptions};
 use cellguard::config::Config;
+use cellguard::demo::{DEMO_CONFIG, sim_config_text};
 use cellguard::sim::camera::{Scenario, SimCamera, SimCameraHandle, SimCameraOptions};
 use cellguard::sim::robot::{SimPorts, SimRobot, SimRobotHandle, SimRobotOptions, SimState};
 use cellguard::tasks::http::Status;

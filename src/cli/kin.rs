@@ -7,9 +7,8 @@ use std::io::Write;
 
 use serde::Serialize;
 
-use super::model::{MODEL_NAMES, RobotModel};
-use super::transform::{pose_to_ur, to_row_major, ur_to_pose};
-use crate::cli::{KinFkArgs, KinIkArgs, Outcome};
+use super::{KinFkArgs, KinIkArgs, Outcome};
+use crate::kinematics::{MODEL_NAMES, RobotModel, pose_to_ur, to_row_major, ur_to_pose};
 
 #[derive(Serialize)]
 struct FkOutput<'a> {
