@@ -1,26 +1,38 @@
 //! cellguard: a safety-controller daemon for collaborative robot cells.
 //!
 //! # Layout, in reading order
-//! Pure layers (no sockets, clocks, threads, randomness or `HashMap` iteration; enforced by
-//! `tests/integration/tidy.rs`):
+//! The layers and what each may import are a table in `tests/integration/tidy.rs`, which also
+//! keeps the pure layers free of sockets, files, clocks, threads, randomness, `HashMap`
+//! iteration and stdout.
+//!
+//! Leaves (import nothing from the crate):
+//! - [`body`]: tracked people (`Body`, `Joint`, `JointSet`), shared by geometry, perception
+//!   and the core.
+//! - [`config_problem`]: `ConfigProblem` and the shared field validators.
+//! - [`build_info`]: version, git commit and config format of this binary.
+//!
+//! Pure layers, each importing only the ones above it:
 //! - [`kinematics`]: UR family DH models, forward and inverse kinematics, transforms.
+//! - [`protocol`]: sans-IO codecs for RTDE, primary/secondary/realtime, dashboard, URScript
+//!   and the sensor protocol.
 //! - [`geometry`]: robot and human capsule models, minimum separation with witness points.
 //! - [`perception`]: joint sets, depth deprojection, background and self filtering.
 //! - [`core`]: the deterministic safety state machine (`handle_input` / `poll_output`).
-//! - [`protocol`]: sans-IO codecs for RTDE, primary/secondary/realtime, dashboard, URScript
-//!   and the sensor protocol.
-//! - [`recording`]: the flight-recorder format and the replay of a recording through the core.
 //!
-//! I/O shell and product parts:
-//! - [`config`]: TOML parse, then validate into typed values.
+//! The I/O shell (may import each other and every pure layer):
+//! - [`config`]: TOML parse, then validate into typed values; composes `CoreConfig`.
 //! - [`metrics`], [`telemetry`]: Prometheus registry and tracing setup.
+//! - [`recording`]: the flight-recorder format and the replay of a recording through the core.
 //! - [`tasks`]: one tokio task per concern (controller, robot link, sensors, HTTP, reload, systemd).
-//! - [`sim`]: the simulated UR controller and simulated cameras (never imported by the control path).
-//! - [`app`]: wiring of tasks, shutdown order, the `run` and `demo` commands.
-//! - [`selftest`]: `cellguard selftest`, the host's timing measured for commissioning.
-//! - [`cli`]: the command line as the product spec defines it.
+//! - [`cli`]: the command line as the product spec defines it, and the `kin` commands.
 //! - [`calibrate`]: `cellguard calibrate`, camera extrinsics from robot TCP positions.
-//! - [`build_info`]: version, git commit and config format of this binary.
+//!
+//! On top:
+//! - [`app`]: wiring of tasks, shutdown order, the `run` command.
+//! - [`sim`]: the simulated UR controller and simulated cameras (off the control path).
+//! - [`demo`]: the `demo` command, the only library module that wires `sim` to the daemon.
+//! - [`selftest`]: `cellguard selftest`, the host's timing measured for commissioning (against
+//!   the simulated robot; off the control path).
 
 pub mod app;
 pub mod body;

@@ -1,6 +1,9 @@
 //! Tidy checks (rust-analyzer style): every source file has module docs, the pure layers touch
-//! no sockets, files, clocks, threads or hash maps, and no test is ignored or expected to panic.
+//! no sockets, files, clocks, threads, hash maps or stdout, the top-level modules import each
+//! other only as the layer table allows (no cycle between layers, nothing on the control path
+//! imports `sim`), and no test is ignored or expected to panic.
 
+use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
 use std::path::{Path, PathBuf};
 
@@ -13,6 +16,9 @@ const PURE_DIRS: &[&str] = &[
     "src/kinematics",
     "src/geometry",
     "src/perception",
+    "src/body.rs",
+    "src/config_problem.rs",
+    "src/build_info.rs",
 ];
 
 /// Tokens that betray I/O, clocks, threads or nondeterministic iteration.
@@ -27,9 +33,103 @@ const FORBIDDEN_IN_PURE: &[&str] = &[
     "HashSet",
     "spawn(",
     "rand::",
+    "println!",
+    "print!(",
+    "eprintln!",
+    "io::stdout",
+    "io::stderr",
 ];
 
+/// The layer table: each layer, its top-level modules (`src/<name>.rs` or `src/<name>/`), and
+/// the layers it may import (`crate::<module>`; a layer may always import itself). Lower
+/// layers first. Pure layers never import the shell (`config`, `cli`, `metrics`,
+/// `recording`, `tasks`, `telemetry`), `app`, `sim` or the commands; only `sim` and the
+/// commands (`demo`, `selftest`) are off the control path.
+const LAYERS: &[(&str, &[&str], &[&str])] = &[
+    ("leaf", &["body", "build_info", "config_problem"], &[]),
+    ("kinematics", &["kinematics"], &["leaf"]),
+    ("protocol", &["protocol"], &["leaf"]),
+    ("geometry", &["geometry"], &["leaf", "kinematics"]),
+    (
+        "perception",
+        &["perception"],
+        &["leaf", "kinematics", "geometry", "protocol"],
+    ),
+    (
+        "core",
+        &["core"],
+        &["leaf", "kinematics", "geometry", "perception", "protocol"],
+    ),
+    (
+        "shell",
+        &[
+            "cli",
+            "config",
+            "metrics",
+            "recording",
+            "tasks",
+            "telemetry",
+        ],
+        &[
+            "leaf",
+            "kinematics",
+            "geometry",
+            "perception",
+            "protocol",
+            "core",
+        ],
+    ),
+    (
+        "app",
+        &["app"],
+        &[
+            "leaf",
+            "kinematics",
+            "geometry",
+            "perception",
+            "protocol",
+            "core",
+            "shell",
+        ],
+    ),
+    (
+        "sim",
+        &["sim"],
+        &[
+            "leaf",
+            "kinematics",
+            "geometry",
+            "perception",
+            "protocol",
+            "core",
+            "shell",
+        ],
+    ),
+    (
+        "commands",
+        &["demo", "selftest"],
+        &[
+            "leaf",
+            "kinematics",
+            "geometry",
+            "perception",
+            "protocol",
+            "core",
+            "shell",
+            "app",
+            "sim",
+        ],
+    ),
+];
+
+/// Layers off the control path: the simulators, and the commands that use them (the demo
+/// wires them to the daemon; the selftest measures the host against the simulated robot).
+const OFF_CONTROL_PATH: &[&str] = &["sim", "commands"];
+
 fn rust_files(dir: &Path) -> Vec<PathBuf> {
+    if dir.is_file() {
+        return vec![dir.to_path_buf()];
+    }
     let mut out = Vec::new();
     let mut stack = vec![dir.to_path_buf()];
     while let Some(d) = stack.pop() {
@@ -115,9 +215,188 @@ fn no_ignored_or_should_panic_tests() {
     );
 }
 
+/// The layer of a top-level module, if the table has it.
+fn layer_of(module: &str) -> Option<&'static str> {
+    LAYERS
+        .iter()
+        .find(|(_, modules, _)| modules.contains(&module))
+        .map(|(name, _, _)| *name)
+}
+
+/// The top-level module a file under `src/` belongs to (`None` for `lib.rs` and `main.rs`,
+/// which declare and use every module).
+fn top_module(rel: &Path) -> Option<String> {
+    let first = rel.components().next()?.as_os_str().to_str()?;
+    let name = first.strip_suffix(".rs").unwrap_or(first);
+    (name != "lib" && name != "main").then(|| name.to_owned())
+}
+
+/// Every `crate::<module>` a file's code names, with its line number. Comments and the file's
+/// `mod tests { .. }` block (tests may reach across layers) are skipped.
+fn crate_imports(text: &str) -> Vec<(usize, String)> {
+    let mut out = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        if line.starts_with("mod tests {") {
+            break;
+        }
+        let code = line.split("//").next().unwrap_or("");
+        let mut rest = code;
+        while let Some(i) = rest.find("crate::") {
+            rest = &rest[i + "crate::".len()..];
+            let name: String = rest
+                .chars()
+                .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+                .collect();
+            if !name.is_empty() {
+                out.push((n + 1, name));
+            }
+        }
+    }
+    out
+}
+
+/// Layer-table violations in one file (`module` is the file's top-level module): imports of
+/// a layer the table does not allow, and of modules the table does not know.
+fn layer_violations(file: &str, module: &str, text: &str) -> Vec<String> {
+    let Some(from) = layer_of(module) else {
+        return vec![format!(
+            "{file}: module `{module}` is not in the layer table"
+        )];
+    };
+    let allowed = LAYERS
+        .iter()
+        .find(|(name, _, _)| *name == from)
+        .map_or(&[][..], |(_, _, allowed)| *allowed);
+    let mut out = Vec::new();
+    for (line, target) in crate_imports(text) {
+        match layer_of(&target) {
+            None => out.push(format!(
+                "{file}:{line}: `crate::{target}` is not in the layer table"
+            )),
+            Some(to) if to != from && !allowed.contains(&to) => out.push(format!(
+                "{file}:{line}: layer `{from}` may not import `crate::{target}` (layer `{to}`)"
+            )),
+            Some(_) => {}
+        }
+    }
+    out
+}
+
+/// A cycle in a graph of layers, as the list of its layers, if there is one.
+fn find_cycle(edges: &BTreeMap<&str, BTreeSet<&str>>) -> Option<Vec<String>> {
+    fn visit<'a>(
+        node: &'a str,
+        edges: &BTreeMap<&'a str, BTreeSet<&'a str>>,
+        path: &mut Vec<&'a str>,
+        done: &mut BTreeSet<&'a str>,
+    ) -> Option<Vec<String>> {
+        if let Some(i) = path.iter().position(|n| *n == node) {
+            let mut cycle: Vec<String> = path[i..].iter().map(|n| (*n).to_owned()).collect();
+            cycle.push(node.to_owned());
+            return Some(cycle);
+        }
+        if done.contains(node) {
+            return None;
+        }
+        path.push(node);
+        for next in edges.get(node).into_iter().flatten() {
+            if let Some(cycle) = visit(next, edges, path, done) {
+                return Some(cycle);
+            }
+        }
+        path.pop();
+        done.insert(node);
+        None
+    }
+    let mut done = BTreeSet::new();
+    for node in edges.keys() {
+        if let Some(cycle) = visit(node, edges, &mut Vec::new(), &mut done) {
+            return Some(cycle);
+        }
+    }
+    None
+}
+
+#[test]
+fn top_level_modules_import_only_what_the_layer_table_allows() {
+    let src = root().join("src");
+    let mut offenses = Vec::new();
+    let mut edges: BTreeMap<&str, BTreeSet<&str>> = BTreeMap::new();
+    for file in rust_files(&src) {
+        let rel = file.strip_prefix(&src).unwrap_or(&file);
+        let Some(module) = top_module(rel) else {
+            continue;
+        };
+        let text = fs::read_to_string(&file).unwrap_or_default();
+        let shown = format!("src/{}", rel.display());
+        offenses.extend(layer_violations(&shown, &module, &text));
+        if let Some(from) = layer_of(&module) {
+            for (_, target) in crate_imports(&text) {
+                if let Some(to) = layer_of(&target).filter(|to| *to != from) {
+                    edges.entry(from).or_default().insert(to);
+                }
+            }
+        }
+    }
+    assert!(
+        offenses.is_empty(),
+        "layer table violations:\n{}",
+        offenses.join("\n")
+    );
+    assert_eq!(find_cycle(&edges), None, "a cycle between layers");
+}
+
+#[test]
+fn the_layer_table_itself_has_no_cycle() {
+    let edges: BTreeMap<&str, BTreeSet<&str>> = LAYERS
+        .iter()
+        .map(|(name, _, allowed)| (*name, allowed.iter().copied().collect()))
+        .collect();
+    assert_eq!(find_cycle(&edges), None);
+    for (name, _, allowed) in LAYERS {
+        for layer in *allowed {
+            assert!(
+                layer_of_name(layer),
+                "layer `{name}` allows unknown layer `{layer}`"
+            );
+        }
+    }
+}
+
+fn layer_of_name(layer: &str) -> bool {
+    LAYERS.iter().any(|(name, _, _)| *name == layer)
+}
+
+#[test]
+fn nothing_on_the_control_path_imports_sim() {
+    for (name, _, allowed) in LAYERS {
+        if !OFF_CONTROL_PATH.contains(name) {
+            assert!(!allowed.contains(&"sim"), "layer `{name}` may import sim");
+        }
+    }
+}
+
 #[test]
 fn tidy_detects_a_violation() {
-    // The checks above must be able to fail: run the purity scan on a synthetic line.
+    // The checks above must be able to fail: run the purity scan on a synthetic line, and the
+    // layer check on a synthetic file of the core that imports the shell and the simulator.
     let line = "let now = std::time::Instant::now();";
     assert!(FORBIDDEN_IN_PURE.iter().any(|t| line.contains(t)));
+    let text = "//! doc\nuse crate::geometry::HumanModel;\nuse crate::config::Config; // shell\n\
+                fn f() { crate::sim::robot::start(); }\n#[cfg(test)]\nmod tests {\n\
+                use crate::tasks::x;\n}\n";
+    assert_eq!(
+        layer_violations("src/core/x.rs", "core", text),
+        [
+            "src/core/x.rs:3: layer `core` may not import `crate::config` (layer `shell`)",
+            "src/core/x.rs:4: layer `core` may not import `crate::sim` (layer `sim`)",
+        ]
+    );
+    let mut edges: BTreeMap<&str, BTreeSet<&str>> = BTreeMap::new();
+    edges.entry("core").or_default().insert("geometry");
+    edges.entry("geometry").or_default().insert("core");
+    assert_eq!(
+        find_cycle(&edges),
+        Some(vec!["core".into(), "geometry".into(), "core".into()])
+    );
 }
