@@ -16,7 +16,7 @@ use std::os::unix::net::UnixDatagram;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use cellguard::app::{DEMO_CONFIG, sim_config_text};
+use cellguard::demo::{DEMO_CONFIG, sim_config_text};
 use cellguard::sim::camera::Scenario;
 use cellguard::sim::robot::{SimRobot, SimRobotOptions};
 

@@ -63,6 +63,7 @@ const LAYERS: &[(&str, &[&str], &[&str])] = &[
     (
         "shell",
         &[
+            "calibrate",
             "cli",
             "config",
             "metrics",
