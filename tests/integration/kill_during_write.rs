@@ -11,7 +11,7 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant, SystemTime};
 
-use cellguard::app::{DEMO_CONFIG, sim_config_text};
+use cellguard::demo::{DEMO_CONFIG, sim_config_text};
 use cellguard::recording::Recording;
 use cellguard::sim::camera::Scenario;
 use cellguard::sim::robot::{SimRobot, SimRobotOptions};
