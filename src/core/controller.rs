@@ -30,6 +30,7 @@ use super::ramp::SpeedRamp;
 use super::reconfig;
 use super::snapshot::{self, CoreSnapshot, EventRecord};
 use super::state::{Cause, Implausible, SafetyState};
+use super::supervise::StopSupervisor;
 use super::time::Time;
 use super::timer::Timer;
 use super::track::{CameraTrack, FrameVerdict, RobotTrack};
@@ -82,6 +83,7 @@ pub struct Controller {
     /// Persons the tracker lost.
     ghosts: Ghosts,
     ramp: SpeedRamp,
+    stop_supervisor: StopSupervisor,
     eval: Option<Evaluation>,
     events: VecDeque<EventRecord>,
     ignored: BTreeMap<IgnoreReason, u64>,
@@ -113,11 +115,12 @@ impl Controller {
             raised: RaisedHands::default(),
             ghosts: Ghosts::default(),
             ramp: SpeedRamp::stopped(now),
+            stop_supervisor: StopSupervisor::default(),
             eval: None,
             events: VecDeque::new(),
             ignored: BTreeMap::new(),
         };
-        c.push_stop();
+        c.push_stop(now);
         c.record_event(now, None);
         c
     }
@@ -406,7 +409,7 @@ impl Controller {
             self.outputs.back(),
             Some(Output::Robot(RobotCommand::Stop { .. }))
         ) {
-            self.push_stop();
+            self.push_stop(now);
         }
     }
 
@@ -416,7 +419,22 @@ impl Controller {
     fn step(&mut self, now: Time) {
         self.maybe_apply_pending();
         let started = self.phase != Phase::Startup;
-        let fault = faults::condition(&self.cfg, &self.cameras, &self.robot, started, now);
+        // Stop supervision: in every stopped state the robot's report must stay inside the
+        // stop's envelope (`supervise.rs`).
+        let fresh = self
+            .robot
+            .is_fresh(now, self.cfg.safety.robot_state_timeout)
+            .then(|| self.robot.status.as_ref().map(|(s, _)| s))
+            .flatten();
+        let not_effective = !self.state.is_moving() && self.stop_supervisor.observe(now, fresh);
+        let fault = faults::condition(
+            &self.cfg,
+            &self.cameras,
+            &self.robot,
+            started,
+            not_effective,
+            now,
+        );
         // Persons the tracker lost (issue 12) join the fresh bodies inside `evaluate`, as
         // extra bodies per camera; the latches below then see them like any other person.
         self.eval = self.evaluate(now);
@@ -615,7 +633,10 @@ impl Controller {
             self.record_event(now, self.state.cause().cloned());
         }
         if from.is_moving() && !self.state.is_moving() {
-            self.push_stop();
+            self.push_stop(now);
+        }
+        if !from.is_moving() && self.state.is_moving() {
+            self.stop_supervisor.disarm();
         }
     }
 
@@ -631,8 +652,13 @@ impl Controller {
         self.outputs.extend(step.commands().map(Output::Robot));
     }
 
-    fn push_stop(&mut self) {
+    fn push_stop(&mut self, now: Time) {
         self.ramp.stop();
+        let v0 = self.robot.status.as_ref().map_or(0.0, |(s, _)| {
+            s.qd.iter().fold(0.0f64, |m, x| m.max(x.abs()))
+        });
+        self.stop_supervisor
+            .arm(now, v0, self.cfg.safety.stop_deceleration_rad_s2);
         self.outputs.push_back(Output::Robot(RobotCommand::Stop {
             deceleration: self.cfg.safety.stop_deceleration_rad_s2,
         }));

@@ -22,10 +22,15 @@ pub fn condition(
     cameras: &[CameraTrack],
     robot: &RobotTrack,
     started: bool,
+    stop_not_effective: bool,
     now: Time,
 ) -> Option<Cause> {
     if let Some(reason) = robot.implausible {
         return Some(Cause::ImplausibleRobot { reason });
+    }
+    // Hazard: the robot moves while the core holds a stop (also during startup, a stop too).
+    if stop_not_effective {
+        return Some(Cause::StopNotEffective);
     }
     if let Some(c) = cameras.iter().find(|c| c.implausible.is_some()) {
         return Some(Cause::ImplausibleCamera {

@@ -31,6 +31,7 @@ pub mod ramp;
 pub mod reconfig;
 pub mod snapshot;
 pub mod state;
+pub mod supervise;
 pub mod time;
 pub mod timer;
 pub mod track;

@@ -51,6 +51,9 @@ pub enum Cause {
         /// What was wrong.
         reason: Implausible,
     },
+    /// The robot moved outside the envelope of the stop the core holds (a stop that did not
+    /// take effect, motion starting again, or a program someone else started).
+    StopNotEffective,
     /// The shell asked for shutdown; the core is finished.
     Shutdown,
 }
@@ -107,6 +110,7 @@ impl Cause {
             Cause::RobotLinkDown => "robot_link_down",
             Cause::ImplausibleCamera { .. } => "implausible_camera",
             Cause::ImplausibleRobot { .. } => "implausible_robot",
+            Cause::StopNotEffective => "stop_not_effective",
             Cause::Shutdown => "shutdown",
         }
     }

@@ -1,0 +1,171 @@
+//! Stop supervision (issue 10; ISO 10218-1 5.10.2: a monitored stop is one whose standstill is
+//! monitored). In every stopped state the robot's reported joint speeds must stay inside an
+//! envelope derived from the commanded deceleration: full speed for the reaction time, then
+//! falling at the commanded deceleration, plus a speed tolerance. Motion outside it (a stop
+//! that does not bite, motion starting again, a program someone else started) trips the
+//! supervisor, and the core faults with `stop_not_effective` until the arm stands still.
+//! Pure: time and reports come in as arguments.
+
+use super::input::RobotStatus;
+use super::time::Time;
+
+/// What the robot may take to react to a stop before it decelerates (s): the controller's
+/// reaction plus the dashboard pause ramp (0.3 s on UR and on the simulator).
+pub const STOP_REACTION_S: f64 = 0.3;
+/// Joint speed tolerance above the envelope (rad/s): measurement noise and rounding; also the
+/// speed below which the arm counts as standing still.
+pub const STOP_SPEED_TOLERANCE_RAD_S: f64 = 0.05;
+
+/// The stop in force: when it was commanded, the fastest joint speed then, and the commanded
+/// deceleration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Envelope {
+    at: Time,
+    v0: f64,
+    deceleration: f64,
+}
+
+/// The supervisor's state: armed while the core holds a stop.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StopSupervisor {
+    envelope: Option<Envelope>,
+    tripped: bool,
+}
+
+impl StopSupervisor {
+    /// A stop was commanded at `now`, with the arm's fastest joint at `v0` rad/s.
+    pub fn arm(&mut self, now: Time, v0: f64, deceleration: f64) {
+        self.envelope = Some(Envelope {
+            at: now,
+            v0: if v0.is_finite() { v0.abs() } else { 0.0 },
+            deceleration: deceleration.max(1e-3),
+        });
+    }
+
+    /// The core lets the robot move again: nothing to supervise.
+    pub fn disarm(&mut self) {
+        self.envelope = None;
+        self.tripped = false;
+    }
+
+    /// The highest joint speed the stop allows at `now` (rad/s), tolerance included. Without a
+    /// commanded stop (the startup stop) the arm must stand still.
+    pub fn allowed_speed(&self, now: Time) -> f64 {
+        let base = match self.envelope {
+            None => 0.0,
+            Some(e) => {
+                let t = now.saturating_duration_since(e.at).as_secs_f64();
+                if t <= STOP_REACTION_S {
+                    e.v0
+                } else {
+                    (e.v0 - e.deceleration * (t - STOP_REACTION_S)).max(0.0)
+                }
+            }
+        };
+        base + STOP_SPEED_TOLERANCE_RAD_S
+    }
+
+    /// One cycle while stopped, with the latest fresh robot report (if any). Returns whether
+    /// the stop is not effective. A trip holds until the arm is seen standing still.
+    pub fn observe(&mut self, now: Time, status: Option<&RobotStatus>) -> bool {
+        let Some(s) = status else {
+            return self.tripped;
+        };
+        let v = s.qd.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let v = if v.is_finite() { v } else { f64::INFINITY };
+        if v > self.allowed_speed(now) {
+            self.tripped = true;
+        } else if v <= STOP_SPEED_TOLERANCE_RAD_S {
+            self.tripped = false;
+            // At standstill the stop has done its work: any new motion is outside at once.
+            if let Some(e) = &mut self.envelope {
+                e.v0 = 0.0;
+            }
+        }
+        self.tripped
+    }
+
+    /// Whether the stop is currently not effective.
+    pub fn tripped(&self) -> bool {
+        self.tripped
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use std::time::Duration;
+
+    fn status(v: f64) -> RobotStatus {
+        let mut s = RobotStatus::at_rest([0.0; 6], [0.0; 6], 0.0);
+        s.qd[2] = v;
+        s
+    }
+
+    fn at(s: f64) -> Time {
+        Time::ZERO.saturating_add(Duration::from_secs_f64(s))
+    }
+
+    #[test]
+    fn a_stop_decelerating_as_commanded_passes_and_new_motion_trips() {
+        let mut sup = StopSupervisor::default();
+        sup.arm(at(10.0), 1.0, 2.0);
+        // Decelerating at the commanded 2 rad/s² after the reaction time.
+        for i in 0..=100 {
+            let t = 10.0 + f64::from(i) * 0.01;
+            let v = if t < 10.3 {
+                1.0
+            } else {
+                (1.0 - 2.0 * (t - 10.3)).max(0.0)
+            };
+            assert!(!sup.observe(at(t), Some(&status(v))), "t={t}");
+        }
+        assert!(sup.observe(at(12.0), Some(&status(0.2))), "moving again");
+        assert!(sup.tripped());
+        assert!(
+            !sup.observe(at(12.5), Some(&status(0.0))),
+            "standstill clears"
+        );
+    }
+
+    #[test]
+    fn the_startup_stop_allows_no_motion() {
+        let mut sup = StopSupervisor::default();
+        assert!(!sup.observe(at(0.0), Some(&status(0.01))));
+        assert!(sup.observe(at(0.1), Some(&status(0.2))));
+    }
+
+    proptest! {
+        /// In a stopped state, a robot moving beyond the envelope (by more than the tolerance)
+        /// always trips the supervisor, whatever the stop's speed, deceleration and timing.
+        #[test]
+        fn motion_beyond_the_envelope_always_trips(
+            v0 in 0.0f64..3.0,
+            a in 0.5f64..10.0,
+            t in 0.0f64..5.0,
+            excess in 0.001f64..2.0,
+        ) {
+            let mut sup = StopSupervisor::default();
+            sup.arm(at(1.0), v0, a);
+            let now = at(1.0 + t);
+            let v = sup.allowed_speed(now) + excess;
+            prop_assert!(sup.observe(now, Some(&status(v))));
+        }
+
+        /// And a robot inside the envelope never does.
+        #[test]
+        fn motion_inside_the_envelope_never_trips(
+            v0 in 0.0f64..3.0,
+            a in 0.5f64..10.0,
+            t in 0.0f64..5.0,
+            frac in 0.0f64..1.0,
+        ) {
+            let mut sup = StopSupervisor::default();
+            sup.arm(at(1.0), v0, a);
+            let now = at(1.0 + t);
+            let v = sup.allowed_speed(now) * frac;
+            prop_assert!(!sup.observe(now, Some(&status(v))));
+        }
+    }
+}
