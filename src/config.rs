@@ -80,6 +80,8 @@ pub struct Config {
     pub http: HttpConfig,
     /// `[recording]`.
     pub recording: RecordingConfig,
+    /// `[state]`.
+    pub state: StateConfig,
     /// `[logging]`.
     pub logging: LoggingConfig,
     /// `[cell]`: which cell of the fleet this daemon guards.
@@ -115,6 +117,13 @@ pub struct RecordingConfig {
     pub max_files: usize,
     /// At most one automatic recording per this interval (stops come in bursts).
     pub min_interval: Duration,
+}
+
+/// `[state]`: where the daemon keeps what must survive a restart (the latch state file).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StateConfig {
+    /// The state directory (restart-only). Default [`DEFAULT_STATE_DIR`].
+    pub dir: PathBuf,
 }
 
 /// `[logging]`.
@@ -199,6 +208,14 @@ pub struct RecordingRaw {
     pub min_interval_s: Option<f64>,
 }
 
+/// `[state]` as written.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StateRaw {
+    /// `dir`.
+    pub dir: Option<PathBuf>,
+}
+
 /// `[logging]` as written.
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -213,6 +230,8 @@ pub struct LoggingRaw {
 pub const DEFAULT_HTTP_LISTEN: &str = "127.0.0.1:9100";
 /// Default recording directory (the unit's `StateDirectory`).
 pub const DEFAULT_RECORDING_DIR: &str = "/var/lib/cellguard/recordings";
+/// Default state directory (the unit's `StateDirectory`).
+pub const DEFAULT_STATE_DIR: &str = "/var/lib/cellguard";
 
 /// Every top-level section a config may have, and whether it must be present.
 const SECTIONS: &[(&str, bool)] = &[
@@ -223,6 +242,7 @@ const SECTIONS: &[(&str, bool)] = &[
     ("cameras", true),
     ("http", false),
     ("recording", false),
+    ("state", false),
     ("logging", false),
     ("cell", false),
 ];
@@ -273,6 +293,7 @@ impl Config {
             present_section(&table, "cameras", &mut problems);
         let http_raw: Option<HttpRaw> = section(&table, "http", &mut problems);
         let recording_raw: Option<RecordingRaw> = section(&table, "recording", &mut problems);
+        let state_raw: Option<StateRaw> = section(&table, "state", &mut problems);
         let logging_raw: Option<LoggingRaw> = section(&table, "logging", &mut problems);
 
         let safety =
@@ -290,6 +311,7 @@ impl Config {
         let http = http_raw.and_then(|raw| validate_http(&raw, "http", &mut problems));
         let recording =
             recording_raw.and_then(|raw| validate_recording(&raw, "recording", &mut problems));
+        let state = state_raw.and_then(|raw| validate_state(&raw, "state", &mut problems));
         let logging = logging_raw.and_then(|raw| validate_logging(&raw, "logging", &mut problems));
         let cell_raw: Option<CellRaw> = section(&table, "cell", &mut problems);
         let cell = cell_raw.and_then(|raw| validate_cell(&raw, "cell", &mut problems));
@@ -314,6 +336,7 @@ impl Config {
             cameras,
             http,
             recording,
+            state,
             logging,
             cell,
             config_version,
@@ -327,6 +350,7 @@ impl Config {
                 Some(cameras),
                 Some(http),
                 Some(recording),
+                Some(state),
                 Some(logging),
                 Some(cell),
                 Some(config_version),
@@ -361,6 +385,7 @@ impl Config {
                 cameras,
                 http,
                 recording,
+                state,
                 logging,
                 cell,
                 config_version,
@@ -466,6 +491,9 @@ impl Config {
             &self.cameras,
             &new.cameras,
         ));
+        if self.state.dir != new.state.dir {
+            changed.push("state.dir".to_owned());
+        }
         if self.logging.format != new.logging.format {
             changed.push("logging.format".to_owned());
         }
@@ -839,6 +867,22 @@ fn validate_recording(
         max_files,
         min_interval: min_interval?,
     })
+}
+
+fn validate_state(
+    raw: &StateRaw,
+    path: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<StateConfig> {
+    let dir = raw
+        .dir
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(DEFAULT_STATE_DIR));
+    if dir.as_os_str().is_empty() {
+        problems.push(ConfigProblem::new(format!("{path}.dir"), "empty path"));
+        return None;
+    }
+    Some(StateConfig { dir })
 }
 
 fn validate_logging(

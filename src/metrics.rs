@@ -178,6 +178,10 @@ pub struct Metrics {
     pub http_reset_requests: Family<ResetLabels, Counter>,
     /// `cellguard_recordings_written_total`.
     pub recordings_written: Counter,
+    /// `cellguard_latch_state_writes_total`: latch state files written.
+    pub latch_state_writes: Counter,
+    /// `cellguard_latch_state_write_errors_total`: latch state writes that failed.
+    pub latch_state_write_errors: Counter,
 }
 
 impl Metrics {
@@ -356,6 +360,18 @@ impl Metrics {
             "Flight recordings written to disk",
             recordings_written.clone(),
         );
+        let latch_state_writes = Counter::default();
+        registry.register(
+            "latch_state_writes",
+            "Latch state files written (atomic write, fsync, rename, directory fsync)",
+            latch_state_writes.clone(),
+        );
+        let latch_state_write_errors = Counter::default();
+        registry.register(
+            "latch_state_write_errors",
+            "Latch state writes that failed (a restart would not restore the current latches)",
+            latch_state_write_errors.clone(),
+        );
         // An info metric: the registry appends `_info`, giving the documented
         // `cellguard_build_info`, and the value is always 1. Fixed for the life of the process,
         // which is why `[cell]` is a restart-only key.
@@ -401,6 +417,8 @@ impl Metrics {
             reset_rejected,
             http_reset_requests,
             recordings_written,
+            latch_state_writes,
+            latch_state_write_errors,
         }
     }
 
