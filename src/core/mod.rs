@@ -29,6 +29,7 @@ pub mod output;
 pub mod pose;
 pub mod ramp;
 pub mod reconfig;
+pub mod reset_button;
 pub mod snapshot;
 pub mod state;
 pub mod supervise;
