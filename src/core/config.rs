@@ -48,6 +48,8 @@ pub struct SafetyConfigRaw {
     pub pose_stop: Option<PoseStopRaw>,
     /// `[safety.persistence]`: persons the tracker lost (optional; defaults below).
     pub persistence: Option<PersistenceRaw>,
+    /// `[safety.restart]`.
+    pub restart: Option<super::restart::RestartRaw>,
 }
 
 /// `[safety.persistence]`.
@@ -167,8 +169,7 @@ pub struct PoseStopRaw {
     pub hand_above_head_margin_m: Option<f64>,
     /// The hand must stay raised this long (debounce of tracking glitches).
     pub hold_time_ms: Option<u64>,
-    /// `"manual"` (operator reset, only once the hand is down) or `"auto"` (hand down for the
-    /// resume delay).
+    /// Moved to `[safety.restart] pose_stop`; kept only to say so.
     pub reset: Option<String>,
     /// Optional thesis rule: any hand joint above this absolute height (world z) also counts.
     pub absolute_hand_height_m: Option<f64>,
@@ -253,12 +254,12 @@ pub struct Iso15066 {
     pub stopping: StoppingModel,
 }
 
-/// Pose-stop reset policy.
+/// How a stop is released (`[safety.restart]`, per cause class).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub enum ResetPolicy {
-    /// Operator reset, accepted only once no hand is raised.
+    /// Only by an operator reset, accepted only once the cause has cleared.
     Manual,
-    /// Released after no hand has been raised for the resume delay.
+    /// By itself, once the cause has stayed clear for the resume delay.
     Auto,
 }
 
@@ -269,8 +270,6 @@ pub struct PoseStop {
     pub margin_m: f64,
     /// Debounce time.
     pub hold_time: Duration,
-    /// Reset policy.
-    pub reset: ResetPolicy,
     /// Optional absolute hand height rule (thesis: 1.8 m).
     pub absolute_hand_height_m: Option<f64>,
     /// Joints below this confidence are ignored by the pose rule.
@@ -304,6 +303,8 @@ pub struct SafetyConfig {
     pub pose_stop: Option<PoseStop>,
     /// Persons the tracker lost (ghosts).
     pub persistence: Persistence,
+    /// `[safety.restart]`: how each class of stop is released.
+    pub restart: super::restart::RestartPolicy,
 }
 
 /// What the core needs to know about one configured camera.
@@ -506,6 +507,7 @@ pub fn validate(
         }
         Some(p) => validate_pose(p, &format!("{path}.pose_stop"), problems),
     };
+    let restart = super::restart::validate(raw.restart.as_ref(), path, problems);
 
     let persistence = validate_persistence(
         raw.persistence.as_ref(),
@@ -530,6 +532,7 @@ pub fn validate(
         max_human_speed_mps: max_human?,
         pose_stop: pose_stop.flatten(),
         persistence: persistence?,
+        restart: restart?,
     })
 }
 
@@ -792,21 +795,13 @@ fn validate_pose(
         problems,
     );
     let hold = millis(&raw.hold_time_ms, path, "hold_time_ms", problems);
-    let reset = match need(&raw.reset, path, "reset", problems).as_deref() {
-        Some("manual") => Some(ResetPolicy::Manual),
-        Some("auto") => Some(ResetPolicy::Auto),
-        Some(other) => {
-            check(
-                false,
-                path,
-                "reset",
-                &format!("unknown reset policy {other:?} (expected \"manual\" or \"auto\")"),
-                problems,
-            );
-            None
-        }
-        None => None,
-    };
+    check(
+        raw.reset.is_none(),
+        path,
+        "reset",
+        "moved: set [safety.restart] pose_stop = \"manual\" or \"auto\" instead",
+        problems,
+    );
     let abs = match raw.absolute_hand_height_m {
         None => Some(None),
         Some(h) => check(
@@ -829,7 +824,6 @@ fn validate_pose(
     Some(Some(PoseStop {
         margin_m: margin?,
         hold_time: hold?,
-        reset: reset?,
         absolute_hand_height_m: abs?,
         min_confidence: conf_ok.then_some(conf)?,
     }))

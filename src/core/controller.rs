@@ -18,7 +18,7 @@
 
 use std::collections::{BTreeMap, VecDeque};
 
-use super::config::{CoreConfig, Law, PoseStop, ResetPolicy};
+use super::config::{CoreConfig, Law, ResetPolicy};
 use super::eval::{self, Evaluation};
 use super::faults::{self, IgnoreReason};
 use super::ghosts::Ghosts;
@@ -526,8 +526,8 @@ impl Controller {
     /// How a latch of `kind` is released under the config in force.
     fn release(&self, kind: LatchKind) -> Release {
         let after_delay = Release::AfterClear(self.cfg.safety.resume_delay);
-        match (kind, &self.cfg.safety.pose_stop) {
-            (LatchKind::Pose, Some(PoseStop { reset, .. })) if *reset == ResetPolicy::Manual => {
+        match kind {
+            LatchKind::Pose if self.cfg.safety.restart.pose_stop == ResetPolicy::Manual => {
                 Release::OperatorReset
             }
             _ => after_delay,

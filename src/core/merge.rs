@@ -6,7 +6,7 @@
 //! robot is stopped or the cell is clear (`Controller` decides when).
 
 use super::config::{
-    CameraRequirement, CoreConfig, Iso15066, Law, Persistence, PoseStop, ResetPolicy, SafetyConfig,
+    CameraRequirement, CoreConfig, Iso15066, Law, Persistence, PoseStop, SafetyConfig,
     StoppingModel, Zones,
 };
 
@@ -68,11 +68,6 @@ fn pose(a: &Option<PoseStop>, b: &Option<PoseStop>) -> Option<PoseStop> {
         (Some(a), Some(b)) => Some(PoseStop {
             margin_m: a.margin_m.min(b.margin_m),
             hold_time: a.hold_time.min(b.hold_time),
-            reset: if a.reset == ResetPolicy::Manual || b.reset == ResetPolicy::Manual {
-                ResetPolicy::Manual
-            } else {
-                ResetPolicy::Auto
-            },
             absolute_hand_height_m: match (a.absolute_hand_height_m, b.absolute_hand_height_m) {
                 (Some(x), Some(y)) => Some(x.min(y)),
                 (x, y) => x.or(y),
@@ -111,6 +106,7 @@ fn safety(a: &SafetyConfig, b: &SafetyConfig) -> SafetyConfig {
         max_human_speed_mps: a.max_human_speed_mps.min(b.max_human_speed_mps),
         pose_stop: pose(&a.pose_stop, &b.pose_stop),
         persistence: persistence(&a.persistence, &b.persistence),
+        restart: super::restart::RestartPolicy::strictest(&a.restart, &b.restart),
     }
 }
 

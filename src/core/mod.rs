@@ -30,6 +30,7 @@ pub mod pose;
 pub mod ramp;
 pub mod reconfig;
 pub mod reset_button;
+pub mod restart;
 pub mod snapshot;
 pub mod state;
 pub mod supervise;

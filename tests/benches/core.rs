@@ -44,7 +44,14 @@ stopping_deceleration_mps2 = 2.0
 enabled = true
 hand_above_head_margin_m = 0.1
 hold_time_ms = 300
-reset = "manual"
+[restart]
+daemon_start = "auto"
+monitored_stop = "auto"
+pose_stop = "manual"
+camera_fault = "auto"
+robot_fault = "auto"
+implausible_data = "manual"
+stop_not_effective = "manual"
 "#;
 
 fn core_config(law: &str) -> CoreConfig {

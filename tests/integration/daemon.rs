@@ -450,7 +450,7 @@ const HAND: &str = "poses = [
 async fn hand_raise_latches_until_reset(token: Option<&str>) {
     let token_owned = token.map(str::to_owned);
     let cell = start_cell(scenario("hand", FAR, HAND), move |t| {
-        let t = set_key(&t, "safety.pose_stop", "reset", "manual".into());
+        let t = set_key(&t, "safety.restart", "pose_stop", "manual".into());
         match token_owned {
             Some(tok) => set_key(&t, "http", "reset_token", tok.into()),
             None => t,
