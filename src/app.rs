@@ -28,12 +28,14 @@ use tracing::Instrument as _;
 
 use crate::cli::{Outcome, RunArgs};
 use crate::config::Config;
-use crate::core::{Controller, Time};
+use crate::core::config::ResetPolicy;
+use crate::core::{Controller, PersistedLatch, Time};
 use crate::metrics::{Metrics, ReloadResult};
 use crate::tasks::controller::{
     Clock, Command, ControllerTask, FlightRecorder, Liveness, Request, Stamped, StatusSource,
 };
 use crate::tasks::http::{self, ConfigStatus, HttpState, Status, ZonesStatus};
+use crate::tasks::latch_store::{self, LatchStore, Restored};
 use crate::tasks::reload::{self, ConfigState, ReloadTriggers, Reloader};
 use crate::tasks::robot::{RobotLinkStats, RobotTask};
 use crate::tasks::sensors::{self, SensorStats, Sensors, SensorsOptions};
@@ -167,8 +169,45 @@ impl Daemon {
         let tracker = TaskTracker::new();
         let (exit_tx, exit_rx) = mpsc::unbounded_channel::<TaskExit>();
 
-        // Controller.
-        let core = Controller::new(config.core.clone(), clock.now());
+        // Latch state: restore what the last run latched (F5), before the core sees any input.
+        let store = LatchStore::new(&config.state.dir);
+        let mut core = Controller::new(config.core.clone(), clock.now());
+        match store.restore::<PersistedLatch>() {
+            Restored::FirstStart => tracing::info!(
+                dir = %config.state.dir.display(),
+                "no latch state yet (first start with this state directory)"
+            ),
+            Restored::Latches(latches) if latches.is_empty() => {}
+            Restored::Latches(latches) => {
+                let text: Vec<String> = latches
+                    .iter()
+                    .map(|l| format!("{}: {}", l.kind.as_str(), l.cause))
+                    .collect();
+                tracing::warn!(
+                    latches = %text.join("; "),
+                    "restored latched stops from the state file: the robot stays stopped until an operator reset"
+                );
+                core.restore_latches(latches, false);
+            }
+            Restored::Lost { reason } => {
+                tracing::error!(
+                    reason = %reason,
+                    "latch state lost: starting latched (fault latch_state_lost); an operator reset is needed"
+                );
+                core.restore_latches(Vec::new(), true);
+            }
+        }
+        // The state directory must be writable now: a latch that cannot be kept across a
+        // restart is not a latch (exit 1 rather than run without it).
+        store
+            .write(&core.manual_latches(), &reload::wall_clock_now())
+            .context("the latch state directory ([state] dir) is not writable")?;
+        if config.core.safety.restart.daemon_start == ResetPolicy::Auto {
+            tracing::warn!(
+                "[safety.restart] daemon_start = \"auto\": the robot will start moving without an operator start as soon as every input is fresh"
+            );
+        }
+        let (latches_tx, latches_rx) = watch::channel(core.manual_latches());
         let liveness = Liveness::new();
         let robot_stats = Arc::new(RobotLinkStats::default());
         let controller = ControllerTask {
@@ -188,12 +227,21 @@ impl Daemon {
                 .enabled
                 .then(|| FlightRecorder::new(config.recording.clone(), &config.source)),
             liveness: liveness.clone(),
+            latches_tx: Some(latches_tx),
+            reset_source: None,
             watchdog: if systemd_watchdog {
                 Watchdog::from_env()
             } else {
                 Watchdog::disabled()
             },
         };
+        // The latch state writer ends after the controller (it writes the last list first);
+        // it is tracked, so shutdown waits for it.
+        tracker.spawn(latch_store::run_writer(
+            store,
+            latches_rx,
+            Arc::clone(&metrics),
+        ));
         spawn(&tracker, &exit_tx, "controller", {
             let token = root.child_token();
             async move { controller.run(token).await.map_err(anyhow::Error::from) }

@@ -16,14 +16,16 @@
 //! `docs/safety.md` for the rules and the hazards they cover, and `docs/ARCHITECTURE.md` for
 //! where new rules plug in.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 use super::config::{CoreConfig, Law, ResetPolicy};
 use super::eval::{self, Evaluation};
 use super::faults::{self, IgnoreReason};
 use super::ghosts::Ghosts;
 use super::input::{CameraObservation, Input};
-use super::latch::{Evidence, Latch, LatchKind, Release, ResetEvidence};
+use super::latch::{
+    Evidence, Latch, LatchKind, LatchPhase, PersistedLatch, Release, ResetEvidence, ResetRefusal,
+};
 use super::output::{Alarm, Output, RobotCommand};
 use super::pose::RaisedHands;
 use super::ramp::SpeedRamp;
@@ -50,18 +52,28 @@ pub enum Phase {
     Finished,
 }
 
-/// The latches, one slot per rule. A new latched rule (a start interlock, a stop that was
-/// not effective) adds a slot here and a `LatchKind`.
+/// The latches, one slot per rule. A new latched rule (a stop that was not effective) adds a
+/// slot here and a `LatchKind`.
 #[derive(Debug, Clone, Default)]
 struct Latches {
+    implausible: Option<Latch>,
     fault: Option<Latch>,
     separation: Option<Latch>,
     pose: Option<Latch>,
 }
 
 impl Latches {
-    fn slots(&self) -> [&Option<Latch>; 3] {
-        [&self.fault, &self.separation, &self.pose]
+    fn slots(&self) -> [&Option<Latch>; 4] {
+        [&self.implausible, &self.fault, &self.separation, &self.pose]
+    }
+
+    fn slot(&mut self, kind: LatchKind) -> &mut Option<Latch> {
+        match kind {
+            LatchKind::Implausible => &mut self.implausible,
+            LatchKind::Fault => &mut self.fault,
+            LatchKind::Separation => &mut self.separation,
+            LatchKind::Pose => &mut self.pose,
+        }
     }
 }
 
@@ -79,6 +91,13 @@ pub struct Controller {
     cameras: Vec<CameraTrack>,
     robot: RobotTrack,
     latches: Latches,
+    /// Kinds whose latch was restored from the state file (or stands for a lost one): released
+    /// only by an operator reset, whatever the policy in force.
+    restored: BTreeSet<LatchKind>,
+    /// The start interlock: an operator start was given (or `daemon_start = "auto"`).
+    start_given: bool,
+    /// The latches needing an operator reset as last announced (`Output::LatchesChanged`).
+    announced: Vec<PersistedLatch>,
     raised: RaisedHands,
     /// Persons the tracker lost.
     ghosts: Ghosts,
@@ -112,6 +131,9 @@ impl Controller {
             cameras,
             robot: RobotTrack::default(),
             latches: Latches::default(),
+            restored: BTreeSet::new(),
+            start_given: false,
+            announced: Vec::new(),
             raised: RaisedHands::default(),
             ghosts: Ghosts::default(),
             ramp: SpeedRamp::stopped(now),
@@ -123,6 +145,57 @@ impl Controller {
         c.push_stop(now);
         c.record_event(now, None);
         c
+    }
+
+    /// Restores the latches the state file kept (call right after `new`, before any input).
+    /// Hazard (F5): a crash or restart releasing a latched stop. Every restored latch is held
+    /// and released only by an operator reset, whatever the policy. `lost` (the state file of
+    /// a host that had one is missing, unreadable or corrupt) latches a fault of its own.
+    pub fn restore_latches(&mut self, latches: Vec<PersistedLatch>, lost: bool) {
+        let now = self.now;
+        let arm = |kind: LatchKind, cause: Cause, c: &mut Controller| {
+            *c.latches.slot(kind) = Some(Latch {
+                kind,
+                cause,
+                since: now,
+                phase: LatchPhase::Held,
+            });
+            c.restored.insert(kind);
+        };
+        for p in latches {
+            arm(p.kind, p.cause, self);
+        }
+        if lost && self.latches.fault.is_none() {
+            arm(LatchKind::Fault, Cause::LatchStateLost, self);
+        } else if lost {
+            self.restored.insert(LatchKind::Fault);
+        }
+        self.announce_latches();
+    }
+
+    /// The latches that need an operator reset now (what the state file must hold).
+    #[must_use]
+    pub fn manual_latches(&self) -> Vec<PersistedLatch> {
+        self.latches
+            .slots()
+            .into_iter()
+            .flatten()
+            .filter(|l| self.release(l.kind) == Release::OperatorReset)
+            .map(|l| PersistedLatch {
+                kind: l.kind,
+                cause: l.cause.clone(),
+            })
+            .collect()
+    }
+
+    /// Whether the robot waits for an operator start (the start interlock).
+    #[must_use]
+    pub fn awaiting_operator_start(&self) -> bool {
+        self.phase == Phase::Startup && !self.start_permitted()
+    }
+
+    fn start_permitted(&self) -> bool {
+        self.start_given || self.cfg.safety.restart.daemon_start == ResetPolicy::Auto
     }
 
     /// The current state.
@@ -284,6 +357,19 @@ impl Controller {
             robot: &self.robot,
             events: &self.events,
             ignored: &self.ignored,
+            latches: self
+                .latches
+                .slots()
+                .into_iter()
+                .flatten()
+                .map(|l| snapshot::LatchSnapshot {
+                    kind: l.kind.as_str().to_owned(),
+                    cause: l.cause.to_string(),
+                    phase: l.phase.as_str().to_owned(),
+                    manual: self.release(l.kind) == Release::OperatorReset,
+                })
+                .collect(),
+            awaiting_operator_start: self.awaiting_operator_start(),
         }
     }
 
@@ -343,8 +429,12 @@ impl Controller {
         }
     }
 
-    /// An operator reset releases the pose latch once the pose is known to be gone. Hazard: an
-    /// unexpected restart; the release is explicit, and motion still needs every other rule.
+    /// An operator reset (the reset button or `POST /api/reset`): releases every latch that
+    /// waits for one, and gives the operator start, all or nothing. Hazard: an unexpected
+    /// restart. Accepted only when every such latch's cause is known to be gone (the hand is
+    /// down and its camera fresh, the separation clear, the fault gone, the data plausible)
+    /// and, for the start, every input is fresh; otherwise refused with the first reason and
+    /// nothing changes. Motion then still needs every other rule.
     fn on_reset(&mut self, now: Time) {
         // Persons the tracker lost go only with the cell in view: every required camera fresh
         // (and some camera at all). The separation latch then still needs its clear delay.
@@ -353,16 +443,92 @@ impl Controller {
             .iter()
             .all(|c| !c.req.required || c.is_fresh(now))
             && self.cameras.iter().any(|c| c.is_fresh(now));
-        if in_view {
+        let mut cleared = Vec::new();
+        if in_view && !self.ghosts.list().is_empty() {
             self.ghosts.reset();
+            cleared.push("persons the tracker lost".to_owned());
         }
-        let evidence = match &self.latches.pose {
-            Some(latch) => self.raised.reset_evidence(&latch.cause, &self.cameras, now),
-            None => ResetEvidence::Clear,
+        let started = self.phase != Phase::Startup;
+        let mut kinds = Vec::new();
+        let mut refusal = None;
+        for latch in self.latches.slots().into_iter().flatten() {
+            if self.release(latch.kind) != Release::OperatorReset {
+                continue;
+            }
+            if let ResetEvidence::Refused(reason) = self.reset_evidence(latch, started, now) {
+                refusal = Some(reason);
+                break;
+            }
+            kinds.push(latch.kind);
+            cleared.push(format!("{}: {}", latch.kind.as_str(), latch.cause));
+        }
+        if let Some(reason) = refusal {
+            self.reject_reset(reason);
+            return;
+        }
+        let start = self.awaiting_operator_start();
+        if start {
+            if !faults::all_inputs_ready(&self.cfg, &self.cameras, &self.robot, now) {
+                self.reject_reset(ResetRefusal::InputsNotReady);
+                return;
+            }
+            cleared.push("operator start".to_owned());
+        }
+        if cleared.is_empty() {
+            self.reject_reset(ResetRefusal::NothingLatched);
+            return;
+        }
+        for kind in kinds {
+            *self.latches.slot(kind) = None;
+            self.restored.remove(&kind);
+        }
+        if start {
+            self.start_given = true;
+        }
+        self.outputs
+            .push_back(Output::Alarm(Alarm::ResetAccepted { cleared }));
+    }
+
+    fn reject_reset(&mut self, reason: ResetRefusal) {
+        self.outputs
+            .push_back(Output::Alarm(Alarm::ResetRejected { reason }));
+    }
+
+    /// What a reset of `latch` would see now.
+    fn reset_evidence(&self, latch: &Latch, started: bool, now: Time) -> ResetEvidence {
+        let refused = |active: bool, why: ResetRefusal| {
+            if active {
+                ResetEvidence::Refused(why)
+            } else {
+                ResetEvidence::Clear
+            }
         };
-        if let Err(reason) = Latch::reset(&mut self.latches.pose, evidence) {
-            self.outputs
-                .push_back(Output::Alarm(Alarm::ResetRejected { reason }));
+        match latch.kind {
+            LatchKind::Pose if self.cfg.safety.pose_stop.is_some() => {
+                self.raised.reset_evidence(&latch.cause, &self.cameras, now)
+            }
+            // The rule was switched off since (restored under a config without it).
+            LatchKind::Pose => ResetEvidence::Clear,
+            LatchKind::Separation => refused(
+                self.separation_evidence() != Evidence::Clear,
+                ResetRefusal::SeparationNotClear,
+            ),
+            LatchKind::Fault => refused(
+                faults::condition(
+                    &self.cfg,
+                    &self.cameras,
+                    &self.robot,
+                    started,
+                    self.stop_supervisor.tripped(),
+                    now,
+                )
+                .is_some(),
+                ResetRefusal::FaultActive,
+            ),
+            LatchKind::Implausible => refused(
+                faults::implausible(&self.cameras, &self.robot).is_some(),
+                ResetRefusal::DataImplausible,
+            ),
         }
     }
 
@@ -387,9 +553,13 @@ impl Controller {
         }
     }
 
-    /// A deferred (loosening) config applies once the robot is stopped or the hazard is gone.
+    /// A deferred (loosening) config applies once the robot is stopped or the hazard is gone,
+    /// and never while a latch waits for an operator reset. Hazard (F7): a file save releasing
+    /// a latched stop (the pose stop disabled, or its restart policy made `auto`); the reset
+    /// must be a deliberate action at the cell.
     fn maybe_apply_pending(&mut self) {
         if reconfig::may_apply_pending(&self.state)
+            && self.manual_latches().is_empty()
             && let Some(cfg) = self.pending.take()
         {
             self.install(*cfg);
@@ -439,6 +609,15 @@ impl Controller {
         // extra bodies per camera; the latches below then see them like any other person.
         self.eval = self.evaluate(now);
 
+        let implausible = faults::implausible(&self.cameras, &self.robot);
+        let release = self.release(LatchKind::Implausible);
+        Latch::observe(
+            &mut self.latches.implausible,
+            LatchKind::Implausible,
+            implausible.map_or(Evidence::Clear, Evidence::Active),
+            now,
+            release,
+        );
         let fault_evidence = fault.map_or(Evidence::Clear, Evidence::Active);
         let release = self.release(LatchKind::Fault);
         Latch::observe(
@@ -461,16 +640,24 @@ impl Controller {
 
         // The first start: the only place `Startup` is left. Missing inputs before it are
         // `startup`, not a fault (`faults::condition` with `started` false).
+        // The start interlock (IEC 60204-1 §7.5): after every daemon start the robot stays in
+        // `startup` until an operator start, unless `daemon_start = "auto"`.
         if self.phase == Phase::Startup
             && self.latches.fault.is_none()
+            && self.latches.implausible.is_none()
+            && self.start_permitted()
             && faults::all_inputs_ready(&self.cfg, &self.cameras, &self.robot, now)
         {
             self.phase = Phase::Running;
+            if !self.start_given {
+                self.outputs.push_back(Output::Alarm(Alarm::AutoStart));
+            }
         }
 
         let next = self.decide(now);
         self.transition(now, next);
         self.update_speed(now);
+        self.announce_latches();
         // Stop supervision (issue 10) plugs in here: this cycle's commands are decided, and
         // the robot's latest report is in `self.robot`.
         let commanded = self.ramp.commanded();
@@ -523,14 +710,36 @@ impl Controller {
         }
     }
 
-    /// How a latch of `kind` is released under the config in force.
+    /// How a latch of `kind` is released under the config in force (`[safety.restart]`). A
+    /// restored latch always needs an operator reset. A fault latch follows its current
+    /// cause, so its class is that cause's (camera or robot fault).
     fn release(&self, kind: LatchKind) -> Release {
         let after_delay = Release::AfterClear(self.cfg.safety.resume_delay);
-        match kind {
-            LatchKind::Pose if self.cfg.safety.restart.pose_stop == ResetPolicy::Manual => {
-                Release::OperatorReset
-            }
-            _ => after_delay,
+        if self.restored.contains(&kind) {
+            return Release::OperatorReset;
+        }
+        let policy = &self.cfg.safety.restart;
+        let manual = match kind {
+            LatchKind::Pose => policy.pose_stop,
+            LatchKind::Separation => policy.monitored_stop,
+            LatchKind::Implausible => policy.implausible_data,
+            LatchKind::Fault => match &self.latches.fault {
+                Some(l) => policy.for_cause(&l.cause),
+                None => ResetPolicy::Auto,
+            },
+        };
+        match manual {
+            ResetPolicy::Manual => Release::OperatorReset,
+            ResetPolicy::Auto => after_delay,
+        }
+    }
+
+    /// Emits `LatchesChanged` when the set of latches needing a reset changed.
+    fn announce_latches(&mut self) {
+        let now = self.manual_latches();
+        if now != self.announced {
+            self.announced = now.clone();
+            self.outputs.push_back(Output::LatchesChanged(now));
         }
     }
 
@@ -538,8 +747,17 @@ impl Controller {
         // Raised hands seen only by a camera that went stale no longer count as seen.
         self.raised.forget_stale(&self.cameras, now);
         let Some(pose) = &self.cfg.safety.pose_stop else {
-            // The rule is switched off by config: its latch goes with it.
-            self.latches.pose = None;
+            // The rule is off (a pending config cannot switch it off while it is latched, so
+            // this latch was restored at start): it stays until a reset, with nothing to wait
+            // for.
+            let release = self.release(LatchKind::Pose);
+            Latch::observe(
+                &mut self.latches.pose,
+                LatchKind::Pose,
+                Evidence::Clear,
+                now,
+                release,
+            );
             return;
         };
         let evidence = match &self.latches.pose {
@@ -562,6 +780,12 @@ impl Controller {
     /// start; then the latched stops (pose before separation: the person asked for it); then
     /// the law's speed.
     fn decide(&self, now: Time) -> SafetyState {
+        if let Some(f) = &self.latches.implausible {
+            return SafetyState::Fault {
+                cause: f.cause.clone(),
+                since: f.since,
+            };
+        }
         if let Some(f) = &self.latches.fault {
             return SafetyState::Fault {
                 cause: f.cause.clone(),

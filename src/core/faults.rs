@@ -15,8 +15,24 @@ use super::state::Cause;
 use super::time::Time;
 use super::track::{CameraTrack, RobotTrack};
 
-/// The first active fault condition, in priority order. Before the first start (`started`
-/// false) missing inputs are `startup`, not a fault; only implausible data faults.
+/// Implausible data, robot first: its own latch, released only by an operator reset
+/// (`[safety.restart] implausible_data` is always `manual`). Faults at any time, also before
+/// the first start.
+pub fn implausible(cameras: &[CameraTrack], robot: &RobotTrack) -> Option<Cause> {
+    if let Some(reason) = robot.implausible {
+        return Some(Cause::ImplausibleRobot { reason });
+    }
+    cameras.iter().find_map(|c| {
+        c.implausible.map(|reason| Cause::ImplausibleCamera {
+            camera_id: c.req.id.clone(),
+            reason,
+        })
+    })
+}
+
+/// The first active stale-or-missing fault condition, in priority order (implausible data is
+/// [`implausible`]'s). Before the first start (`started` false) missing inputs are `startup`,
+/// not a fault.
 pub fn condition(
     cfg: &CoreConfig,
     cameras: &[CameraTrack],
@@ -25,18 +41,9 @@ pub fn condition(
     stop_not_effective: bool,
     now: Time,
 ) -> Option<Cause> {
-    if let Some(reason) = robot.implausible {
-        return Some(Cause::ImplausibleRobot { reason });
-    }
     // Hazard: the robot moves while the core holds a stop (also during startup, a stop too).
     if stop_not_effective {
         return Some(Cause::StopNotEffective);
-    }
-    if let Some(c) = cameras.iter().find(|c| c.implausible.is_some()) {
-        return Some(Cause::ImplausibleCamera {
-            camera_id: c.req.id.clone(),
-            reason: c.implausible?,
-        });
     }
     if !started {
         return None;

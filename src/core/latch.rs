@@ -37,9 +37,29 @@ pub enum LatchKind {
     Separation,
     /// A raised hand held for the pose stop's hold time.
     Pose,
+    /// Implausible camera or robot data (always released by an operator reset).
+    Implausible,
 }
 
 impl LatchKind {
+    /// Every kind, in the order `/api/status` lists latches.
+    pub const ALL: [LatchKind; 4] = [
+        LatchKind::Implausible,
+        LatchKind::Fault,
+        LatchKind::Pose,
+        LatchKind::Separation,
+    ];
+
+    /// snake_case name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            LatchKind::Fault => "fault",
+            LatchKind::Separation => "separation",
+            LatchKind::Pose => "pose",
+            LatchKind::Implausible => "implausible",
+        }
+    }
+
     /// Whether the latch shows the currently active cause rather than the one that armed it.
     /// Faults do: an operator must see what is wrong now, not what went wrong first.
     fn follows_cause(self) -> bool {
@@ -107,6 +127,15 @@ pub enum ResetRefusal {
     HandStillRaised,
     /// The camera that saw the pose is not fresh, so "the hand is down" cannot be known.
     CameraNotFresh,
+    /// Someone is still inside the stop (or protective) distance, or the separation is not
+    /// known to be clear (inside the hysteresis band, no fresh data).
+    SeparationNotClear,
+    /// The fault's cause is still present (an input is stale or missing).
+    FaultActive,
+    /// Implausible data is still being received.
+    DataImplausible,
+    /// The operator start: not every required input is fresh yet.
+    InputsNotReady,
 }
 
 impl ResetRefusal {
@@ -116,6 +145,12 @@ impl ResetRefusal {
             ResetRefusal::NothingLatched => "nothing is latched",
             ResetRefusal::HandStillRaised => "a hand is still raised",
             ResetRefusal::CameraNotFresh => "the camera that saw the pose is not fresh",
+            ResetRefusal::SeparationNotClear => {
+                "the separation is not clear (someone is inside the stop distance or its hysteresis)"
+            }
+            ResetRefusal::FaultActive => "the fault is still present",
+            ResetRefusal::DataImplausible => "implausible data is still being received",
+            ResetRefusal::InputsNotReady => "not every required input is fresh yet",
         }
     }
 }
@@ -124,6 +159,28 @@ impl fmt::Display for ResetRefusal {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.as_str())
     }
+}
+
+impl LatchPhase {
+    /// snake_case name (`held`, `clearing`, `awaiting_reset`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            LatchPhase::Held => "held",
+            LatchPhase::Clearing { .. } => "clearing",
+            LatchPhase::AwaitingReset => "awaiting_reset",
+        }
+    }
+}
+
+/// A latch as the state file keeps it: what rule, and why. Restored latches are released only
+/// by an operator reset, whatever the policy in force.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PersistedLatch {
+    /// The rule.
+    pub kind: LatchKind,
+    /// What armed it.
+    pub cause: Cause,
 }
 
 impl Latch {

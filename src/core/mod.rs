@@ -44,7 +44,7 @@ pub use eval::ClosestPair;
 pub use input::{
     Body, CameraObservation, Input, Joint, JointSet, MAX_POINTS, PointCloudObservation, RobotStatus,
 };
-pub use latch::{Evidence, Latch, LatchKind, LatchPhase, Release, ResetRefusal};
+pub use latch::{Evidence, Latch, LatchKind, LatchPhase, PersistedLatch, Release, ResetRefusal};
 pub use output::{Alarm, Output, RobotCommand};
 pub use ramp::RAMP_TICK;
 pub use snapshot::CoreSnapshot;

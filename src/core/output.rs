@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::latch::ResetRefusal;
+use super::latch::{PersistedLatch, ResetRefusal};
 use super::state::{Cause, StateName};
 use super::time::Time;
 
@@ -39,6 +39,15 @@ pub enum Alarm {
     },
     /// A deferred config change has now fully taken effect.
     ConfigApplied,
+    /// An operator reset was accepted and released these latches (`kind: cause`), and/or
+    /// gave the operator start.
+    ResetAccepted {
+        /// The released latches, `kind: cause`, and `operator start` for the start interlock.
+        cleared: Vec<String>,
+    },
+    /// The daemon started motion without an operator start (`[safety.restart] daemon_start =
+    /// "auto"`).
+    AutoStart,
 }
 
 /// Everything the core asks the shell to do or to know.
@@ -59,4 +68,7 @@ pub enum Output {
     },
     /// An alarm for operators and logs.
     Alarm(Alarm),
+    /// The latches that need an operator reset changed: the shell persists this list (the
+    /// latch state file) so that a restart restores them.
+    LatchesChanged(Vec<PersistedLatch>),
 }

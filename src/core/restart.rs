@@ -103,8 +103,10 @@ impl RestartClass {
             Cause::ImplausibleCamera { .. } | Cause::ImplausibleRobot { .. } => {
                 RestartClass::ImplausibleData
             }
-            // The daemon is ending; nothing restarts after it.
-            Cause::Shutdown => RestartClass::DaemonStart,
+            // The daemon is ending, or what it held before it ended is unknown: both are
+            // about the daemon's start (and a lost state file always needs a reset).
+            Cause::StopNotEffective => RestartClass::StopNotEffective,
+            Cause::Shutdown | Cause::LatchStateLost => RestartClass::DaemonStart,
         }
     }
 }

@@ -101,6 +101,19 @@ pub struct ZonesSnapshot {
     pub resume_hysteresis_m: f64,
 }
 
+/// One latch, for `/api/status` and the dashboard.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, serde::Deserialize)]
+pub struct LatchSnapshot {
+    /// `implausible`, `fault`, `pose` or `separation`.
+    pub kind: String,
+    /// What armed it (`Display` form).
+    pub cause: String,
+    /// `held`, `clearing` or `awaiting_reset`.
+    pub phase: String,
+    /// Only an operator reset releases it.
+    pub manual: bool,
+}
+
 /// Everything `/api/status` needs from the core.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CoreSnapshot {
@@ -141,6 +154,10 @@ pub struct CoreSnapshot {
     pub events: Vec<EventRecord>,
     /// A loosening config change is waiting.
     pub config_pending: bool,
+    /// The latches set now.
+    pub latches: Vec<LatchSnapshot>,
+    /// The start interlock holds the robot in `startup` until an operator start.
+    pub awaiting_operator_start: bool,
     /// Inputs the core ignored, by reason.
     pub ignored_inputs: BTreeMap<String, u64>,
 }
@@ -159,6 +176,8 @@ pub(super) struct View<'a> {
     pub(super) robot: &'a RobotTrack,
     pub(super) events: &'a VecDeque<EventRecord>,
     pub(super) ignored: &'a BTreeMap<IgnoreReason, u64>,
+    pub(super) latches: Vec<LatchSnapshot>,
+    pub(super) awaiting_operator_start: bool,
 }
 
 fn ms(d: std::time::Duration) -> u64 {
@@ -254,6 +273,8 @@ pub(super) fn build(v: View<'_>) -> CoreSnapshot {
         },
         events: v.events.iter().cloned().collect(),
         config_pending: v.pending,
+        latches: v.latches,
+        awaiting_operator_start: v.awaiting_operator_start,
         ignored_inputs: v
             .ignored
             .iter()

@@ -56,6 +56,9 @@ pub enum Cause {
     StopNotEffective,
     /// The shell asked for shutdown; the core is finished.
     Shutdown,
+    /// The latch state file of this host was missing, unreadable or corrupt at start: what
+    /// was latched before is unknown, so an operator must reset.
+    LatchStateLost,
 }
 
 /// Why a piece of data was judged implausible.
@@ -112,6 +115,7 @@ impl Cause {
             Cause::ImplausibleRobot { .. } => "implausible_robot",
             Cause::StopNotEffective => "stop_not_effective",
             Cause::Shutdown => "shutdown",
+            Cause::LatchStateLost => "latch_state_lost",
         }
     }
 }

@@ -22,7 +22,9 @@ use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 
 use crate::config::RecordingConfig;
-use crate::core::{Controller, CoreSnapshot, Input, Output, RobotCommand, Time};
+use crate::core::{
+    Alarm, Controller, CoreSnapshot, Input, Output, PersistedLatch, RobotCommand, Time,
+};
 use crate::metrics::Metrics;
 use crate::recording::Recorder;
 use crate::tasks::http::{
@@ -81,9 +83,13 @@ impl Clock {
 /// inputs that the sensors and the robot link send.
 #[derive(Debug)]
 pub enum Request {
-    /// Operator acknowledge of a latched stop (`POST /api/reset`). The core decides whether it
-    /// clears anything; it never resumes while the stop cause is present.
-    OperatorReset,
+    /// Operator acknowledge of a latched stop, or the operator start (`POST /api/reset`). The
+    /// core decides whether it clears anything; it never resumes while the stop cause is
+    /// present.
+    OperatorReset {
+        /// Who asked, for the log: `http <peer address>`.
+        source: String,
+    },
     /// Write the flight recorder to disk now.
     WriteRecording,
 }
@@ -150,6 +156,10 @@ pub struct ControllerTask {
     pub watchdog: Watchdog,
     /// The flight recorder, when `[recording] enabled`.
     pub recorder: Option<FlightRecorder>,
+    /// Where the latches needing a reset go to be persisted (the latch state writer).
+    pub latches_tx: Option<watch::Sender<Vec<PersistedLatch>>>,
+    /// The source of the reset being handled, for the log.
+    pub reset_source: Option<String>,
     /// Renewed after every completed cycle; the robot task writes the RTDE heartbeat only
     /// while it is fresh.
     pub liveness: Liveness,
@@ -362,12 +372,14 @@ impl ControllerTask {
                 request = self.requests_rx.recv(), if requests_open => {
                     started = Instant::now();
                     match request {
-                        Some(Request::OperatorReset) => {
+                        Some(Request::OperatorReset { source }) => {
                             let now = self.clock.now();
                             tracing::info!(audit = %crate::telemetry::audit::RESET, result = "handed_to_core", "operator reset");
                             self.record(now, &Input::OperatorReset);
+                            self.reset_source = Some(source);
                             self.core.handle_input(now, Input::OperatorReset);
                             state_changed = self.drain(None)?;
+                            self.reset_source = None;
                         }
                         Some(Request::WriteRecording) => {
                             if let Some(recorder) = self.recorder.as_mut() {
@@ -460,12 +472,44 @@ impl ControllerTask {
                         }
                     }
                 }
+                Output::Alarm(Alarm::ResetAccepted { cleared }) => {
+                    let source = self.reset_source.as_deref().unwrap_or("unknown");
+                    self.count_reset(source, "accepted");
+                    tracing::info!(source, result = "accepted", cleared = %cleared.join("; "), "operator reset accepted");
+                }
+                Output::Alarm(Alarm::ResetRejected { reason }) => {
+                    let source = self.reset_source.as_deref().unwrap_or("unknown");
+                    self.count_reset(source, "refused");
+                    tracing::warn!(source, result = "refused", reason = %reason, "operator reset refused");
+                }
+                Output::Alarm(Alarm::AutoStart) => {
+                    tracing::warn!(
+                        "starting motion without an operator start ([safety.restart] daemon_start = \"auto\")"
+                    );
+                }
                 Output::Alarm(alarm) => {
                     tracing::warn!(alarm = ?alarm, "safety alarm");
+                }
+                Output::LatchesChanged(latches) => {
+                    let text: Vec<String> = latches
+                        .iter()
+                        .map(|l| format!("{}: {}", l.kind.as_str(), l.cause))
+                        .collect();
+                    tracing::info!(latches = %text.join("; "), "latches waiting for an operator reset changed");
+                    if let Some(tx) = &self.latches_tx {
+                        tx.send_replace(latches);
+                    }
                 }
             }
         }
         Ok(state_changed)
+    }
+
+    /// Counts the core's answer to a reset by its source.
+    fn count_reset(&self, source: &str, result: &str) {
+        if source.starts_with("http") {
+            self.metrics.http_reset(result);
+        }
     }
 
     fn record(&mut self, received: Time, input: &Input) {
@@ -522,6 +566,11 @@ pub fn build_status(snapshot: &CoreSnapshot, now: Time, config: &ConfigState) ->
     let robot = &snapshot.robot;
     let latest = robot.status.as_ref();
     Status {
+        latches: snapshot.latches.clone(),
+        reset_required: snapshot.awaiting_operator_start
+            || snapshot.latches.iter().any(|l| l.manual),
+        awaiting_operator_start: snapshot.awaiting_operator_start,
+        config_deferred: snapshot.config_pending,
         state: snapshot.state.clone(),
         cause: snapshot.cause.clone(),
         since_ms: snapshot.since_ms,

@@ -71,6 +71,20 @@ pub struct Status {
     pub zones: ZonesStatus,
     /// The last state changes, oldest first (at most [`MAX_EVENTS`]).
     pub events: Vec<StateEvent>,
+    /// The latches set now (restored ones included), with their phase.
+    #[serde(default)]
+    pub latches: Vec<crate::core::snapshot::LatchSnapshot>,
+    /// An operator reset is needed before the robot may move: a latch awaits it, or the start
+    /// interlock holds the robot in `startup`.
+    #[serde(default)]
+    pub reset_required: bool,
+    /// The start interlock holds the robot in `startup` until an operator start.
+    #[serde(default)]
+    pub awaiting_operator_start: bool,
+    /// A loosening config change is deferred (until the robot is stopped or the cell clear, and
+    /// no latch waits for a reset).
+    #[serde(default)]
+    pub config_deferred: bool,
 }
 
 /// How many state changes `/api/status` keeps.
@@ -246,6 +260,10 @@ impl Status {
             geometry: GeometryStatus::default(),
             zones,
             events: Vec::new(),
+            latches: Vec::new(),
+            reset_required: false,
+            awaiting_operator_start: false,
+            config_deferred: false,
         }
     }
 
@@ -680,7 +698,10 @@ async fn reset(State(state): State<HttpState>, request: HttpRequest) -> Response
     }
     let mut rx = state.status.clone();
     rx.borrow_and_update();
-    if state.requests.try_send(Request::OperatorReset).is_err() {
+    let request = Request::OperatorReset {
+        source: format!("http {peer}"),
+    };
+    if state.requests.try_send(request).is_err() {
         state.metrics.http_reset("unavailable");
         tracing::warn!(audit = %crate::telemetry::audit::RESET, peer = %peer, result = "unavailable", "operator reset over http not queued: controller busy or stopped");
         return reset_refused(
@@ -691,6 +712,8 @@ async fn reset(State(state): State<HttpState>, request: HttpRequest) -> Response
     }
     state.metrics.http_reset("queued");
     tracing::info!(audit = %crate::telemetry::audit::RESET, peer = %peer, result = "queued", "operator reset requested over http");
+    // The core's answer (accepted or refused, and what it cleared) is logged and counted by
+    // the controller task.
     // Report the state after the core has seen the reset: wait for the next two snapshots (the
     // one in flight may predate the reset), bounded so a wedged controller cannot hang us.
     let _ = tokio::time::timeout(Duration::from_millis(500), async {

@@ -295,7 +295,7 @@ async fn reset_without_a_configured_token_is_queued_for_the_core() {
     assert!(response.accepted);
     assert!(matches!(
         h.requests_rx.try_recv(),
-        Ok(ControlRequest::OperatorReset)
+        Ok(ControlRequest::OperatorReset { .. })
     ));
 }
 
@@ -323,7 +323,7 @@ async fn reset_with_a_configured_token_needs_exactly_that_bearer_token() {
     assert!(response.accepted);
     assert!(matches!(
         h.requests_rx.try_recv(),
-        Ok(ControlRequest::OperatorReset)
+        Ok(ControlRequest::OperatorReset { .. })
     ));
 }
 
@@ -386,7 +386,7 @@ async fn a_cross_origin_form_post_is_forbidden_and_never_reaches_the_core() {
     assert!(response.accepted);
     assert!(matches!(
         h.requests_rx.try_recv(),
-        Ok(ControlRequest::OperatorReset)
+        Ok(ControlRequest::OperatorReset { .. })
     ));
     let text = h.state.metrics.encode();
     assert!(

@@ -40,6 +40,20 @@ struct Scenario {
     stream: Vec<StreamSpec>,
     #[serde(default)]
     event: Vec<EventSpec>,
+    /// What the latch state file held at this (re)start.
+    #[serde(default)]
+    restore: Option<RestoreSpec>,
+}
+
+/// `[restore]`: the daemon restarts with these latches from its state file, or with the state
+/// file lost.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RestoreSpec {
+    #[serde(default)]
+    latches: Vec<cellguard::core::PersistedLatch>,
+    #[serde(default)]
+    lost: bool,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -399,6 +413,17 @@ fn fmt_output(o: &Output, c: &Controller, robot: &mut EchoRobot) -> String {
             )
         }
         Output::Alarm(Alarm::ConfigApplied) => "alarm config applied in full".to_string(),
+        Output::Alarm(Alarm::ResetAccepted { cleared }) => {
+            format!("alarm reset accepted: {}", cleared.join("; "))
+        }
+        Output::Alarm(Alarm::AutoStart) => "alarm auto start (daemon_start = auto)".to_string(),
+        Output::LatchesChanged(latches) => {
+            let list: Vec<String> = latches
+                .iter()
+                .map(|l| format!("{}: {}", l.kind.as_str(), l.cause))
+                .collect();
+            format!("latches awaiting reset [{}]", list.join("; "))
+        }
     }
 }
 
@@ -471,6 +496,9 @@ fn run(sc: &Scenario) -> Result<String, String> {
         writeln!(out, "# {line}").ok();
     }
     let mut core = Controller::new(cfg, Time::ZERO);
+    if let Some(restore) = &sc.restore {
+        core.restore_latches(restore.latches.clone(), restore.lost);
+    }
     let mut echo = EchoRobot {
         slider: 1.0,
         stopped: true,
