@@ -4,7 +4,10 @@
 //! 2. the zones law's fraction is monotone non-increasing as the separation decreases;
 //! 3. the commanded speed never rises faster than the ramp;
 //! 4. the same inputs give the same outputs;
-//! 5. after a shutdown request the last output is a stop.
+//! 5. after a shutdown request the last output is a stop;
+//! 6. no `Resume` from a latched manual stop (a pose stop) without an accepted operator reset,
+//!    whatever config changes arrive meanwhile (one disables the pose stop and makes its
+//!    restart policy `auto`).
 //!
 //! The oracles are independent of the core's bookkeeping: staleness from the frame times the
 //! test sent, separation from `geometry` on the bodies the test sent.
@@ -14,7 +17,8 @@ use proptest::prelude::*;
 use super::config::{Law, Zones};
 use super::input::{Body, Input, RobotStatus};
 use super::law::zones_fraction;
-use super::output::{Output, RobotCommand};
+use super::output::{Alarm, Output, RobotCommand};
+use super::state::StateName;
 use super::tests::{SAFETY_TOML, core_config, frame, robot, standing};
 use super::time::Time;
 use super::{Controller, CoreConfig};
@@ -47,6 +51,8 @@ enum Op {
     Reset,
     /// Config change: stop distance 1.0 (base) or 1.3 (tighter).
     Config(bool),
+    /// Config change that loosens the pose stop: disabled, restart policy `auto`.
+    LoosePose,
 }
 
 fn op() -> impl Strategy<Value = Op> {
@@ -62,6 +68,7 @@ fn op() -> impl Strategy<Value = Op> {
         1 => Just(Op::LinkUp),
         1 => Just(Op::Reset),
         1 => any::<bool>().prop_map(Op::Config),
+        1 => Just(Op::LoosePose),
     ]
 }
 
@@ -292,6 +299,14 @@ impl Harness {
             Op::LinkUp => self.input(Input::RobotLinkUp),
             Op::Reset => self.input(Input::OperatorReset),
             Op::Config(tight) => self.input(Input::ConfigChanged(Box::new(config(*tight)))),
+            Op::LoosePose => {
+                let text = SAFETY_TOML
+                    .replace("enabled = true", "enabled = false")
+                    .replace("pose_stop = \"manual\"", "pose_stop = \"auto\"");
+                let mut cfg = config(false);
+                cfg.safety = core_config(&text).safety;
+                self.input(Input::ConfigChanged(Box::new(cfg)));
+            }
         }
     }
 }
@@ -329,6 +344,24 @@ proptest! {
                 if let Some(d) = l.separation {
                     prop_assert!(d > l.stop_distance, "{:?} at {:?} with separation {d} <= {}", l.out, l.t, l.stop_distance);
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn no_resume_from_a_latched_manual_stop_without_an_accepted_reset(ops in prop::collection::vec(op(), 1..80)) {
+        // Every pose stop here is manual: the only config with an `auto` pose policy also
+        // disables the pose stop, and re-enabling merges to `manual`.
+        let h = run(&ops, false);
+        let mut latched = false;
+        for l in &h.log {
+            match &l.out {
+                Output::StateChanged { to: StateName::PoseStop, .. } => latched = true,
+                Output::Alarm(Alarm::ResetAccepted { .. }) => latched = false,
+                Output::Robot(RobotCommand::Resume) => {
+                    prop_assert!(!latched, "resume at {:?} from a latched pose stop without an accepted reset", l.t);
+                }
+                _ => {}
             }
         }
     }
