@@ -388,9 +388,11 @@ async fn a_cross_origin_form_post_is_forbidden_and_never_reaches_the_core() {
         h.requests_rx.try_recv(),
         Ok(ControlRequest::OperatorReset { .. })
     ));
+    // The core's answer (accepted or refused) is counted by the controller task; the router
+    // counted only the four refusals above.
     let text = h.state.metrics.encode();
     assert!(
-        text.contains("cellguard_http_reset_requests_total{result=\"queued\"} 1"),
+        text.contains("cellguard_http_reset_requests_total{result=\"forbidden\"} 4"),
         "{text}"
     );
 }
