@@ -76,6 +76,16 @@ pub fn sim_config_text(
         cameras.push(toml::Value::Table(entry));
     }
     table.insert("cameras".into(), toml::Value::Array(cameras));
+    // A simulated cell keeps its latch state apart from a real one on this machine (and from
+    // every other simulated cell: tests run many at once), unless the base names a directory.
+    if !table.contains_key("state") {
+        let mut state = toml::Table::new();
+        state.insert(
+            "dir".into(),
+            sim_state_dir().to_string_lossy().into_owned().into(),
+        );
+        table.insert("state".into(), state.into());
+    }
     let sensors = table
         .entry("sensors")
         .or_insert_with(|| toml::Value::Table(toml::Table::new()));
@@ -247,4 +257,12 @@ async fn demo(
     camera.stop().await;
     let _ = tokio::task::spawn_blocking(move || sim.shutdown()).await;
     result.map(|()| Outcome::Ok)
+}
+
+/// A fresh state directory for one simulated cell: under the temp dir, unique per process and
+/// call.
+fn sim_state_dir() -> std::path::PathBuf {
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    std::env::temp_dir().join(format!("cellguard-sim-state-{}-{n}", std::process::id()))
 }
