@@ -13,6 +13,7 @@ use tokio::signal::unix::{SignalKind, signal};
 use crate::app::{Daemon, DaemonOptions, runtime};
 use crate::cli::{DemoArgs, Outcome};
 use crate::config::Config;
+use crate::core::config::ResetPolicy;
 use crate::sim::camera::{Scenario, SimCamera, SimCameraOptions};
 use crate::sim::robot::{SimPorts, SimRobot, SimRobotHandle, SimRobotOptions};
 use crate::telemetry::{self, LogHandle};
@@ -214,6 +215,18 @@ async fn demo(
             "cellguard demo: scenario {:?} ({})",
             scenario.name, scenario.description
         )?;
+        // The start interlock would hold an unattended demo still, so the demo's own config
+        // chooses the automatic start; the banner says so, since a real cell must not copy it.
+        if config.core.safety.restart.daemon_start == ResetPolicy::Auto {
+            writeln!(
+                out,
+                "  NOTE       this demo starts and resumes by itself ([safety.restart] in its config is \"auto\");"
+            )?;
+            writeln!(
+                out,
+                "             a real cell waits for an operator start and reset (config/cellguard.toml)"
+            )?;
+        }
         writeln!(out, "  dashboard  http://{}/", daemon.http_addr)?;
         writeln!(out, "  status     http://{}/api/status", daemon.http_addr)?;
         writeln!(out, "  metrics    http://{}/metrics", daemon.http_addr)?;

@@ -18,6 +18,7 @@ root="$(cd "$here/../.." && pwd)"
 # The dependencies come from the main target directory's dev build (see Cargo.toml); fuzz
 # outputs (work corpora, findings, logs) go to target/fuzz.
 out="$root/target/fuzz"
+mkdir -p "$out"
 bin="$root/target/debug"
 TARGETS=(sensor_lines depth_frames rtde_from_robot rtde_from_client primary realtime dashboard
   urscript config http)
