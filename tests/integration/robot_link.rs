@@ -621,12 +621,29 @@ async fn reconnects_after_the_simulator_restarts() {
     c.until_link_up().await;
     first.shutdown();
     while !matches!(c.next().await, Input::RobotLinkDown) {}
-    let second = SimRobot::start(SimRobotOptions {
-        ports: PortSpec::Fixed(ports),
-        q0: waypoints()[1],
-        ..SimRobotOptions::default()
-    })
-    .unwrap();
+    // The restarted controller takes the same ports. Until it can, one of them may still be
+    // held by another socket on this host (the tests run in parallel and their connections
+    // take ports from the same ephemeral range), so it retries, as a real restart would.
+    let deadline = tokio::time::Instant::now() + WAIT;
+    let second = loop {
+        match SimRobot::start(SimRobotOptions {
+            ports: PortSpec::Fixed(ports),
+            q0: waypoints()[1],
+            ..SimRobotOptions::default()
+        }) {
+            Ok(sim) => break sim,
+            Err(err)
+                if tokio::time::Instant::now() < deadline
+                    && err.chain().any(|e| {
+                        e.downcast_ref::<std::io::Error>()
+                            .is_some_and(|e| e.kind() == std::io::ErrorKind::AddrInUse)
+                    }) =>
+            {
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+            Err(err) => panic!("restarting the simulator on its ports: {err:#}"),
+        }
+    };
     c.until_link_up().await;
     loop {
         if let Input::RobotStatus(s) = c.next().await {
