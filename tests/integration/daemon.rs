@@ -112,13 +112,68 @@ async fn status_until(
     .await;
     match result {
         Ok(s) if pred(&s) => s,
-        Ok(s) => panic!("status never {what}; last: {} {:?}", s.state, s.cause),
+        Ok(s) => panic!(
+            "status never {what}; last: {} {:?}; state changes: {}",
+            s.state,
+            s.cause,
+            history(&s)
+        ),
         Err(_) => {
             let s = status.borrow();
             panic!(
-                "status never {what} within {WAIT:?}; last: {} {:?}",
-                s.state, s.cause
+                "status never {what} within {WAIT:?}; last: {} {:?}; state changes: {}",
+                s.state,
+                s.cause,
+                history(&s)
             )
+        }
+    }
+}
+
+/// The state changes a status snapshot remembers, for failure messages.
+fn history(s: &Status) -> String {
+    s.events
+        .iter()
+        .map(|e| format!("{}ms {} {:?}", e.t_ms, e.state, e.cause))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// What the robot did in each safety state, recorded from every simulator tick together with
+/// the daemon's state at that moment. A test that waits for one momentary condition after
+/// another races the scenario's clock: on a loaded machine a camera goes stale for a moment
+/// (a legitimate `fault`, then a slow ramp back up), and the sequential waits can miss a whole
+/// phase. The recorder sees every tick, so the assertions hold however the phases are timed.
+#[derive(Default)]
+struct Observed {
+    full_speed_in_normal: bool,
+    slowed_in_reduced_speed: bool,
+    /// Longest run of consecutive standstill ticks inside `monitored_stop`.
+    longest_still_in_stop: Duration,
+    still_since: Option<std::time::Instant>,
+    /// Moving in `normal` after having come to rest in `monitored_stop`.
+    moving_in_normal_after_stop: bool,
+}
+
+impl Observed {
+    fn record(&mut self, state: &str, robot: &SimState) {
+        let now = std::time::Instant::now();
+        match state {
+            "normal" if full_speed(robot) => self.full_speed_in_normal = true,
+            "reduced_speed" if reduced(robot) => self.slowed_in_reduced_speed = true,
+            _ => {}
+        }
+        if state == "monitored_stop" && still(robot) {
+            let since = *self.still_since.get_or_insert(now);
+            self.longest_still_in_stop = self.longest_still_in_stop.max(now - since);
+        } else {
+            self.still_since = None;
+        }
+        if state == "normal"
+            && moving(robot)
+            && self.longest_still_in_stop >= Duration::from_secs(1)
+        {
+            self.moving_in_normal_after_stop = true;
         }
     }
 }
@@ -358,14 +413,16 @@ fn metric(samples: &[(String, String, f64)], name: &str, labels: &str) -> Option
 
 // ---- tests ---------------------------------------------------------------------------------
 
-/// Far for 8 s (full speed), then into the slow zone, into the stop zone, and away again.
+/// Far for 12 s (full speed), then into the slow zone for 10 s, into the stop zone for 10 s,
+/// and away again. Each phase lasts several times the ramp and resume times, so that a camera
+/// going stale for a moment on a loaded machine does not swallow a phase.
 const APPROACH: &str = "[
   { x_m = 0.0, y_m = -4.5, t_s = 0.0 },
-  { x_m = 0.0, y_m = -4.5, t_s = 8.0 },
+  { x_m = 0.0, y_m = -4.5, t_s = 12.0 },
   { x_m = 0.0, y_m = -1.5, speed_mps = 0.6 },
-  { x_m = 0.0, y_m = -1.5, t_s = 18.0 },
+  { x_m = 0.0, y_m = -1.5, t_s = 27.0 },
   { x_m = 0.0, y_m = -0.3, speed_mps = 0.5 },
-  { x_m = 0.0, y_m = -0.3, t_s = 25.0 },
+  { x_m = 0.0, y_m = -0.3, t_s = 39.0 },
   { x_m = 0.0, y_m = -4.5, speed_mps = 1.0 },
 ]";
 
@@ -395,38 +452,99 @@ async fn approach_slows_stops_and_resumes(law: &str) {
         set_key(&t, "recording", "dir", dir.into())
     })
     .await;
-    let mut status = cell.daemon.status.clone();
-    robot_until(&cell.sim, "at full speed", full_speed).await;
-    robot_until(&cell.sim, "slowed", reduced).await;
-    let stopped = status_until(&mut status, "in monitored_stop", |s| {
-        s.state == "monitored_stop"
-    })
-    .await;
-    assert!(
-        stopped.min_separation_m.is_some(),
-        "stopped without a separation: {stopped:?}"
-    );
-    assert_eq!(stopped.zones.law, law);
-    robot_stops(&cell.sim, "still").await;
-    // The flight recorder wrote the inputs that led to the stop; the file parses as a recording
-    // of the running config.
-    let mut written = None;
-    until("a flight recording written", || {
-        written = std::fs::read_dir(&recordings).ok().and_then(|entries| {
-            entries
-                .flatten()
-                .map(|e| e.path())
-                .find(|p| p.extension().is_some_and(|x| x == "ndjson"))
-        });
-        written.is_some()
-    })
-    .await;
-    let text = std::fs::read_to_string(written.expect("recording")).expect("read recording");
-    let recording = cellguard::recording::Recording::parse(&text).expect("recording parses");
-    assert_eq!(recording.header.config_sha256, stopped.config.sha256);
-    assert!(!recording.events.is_empty());
-    robot_until(&cell.sim, "moving again", moving).await;
-    status_until(&mut status, "back to normal", |s| s.state == "normal").await;
+    let observed = std::sync::Mutex::new(Observed::default());
+    let done = AtomicBool::new(false);
+    let daemon_state = cell.daemon.status.clone();
+    let recorder = cell.sim.wait_for(Duration::from_secs(300), |robot| {
+        let state = daemon_state.borrow().state.clone();
+        if let Ok(mut o) = observed.lock() {
+            o.record(&state, robot);
+        }
+        done.load(Ordering::Relaxed)
+    });
+    let expected_cause = if law == "zones" {
+        "separation_below_stop_distance"
+    } else {
+        "separation_below_protective_distance"
+    };
+    let flow = async {
+        let mut status = cell.daemon.status.clone();
+        // The status keeps its last state changes, so a stop that came and went while this
+        // task was descheduled is still seen.
+        let stopped = status_until(&mut status, "in monitored_stop", |s| {
+            s.events.iter().any(|e| e.state == "monitored_stop")
+        })
+        .await;
+        let stop = stopped
+            .events
+            .iter()
+            .find(|e| e.state == "monitored_stop")
+            .cloned()
+            .expect("a monitored_stop event");
+        assert_eq!(
+            stop.cause.as_deref(),
+            Some(expected_cause),
+            "stopped for the wrong reason; state changes: {}",
+            history(&stopped)
+        );
+        assert_eq!(stopped.zones.law, law);
+        // The flight recorder wrote the inputs that led to the stop; the file parses as a
+        // recording of the running config.
+        let mut written = None;
+        until("a flight recording written", || {
+            written = std::fs::read_dir(&recordings).ok().and_then(|entries| {
+                entries
+                    .flatten()
+                    .map(|e| e.path())
+                    .find(|p| p.extension().is_some_and(|x| x == "ndjson"))
+            });
+            written.is_some()
+        })
+        .await;
+        let text = std::fs::read_to_string(written.expect("recording")).expect("read recording");
+        let recording = cellguard::recording::Recording::parse(&text).expect("recording parses");
+        assert_eq!(recording.header.config_sha256, stopped.config.sha256);
+        assert!(!recording.events.is_empty());
+        // Back to normal after the stop, and the robot observed moving again in it.
+        let resumed = status_until(&mut status, "back to normal after the stop", |s| {
+            s.state == "normal"
+                && s.events
+                    .iter()
+                    .any(|e| e.t_ms > stop.t_ms && e.state == "normal")
+        })
+        .await;
+        until(
+            "the robot moving again in normal after resting in the stop",
+            || {
+                observed
+                    .lock()
+                    .map(|o| o.moving_in_normal_after_stop)
+                    .unwrap_or(false)
+            },
+        )
+        .await;
+        done.store(true, Ordering::Relaxed);
+        resumed
+    };
+    let ((_, recorder_ran), resumed) = tokio::join!(recorder, flow);
+    assert!(recorder_ran, "the recorder stopped before the test ended");
+    {
+        let o = observed.lock().expect("observations");
+        let changes = history(&resumed);
+        assert!(
+            o.full_speed_in_normal,
+            "never at full speed in normal; state changes: {changes}"
+        );
+        assert!(
+            o.slowed_in_reduced_speed,
+            "never slowed in reduced_speed; state changes: {changes}"
+        );
+        assert!(
+            o.longest_still_in_stop >= Duration::from_secs(1),
+            "never at rest for a second in monitored_stop (longest {:?}); state changes: {changes}",
+            o.longest_still_in_stop
+        );
+    }
     cell.stop().await;
     let _ = std::fs::remove_dir_all(&recordings);
 }
