@@ -31,7 +31,7 @@ use super::pose::RaisedHands;
 use super::ramp::SpeedRamp;
 use super::reconfig;
 use super::snapshot::{self, CoreSnapshot, EventRecord};
-use super::state::{Cause, Implausible, SafetyState};
+use super::state::{Cause, Implausible, SafetyState, SpeedLimit, StateName};
 use super::supervise::StopSupervisor;
 use super::time::Time;
 use super::timer::Timer;
@@ -666,7 +666,9 @@ impl Controller {
         }
     }
 
-    /// The separation law over the latest data, when the robot state is fresh.
+    /// The separation law over the latest data, when the robot state is fresh. Outside
+    /// `normal` the law is evaluated with its hysteresis (`eval::evaluate`'s `slowed`): the
+    /// way back to full speed needs the hysteresis margin beyond the boundary that slowed it.
     fn evaluate(&self, now: Time) -> Option<Evaluation> {
         let timeout = self.cfg.safety.robot_state_timeout;
         match (&self.robot.capsules, &self.robot.status) {
@@ -680,6 +682,7 @@ impl Controller {
                     caps,
                     st,
                     self.ramp.commanded(),
+                    self.state.kind() != StateName::Normal,
                 ))
             }
             _ => None,
@@ -811,6 +814,10 @@ impl Controller {
             Some(e) if e.allowed >= 1.0 => SafetyState::Normal,
             Some(e) => SafetyState::ReducedSpeed {
                 fraction: e.allowed,
+                limit: match self.cfg.safety.law {
+                    Law::Zones(_) => SpeedLimit::SeparationInSlowZone,
+                    Law::Iso15066(_) => SpeedLimit::ProtectiveSeparationLimitsSpeed,
+                },
             },
             None => {
                 // No fault yet no evaluation cannot happen (a fresh robot state is a precondition
@@ -837,7 +844,9 @@ impl Controller {
     fn transition(&mut self, now: Time, to: SafetyState) {
         let from = std::mem::replace(&mut self.state, to);
         let renamed = from.kind() != self.state.kind();
-        let changed = renamed || from.cause() != self.state.cause();
+        let changed = renamed
+            || from.cause() != self.state.cause()
+            || from.speed_limit() != self.state.speed_limit();
         if renamed {
             self.state_since = now;
         }
@@ -847,6 +856,7 @@ impl Controller {
                 from: from.kind(),
                 to: self.state.kind(),
                 cause: self.state.cause().cloned(),
+                limit: self.state.speed_limit(),
             });
             if let SafetyState::Fault { cause, .. } = &self.state
                 && *cause != Cause::Shutdown
@@ -854,7 +864,7 @@ impl Controller {
                 self.outputs
                     .push_back(Output::Alarm(Alarm::Fault(cause.clone())));
             }
-            self.record_event(now, self.state.cause().cloned());
+            self.record_event(now, self.state.reason());
         }
         if from.is_moving() && !self.state.is_moving() {
             self.push_stop(now);
@@ -888,14 +898,14 @@ impl Controller {
         }));
     }
 
-    fn record_event(&mut self, now: Time, cause: Option<Cause>) {
+    fn record_event(&mut self, now: Time, cause: Option<String>) {
         if self.events.len() == EVENT_HISTORY {
             self.events.pop_front();
         }
         self.events.push_back(EventRecord {
             t_ms: now.as_nanos() / 1_000_000,
             state: self.state.name().to_string(),
-            cause: cause.map(|c| c.to_string()),
+            cause,
         });
     }
 }

@@ -127,7 +127,9 @@ fn point_velocity(link: &LinkCapsule, v: &LinkVelocity, p: [f64; 3]) -> [f64; 3]
 }
 
 /// Fuses the fresh cameras and the ghosts (persons the tracker lost, inflated by their reach)
-/// against the robot and applies the law.
+/// against the robot and applies the law. `slowed` (the core is not in `normal`) applies the
+/// law's hysteresis between `normal` and `reduced_speed`: full speed again needs the
+/// separation beyond the boundary that slowed the robot by `resume_hysteresis_m`.
 #[allow(clippy::too_many_arguments)]
 pub fn evaluate(
     now: Time,
@@ -138,6 +140,7 @@ pub fn evaluate(
     robot: &(RobotCapsules, Vec<LinkVelocity>),
     status: &RobotStatus,
     commanded: f64,
+    slowed: bool,
 ) -> Evaluation {
     let caps = &robot.0;
     let mut closest: Option<ClosestPair> = None;
@@ -222,7 +225,7 @@ pub fn evaluate(
                     pairs: Vec::new(),
                 };
             };
-            let raw = law::zones_fraction(z, d);
+            let raw = law::zones_fraction_hysteresis(z, d, slowed, cfg.resume_hysteresis_m);
             Evaluation {
                 separation_m,
                 closest,
@@ -246,7 +249,7 @@ pub fn evaluate(
             iso,
             cfg,
             (separation_m, closest, best),
-            commanded,
+            (commanded, slowed),
         ),
     }
 }
@@ -456,7 +459,7 @@ fn iso_evaluation(
     iso: &Iso15066,
     cfg: &SafetyConfig,
     found: (Option<f64>, Option<ClosestPair>, Option<fusion::Hit>),
-    commanded: f64,
+    (commanded, slowed): (f64, bool),
 ) -> Evaluation {
     let (separation_m, closest, nearest) = found;
     let floor = cfg.min_speed_fraction;
@@ -474,10 +477,17 @@ fn iso_evaluation(
     // the robot must stop, not creep at the floor.
     let stop = search.allowed.is_none_or(|f| f < floor);
     // Hazard: chattering stop/go at the boundary: resume only with the hysteresis margin.
-    let clear = !stop
-        && iso_search(&inputs, &bodies, &clouds, cfg.resume_hysteresis_m)
-            .allowed
-            .is_some_and(|f| f >= floor);
+    let with_margin = (!stop)
+        .then(|| iso_search(&inputs, &bodies, &clouds, cfg.resume_hysteresis_m).allowed)
+        .flatten();
+    let clear = with_margin.is_some_and(|f| f >= floor);
+    // Hazard: chattering normal/reduced_speed. Once slowed, every pair's separation counts
+    // the hysteresis margin less, so full speed comes back only with that much more room
+    // (never above the law without it; within the margin of a stop, the floor).
+    let mut allowed = search.allowed.unwrap_or(0.0);
+    if slowed || allowed < 1.0 {
+        allowed = allowed.min(with_margin.unwrap_or(0.0));
+    }
     // The export also covers the overall closest pair, which the search may have proven
     // harmless and skipped: the dashboard's margin is then that pair's.
     let mut pairs = search.pairs;
@@ -495,7 +505,7 @@ fn iso_evaluation(
     Evaluation {
         separation_m,
         closest,
-        allowed: search.allowed.unwrap_or(0.0).clamp(floor, 1.0),
+        allowed: allowed.clamp(floor, 1.0),
         stop,
         clear,
         protective_m,

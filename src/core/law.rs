@@ -29,6 +29,33 @@ pub fn zones_fraction(zones: &Zones, separation_m: f64) -> Option<f64> {
     Some(((separation_m - zones.stop_distance_m) / span).min(1.0))
 }
 
+/// Zones law with hysteresis between `normal` and `reduced_speed`. Hazard: a person standing
+/// at the slow distance making the state (and the speed) chatter with every centimetre of
+/// sensor noise. Once slowed (`slowed`: the core is not in `normal`, or the plain law is below
+/// full speed now), the slow boundary is
+/// `slow + hysteresis`: the speed stays linear in the separation, now over the wider span, and
+/// reaches full speed (`normal`) only beyond that boundary. Entering the slow zone is therefore
+/// a small step down (slowing at once is safe), leaving it is continuous; the result is never
+/// above [`zones_fraction`]. The stop distance is unchanged. A pure monitored stop (slow =
+/// stop) has no slow zone and no hysteresis here (the stop latch has its own).
+pub fn zones_fraction_hysteresis(
+    zones: &Zones,
+    separation_m: f64,
+    slowed: bool,
+    hysteresis_m: f64,
+) -> Option<f64> {
+    let plain = zones_fraction(zones, separation_m)?;
+    // Entering the slow zone takes the widened law in the same cycle.
+    if (!slowed && plain >= 1.0) || zones.slow_distance_m <= zones.stop_distance_m {
+        return Some(plain);
+    }
+    let widened = Zones {
+        stop_distance_m: zones.stop_distance_m,
+        slow_distance_m: zones.slow_distance_m + hysteresis_m.max(0.0),
+    };
+    zones_fraction(&widened, separation_m)
+}
+
 /// Stopping time T_s (s) and distance S_s (m) from robot speed `v` (m/s), or `None` when `v` is
 /// beyond what the stopping model covers (the robot may not go that fast).
 pub fn stopping(model: &StoppingModel, v: f64) -> Option<(f64, f64)> {
@@ -364,6 +391,33 @@ mod tests {
                         sp_more > d - 1e-9,
                         "v = {v} is not the highest speed for d = {d}"
                     );
+                }
+            }
+        }
+    }
+
+    proptest::proptest! {
+        /// The hysteresis never allows more than the plain law, keeps the stop distance, and
+        /// once slowed gives full speed only beyond slow + hysteresis.
+        #[test]
+        fn zones_hysteresis_is_never_faster_and_exits_only_beyond_the_margin(
+            stop in 0.2f64..1.0,
+            span in 0.0f64..1.5,
+            h in 0.0f64..0.3,
+            d in 0.0f64..4.0,
+            slowed in proptest::bool::ANY,
+        ) {
+            let z = Zones { stop_distance_m: stop, slow_distance_m: stop + span };
+            let plain = zones_fraction(&z, d);
+            let hyst = zones_fraction_hysteresis(&z, d, slowed, h);
+            proptest::prop_assert_eq!(plain.is_none(), hyst.is_none());
+            if let (Some(p), Some(f)) = (plain, hyst) {
+                proptest::prop_assert!(f <= p);
+                if slowed && span > 0.0 && f >= 1.0 {
+                    proptest::prop_assert!(d >= stop + span + h);
+                }
+                if !slowed && p >= 1.0 {
+                    proptest::prop_assert_eq!(f, 1.0);
                 }
             }
         }

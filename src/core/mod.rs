@@ -48,7 +48,7 @@ pub use latch::{Evidence, Latch, LatchKind, LatchPhase, PersistedLatch, Release,
 pub use output::{Alarm, Output, RobotCommand};
 pub use ramp::RAMP_TICK;
 pub use snapshot::CoreSnapshot;
-pub use state::{Cause, Implausible, SafetyState, StateName};
+pub use state::{Cause, Implausible, SafetyState, SpeedLimit, StateName};
 pub use time::Time;
 pub use timer::Timer;
 

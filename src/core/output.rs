@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::latch::{PersistedLatch, ResetRefusal};
-use super::state::{Cause, StateName};
+use super::state::{Cause, SpeedLimit, StateName};
 use super::time::Time;
 
 /// A command for the robot link. The link turns it into RTDE inputs, URScript or dashboard calls.
@@ -65,6 +65,8 @@ pub enum Output {
         to: StateName,
         /// The cause of the new state, if it is a stopped state.
         cause: Option<Cause>,
+        /// What limits the speed, if the new state is `reduced_speed`.
+        limit: Option<SpeedLimit>,
     },
     /// An alarm for operators and logs.
     Alarm(Alarm),

@@ -20,7 +20,7 @@ pub struct EventRecord {
     pub t_ms: u64,
     /// New state name.
     pub state: String,
-    /// Its cause (`Display` form), if any.
+    /// Its cause (`Display` form) or speed limit, if any.
     pub cause: Option<String>,
 }
 
@@ -121,7 +121,8 @@ pub struct CoreSnapshot {
     pub t_ms: u64,
     /// Spec state name.
     pub state: String,
-    /// Cause (`Display` form) or null.
+    /// Cause (`Display` form) of a stop, what limits the speed in `reduced_speed`
+    /// (`separation_in_slow_zone`, `protective_separation_limits_speed`), or null.
     pub cause: Option<String>,
     /// Cause kind (bounded label) or null.
     pub cause_kind: Option<String>,
@@ -243,8 +244,15 @@ pub(super) fn build(v: View<'_>) -> CoreSnapshot {
     CoreSnapshot {
         t_ms: now.as_nanos() / 1_000_000,
         state: v.state.name().to_string(),
-        cause: v.state.cause().map(|c| c.to_string()),
-        cause_kind: v.state.cause().map(|c| c.kind().to_string()),
+        cause: v.state.reason(),
+        cause_kind: v
+            .state
+            .cause()
+            .map_or_else(
+                || v.state.speed_limit().map(|l| l.as_str()),
+                |c| Some(c.kind()),
+            )
+            .map(str::to_owned),
         since_ms: v.since.as_nanos() / 1_000_000,
         speed_fraction: v.speed_fraction,
         allowed_fraction: allowed,

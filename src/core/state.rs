@@ -140,6 +140,34 @@ impl fmt::Display for Cause {
     }
 }
 
+/// Why the law holds the speed below full in `reduced_speed` (not a stop: nothing latches, and
+/// `cellguard_stops_total` does not count it). The spec strings are `as_str`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SpeedLimit {
+    /// Zones law: someone is inside the slow distance (or, after entering it, not yet beyond it
+    /// by the hysteresis margin).
+    SeparationInSlowZone,
+    /// ISO law: full speed would not keep the protective separation distance of some pair.
+    ProtectiveSeparationLimitsSpeed,
+}
+
+impl SpeedLimit {
+    /// `separation_in_slow_zone` or `protective_separation_limits_speed`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SpeedLimit::SeparationInSlowZone => "separation_in_slow_zone",
+            SpeedLimit::ProtectiveSeparationLimitsSpeed => "protective_separation_limits_speed",
+        }
+    }
+}
+
+impl fmt::Display for SpeedLimit {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
 /// The name of a safety state, without its data: what `Output::StateChanged` carries. `as_str`
 /// (and `Display`, and serde) give the spec strings.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
@@ -199,6 +227,8 @@ pub enum SafetyState {
     ReducedSpeed {
         /// Speed fraction the separation law allows (before the ramp).
         fraction: f64,
+        /// Which rule of the law limits it.
+        limit: SpeedLimit,
     },
     /// Safety-rated monitored stop: someone is too close.
     MonitoredStop {
@@ -248,6 +278,24 @@ impl SafetyState {
             | SafetyState::PoseStop { cause, .. }
             | SafetyState::Fault { cause, .. } => Some(cause),
             _ => None,
+        }
+    }
+
+    /// What limits the speed, in `reduced_speed`.
+    pub fn speed_limit(&self) -> Option<SpeedLimit> {
+        match self {
+            SafetyState::ReducedSpeed { limit, .. } => Some(*limit),
+            _ => None,
+        }
+    }
+
+    /// The reason a state gives in logs and `/api/status` (`cause`): the stop's cause, or what
+    /// limits the speed in `reduced_speed`; `None` in `startup` and `normal`.
+    pub fn reason(&self) -> Option<String> {
+        match (self.cause(), self.speed_limit()) {
+            (Some(c), _) => Some(c.to_string()),
+            (None, Some(l)) => Some(l.as_str().to_owned()),
+            (None, None) => None,
         }
     }
 

@@ -204,3 +204,36 @@ fn person_inside_stop_distance_stops() {
         c.snapshot().min_separation_m
     );
 }
+
+#[test]
+fn reduced_speed_names_what_limits_the_speed() {
+    let mut c = Controller::new(core_config(SAFETY_TOML), Time::ZERO);
+    let mut out = Vec::new();
+    // Walk in 2 cm per 20 ms frame (1 m/s) until the slow zone.
+    let mut x = 3.0;
+    for seq in 1..100u64 {
+        let t = Time::from_millis(20 * seq);
+        c.handle_input(t, robot());
+        c.handle_input(t, frame(seq, t, vec![standing(1, x, 0.0, false)]));
+        out.extend(drain(&mut c));
+        if c.state().name() == "reduced_speed" {
+            break;
+        }
+        x -= 0.02;
+    }
+    assert_eq!(c.state().name(), "reduced_speed");
+    let snap = c.snapshot();
+    assert_eq!(snap.cause.as_deref(), Some("separation_in_slow_zone"));
+    assert_eq!(snap.cause_kind.as_deref(), Some("separation_in_slow_zone"));
+    assert!(
+        out.iter().any(|o| matches!(
+            o,
+            Output::StateChanged {
+                limit: Some(super::SpeedLimit::SeparationInSlowZone),
+                cause: None,
+                ..
+            }
+        )),
+        "{out:?}"
+    );
+}

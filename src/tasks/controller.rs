@@ -448,11 +448,18 @@ impl ControllerTask {
                     }
                 }
                 Output::StateChanged {
-                    from, to, cause, ..
+                    from,
+                    to,
+                    cause,
+                    limit,
+                    ..
                 } => {
                     state_changed = true;
                     let snapshot = self.core.snapshot();
-                    let cause_text = cause.as_ref().map(|c| c.to_string());
+                    let cause_text = cause
+                        .as_ref()
+                        .map(|c| c.to_string())
+                        .or_else(|| limit.map(|l| l.as_str().to_owned()));
                     tracing::info!(
                         audit = %crate::telemetry::audit::STATE_CHANGE,
                         state = %to,

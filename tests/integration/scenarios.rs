@@ -395,10 +395,15 @@ fn fmt_output(o: &Output, c: &Controller, robot: &mut EchoRobot) -> String {
             "robot resume".to_string()
         }
         Output::StateChanged {
-            from, to, cause, ..
-        } => match cause {
-            Some(cause) => format!("state {from} -> {to} ({cause})  [{}]", fmt_sep(c)),
-            None => format!("state {from} -> {to}  [{}]", fmt_sep(c)),
+            from,
+            to,
+            cause,
+            limit,
+            ..
+        } => match (cause, limit) {
+            (Some(cause), _) => format!("state {from} -> {to} ({cause})  [{}]", fmt_sep(c)),
+            (None, Some(limit)) => format!("state {from} -> {to} ({limit})  [{}]", fmt_sep(c)),
+            (None, None) => format!("state {from} -> {to}  [{}]", fmt_sep(c)),
         },
         Output::Alarm(Alarm::Fault(cause)) => format!("alarm fault {cause}"),
         Output::Alarm(Alarm::ResetRejected { reason }) => format!("alarm reset rejected: {reason}"),
