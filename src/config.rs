@@ -19,7 +19,7 @@ use sha2::{Digest, Sha256};
 use crate::cli::{CheckConfigArgs, Outcome};
 pub use crate::config_problem::ConfigProblem;
 use crate::config_problem::seconds_in;
-use crate::core::{CameraRequirement, CoreConfig, SafetyConfig, SafetyConfigRaw};
+use crate::core::{CoreConfig, SafetyConfig, SafetyConfigRaw};
 use crate::geometry::{GeometryConfig, GeometryConfigRaw};
 use crate::kinematics::RobotModel;
 use crate::tasks::robot::{RobotLinkConfig, RobotLinkConfigRaw};
@@ -355,24 +355,13 @@ impl Config {
                 Some(cell),
                 Some(config_version),
             ) if problems.is_empty() => Ok(Config {
-                core: CoreConfig {
-                    safety: safety.clone(),
-                    robot: robot_model.clone(),
-                    geometry: geometry.robot.clone(),
-                    human: geometry.human,
-                    cameras: cameras
-                        .iter()
-                        .map(|c| CameraRequirement {
-                            id: c.id.clone(),
-                            required: c.required,
-                            timeout: c.timeout,
-                        })
-                        .collect(),
-                    cloud_self_filter_margin_m: sensors
-                        .pointcloud
-                        .as_ref()
-                        .map(|p| p.self_filter_margin_m),
-                },
+                core: CoreConfig::compose(
+                    safety.clone(),
+                    robot_model.clone(),
+                    &geometry,
+                    cameras.iter().map(CameraConfig::requirement).collect(),
+                    sensors.cloud_self_filter_margin_m(),
+                ),
                 robot: RobotLinkConfig {
                     floor_speed_fraction: safety.min_speed_fraction,
                     ..robot

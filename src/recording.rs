@@ -26,7 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::cli::{Outcome, ReplayArgs};
 use crate::config::Config;
-use crate::core::{Controller, CoreConfig, Input, Output, Time};
+use crate::core::{Controller, CoreConfig, Input, Output, Time, transcript};
 
 /// Recording format version.
 pub const RECORDING_VERSION: u32 = 1;
@@ -389,32 +389,34 @@ pub fn replay(
         .first()
         .map_or(Time::ZERO, RecordedEvent::time);
     let mut core = Controller::new(cfg, start);
-    let mut tr = Transcript {
+    let mut lines = JsonLines {
         start,
         out: String::new(),
         n_outputs: 0,
     };
-    tr.drain(&mut core, start);
+    transcript::drain(&mut core, start, &mut lines);
     let mut last = start;
     let mut n_inputs = 0u64;
     for event in &recording.events {
         let t = event.time();
-        tr.run_timers_until(&mut core, t);
-        match event {
-            RecordedEvent::Input { input, .. } => core.handle_input(t, input.clone()),
+        let input = match event {
+            RecordedEvent::Input { input, .. } => input.clone(),
             RecordedEvent::Config { config, .. } => {
-                let cfg = core_config_from_text(config)?;
-                core.handle_input(t, Input::ConfigChanged(Box::new(cfg)));
+                Input::ConfigChanged(Box::new(core_config_from_text(config)?))
             }
-        }
+        };
+        transcript::feed(&mut core, t, input, &mut lines);
         n_inputs += 1;
-        tr.drain(&mut core, t);
         last = t;
     }
     // Let the timers the last inputs armed play out (staleness, resume delays).
-    tr.run_timers_until(&mut core, last.saturating_add(Duration::from_secs(2)));
-    let n_outputs = tr.n_outputs;
-    let mut out = tr.out;
+    transcript::run_until(
+        &mut core,
+        last.saturating_add(Duration::from_secs(2)),
+        &mut lines,
+    );
+    let n_outputs = lines.n_outputs;
+    let mut out = lines.out;
     let snap = core.snapshot();
     let summary = serde_json::json!({
         "summary": {
@@ -430,14 +432,15 @@ pub fn replay(
     Ok(out)
 }
 
-struct Transcript {
+/// `cellguard replay`'s line format: one JSON object per output, `t_ms` since the first event.
+struct JsonLines {
     start: Time,
     out: String,
     n_outputs: u64,
 }
 
-impl Transcript {
-    fn emit(&mut self, t: Time, output: &Output) {
+impl transcript::Sink for JsonLines {
+    fn output(&mut self, _core: &Controller, t: Time, output: Output) {
         #[derive(Serialize)]
         struct Line<'a> {
             t_ms: f64,
@@ -445,33 +448,13 @@ impl Transcript {
         }
         let line = Line {
             t_ms: t.saturating_duration_since(self.start).as_nanos() as f64 / 1e6,
-            output,
+            output: &output,
         };
         if let Ok(s) = serde_json::to_string(&line) {
             self.out.push_str(&s);
             self.out.push('\n');
         }
         self.n_outputs += 1;
-    }
-
-    fn drain(&mut self, core: &mut Controller, t: Time) {
-        while let Some(o) = core.poll_output() {
-            self.emit(t, &o);
-        }
-    }
-
-    fn run_timers_until(&mut self, core: &mut Controller, until: Time) {
-        // Each timeout is strictly later than the core's `now` (core contract) and we stop at
-        // `until`; the cap guards against a core bug turning a replay into a hang.
-        for _ in 0..10_000_000u32 {
-            match core.poll_timeout() {
-                Some(t) if t <= until => {
-                    core.handle_timeout(t);
-                    self.drain(core, t);
-                }
-                _ => break,
-            }
-        }
     }
 }
 

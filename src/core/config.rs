@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::config_problem::{
     self, ConfigProblem, finite_above, finite_at_least, key_path, millis_positive, required,
 };
-use crate::geometry::{HumanModel, RobotGeometry};
+use crate::geometry::{GeometryConfig, HumanModel, RobotGeometry};
 use crate::kinematics::RobotModel;
 
 /// Lowest speed fraction the core ever commands while moving. UR controllers protective-stop
@@ -335,6 +335,31 @@ pub struct CoreConfig {
     /// itself (`[sensors.pointcloud] self_filter_margin_m`). `None`: no self-filter, every
     /// point counts (a robot seen in the cloud then stops itself: safe, not useful).
     pub cloud_self_filter_margin_m: Option<f64>,
+}
+
+impl CoreConfig {
+    /// The one place a `CoreConfig` is composed. Every part arrives validated by the layer that
+    /// owns its section: `[safety]` by this module ([`validate`]), `robot.model` by
+    /// `kinematics::RobotModel::by_name`, `[geometry]` by `geometry::GeometryConfig::validate`,
+    /// and what each `[[cameras]]` entry and `[sensors.pointcloud]` ask of the core by the
+    /// sensors layer (`CameraConfig::requirement`, `SensorsConfig::cloud_self_filter_margin_m`).
+    /// `config.rs` calls it for the daemon; tests and benches call it with their own parts.
+    pub fn compose(
+        safety: SafetyConfig,
+        robot: RobotModel,
+        geometry: &GeometryConfig,
+        cameras: Vec<CameraRequirement>,
+        cloud_self_filter_margin_m: Option<f64>,
+    ) -> CoreConfig {
+        CoreConfig {
+            safety,
+            robot,
+            geometry: geometry.robot.clone(),
+            human: geometry.human,
+            cameras,
+            cloud_self_filter_margin_m,
+        }
+    }
 }
 
 /// Why a missing `[safety]` key is an error (house style: no defaults for safety limits).

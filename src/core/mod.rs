@@ -9,7 +9,8 @@
 //! plausibility), [`faults`] (fault priority, readiness), [`eval`] and [`fusion`] (separation
 //! law over the fresh data), [`latch`] (one latch type: phases, evidence, release, reset),
 //! [`pose`] (raised hands), [`ramp`] (the speed ramp), [`reconfig`] and [`merge`] (config
-//! changes), [`timer`] (named deadlines), [`snapshot`] (what `/api/status` shows). The rules
+//! changes), [`timer`] (named deadlines), [`snapshot`] (what `/api/status` shows);
+//! [`transcript`] drives a core on simulated time (replay, scenarios, property tests). The rules
 //! and the hazards they cover are in `docs/safety.md`.
 
 #![deny(clippy::disallowed_methods, clippy::disallowed_types)]
@@ -37,6 +38,7 @@ pub mod supervise;
 pub mod time;
 pub mod timer;
 pub mod track;
+pub mod transcript;
 
 pub use config::{CameraRequirement, CoreConfig, SafetyConfig, SafetyConfigRaw};
 pub use controller::{Controller, EVENT_HISTORY, Phase};

@@ -21,7 +21,7 @@ use super::output::{Alarm, Output, RobotCommand};
 use super::state::StateName;
 use super::tests::{SAFETY_TOML, core_config, frame, robot, standing};
 use super::time::Time;
-use super::{Controller, CoreConfig};
+use super::{Controller, CoreConfig, transcript};
 use crate::geometry;
 
 const RADII: [f64; 9] = [0.5, 0.9, 1.0, 1.05, 1.2, 1.5, 1.9, 2.1, 3.0];
@@ -120,6 +120,66 @@ struct Harness {
     next_frame: [Time; 2],
 }
 
+/// Logs each output with what the test knew when it was produced (the oracle).
+struct Observer<'a> {
+    /// Latest frame per camera: capture time and bodies.
+    last: &'a [Option<(Time, Vec<Body>)>; 2],
+    robot_caps: &'a geometry::RobotCapsules,
+    log: &'a mut Vec<Logged>,
+}
+
+impl Observer<'_> {
+    /// Whether the required camera is stale at `now`, and the true separation over the fresh
+    /// cameras' bodies.
+    fn oracle(&self, core: &Controller, now: Time) -> (bool, Option<f64>) {
+        let timeouts = core
+            .config()
+            .cameras
+            .iter()
+            .map(|c| c.timeout)
+            .collect::<Vec<_>>();
+        let fresh = |i: usize| {
+            self.last[i]
+                .as_ref()
+                .is_some_and(|(t, _)| now < t.saturating_add(timeouts[i]))
+        };
+        let human = &core.config().human;
+        let mut sep: Option<f64> = None;
+        for i in 0..2 {
+            if !fresh(i) {
+                continue;
+            }
+            if let Some((_, bodies)) = &self.last[i] {
+                let caps: Vec<_> = bodies
+                    .iter()
+                    .map(|b| geometry::body_capsules(human, super::JointSet::KinectV2_25, b))
+                    .collect();
+                if let Some(c) = geometry::min_separation(self.robot_caps, &caps) {
+                    sep = Some(sep.map_or(c.distance_m, |s: f64| s.min(c.distance_m)));
+                }
+            }
+        }
+        (!fresh(0), sep)
+    }
+}
+
+impl transcript::Sink for Observer<'_> {
+    fn output(&mut self, core: &Controller, at: Time, out: Output) {
+        let (required_stale, separation) = self.oracle(core, at);
+        let stop_distance = match &core.config().safety.law {
+            Law::Zones(z) => z.stop_distance_m,
+            Law::Iso15066(_) => 0.0,
+        };
+        self.log.push(Logged {
+            t: at,
+            out,
+            required_stale,
+            separation,
+            stop_distance,
+        });
+    }
+}
+
 const ROBOT_PERIOD: std::time::Duration = std::time::Duration::from_millis(20);
 const FRAME_PERIOD: std::time::Duration = std::time::Duration::from_millis(33);
 
@@ -149,58 +209,29 @@ impl Harness {
         h
     }
 
-    fn oracle(&self) -> (bool, Option<f64>) {
-        let timeouts = self
-            .core
-            .config()
-            .cameras
-            .iter()
-            .map(|c| c.timeout)
-            .collect::<Vec<_>>();
-        let fresh = |i: usize| {
-            self.last[i]
-                .as_ref()
-                .is_some_and(|(t, _)| self.now < t.saturating_add(timeouts[i]))
-        };
-        let human = &self.core.config().human;
-        let mut sep: Option<f64> = None;
-        for i in 0..2 {
-            if !fresh(i) {
-                continue;
-            }
-            if let Some((_, bodies)) = &self.last[i] {
-                let caps: Vec<_> = bodies
-                    .iter()
-                    .map(|b| geometry::body_capsules(human, super::JointSet::KinectV2_25, b))
-                    .collect();
-                if let Some(c) = geometry::min_separation(&self.robot_caps, &caps) {
-                    sep = Some(sep.map_or(c.distance_m, |s: f64| s.min(c.distance_m)));
-                }
-            }
-        }
-        (!fresh(0), sep)
+    /// The core and what the test knows, borrowed apart so the driver can run the one while
+    /// the other logs.
+    fn parts(&mut self) -> (&mut Controller, Observer<'_>) {
+        (
+            &mut self.core,
+            Observer {
+                last: &self.last,
+                robot_caps: &self.robot_caps,
+                log: &mut self.log,
+            },
+        )
     }
 
     fn drain(&mut self) {
-        let (required_stale, separation) = self.oracle();
-        let stop_distance = match &self.core.config().safety.law {
-            Law::Zones(z) => z.stop_distance_m,
-            Law::Iso15066(_) => 0.0,
-        };
-        while let Some(out) = self.core.poll_output() {
-            self.log.push(Logged {
-                t: self.now,
-                out,
-                required_stale,
-                separation,
-                stop_distance,
-            });
-        }
+        let now = self.now;
+        let (core, mut observer) = self.parts();
+        transcript::drain(core, now, &mut observer);
     }
 
     fn input(&mut self, input: Input) {
-        self.core.handle_input(self.now, input);
-        self.drain();
+        let now = self.now;
+        let (core, mut observer) = self.parts();
+        transcript::feed(core, now, input, &mut observer);
     }
 
     fn send_frame(&mut self, cam: usize) {
@@ -225,32 +256,26 @@ impl Harness {
         self.input(Input::Camera(obs));
     }
 
-    /// Advances to `until`: the next event is the earliest of the core's deadline, a robot
-    /// status and a camera frame.
+    /// The next robot status or camera frame of the streams that are on.
+    fn next_stream(&self) -> Option<Time> {
+        let robot = self.robot_on.then_some(self.next_robot);
+        let cameras = (0..2).filter_map(|cam| self.camera_on[cam].then_some(self.next_frame[cam]));
+        robot.into_iter().chain(cameras).min()
+    }
+
+    /// Advances to `until`: the streams' inputs before `until` at their times, the core's
+    /// deadlines (up to and including `until`) fired by the shared driver in between.
     fn advance_to(&mut self, until: Time) {
         loop {
-            let mut next = until;
-            let deadline = self.core.poll_timeout().filter(|d| *d <= until);
-            if let Some(d) = deadline {
-                next = next.min(d);
-            }
-            if self.robot_on {
-                next = next.min(self.next_robot);
-            }
-            for cam in 0..2 {
-                if self.camera_on[cam] {
-                    next = next.min(self.next_frame[cam]);
-                }
-            }
-            if next >= until && deadline.is_none_or(|d| d > until) {
-                self.now = until;
+            let Some(next) = self.next_stream().filter(|t| *t < until) else {
+                let (core, mut observer) = self.parts();
+                transcript::run_until(core, until, &mut observer);
+                self.now = until.max(self.now);
                 return;
-            }
+            };
+            let (core, mut observer) = self.parts();
+            transcript::run_until(core, next, &mut observer);
             self.now = next.max(self.now);
-            if deadline == Some(next) {
-                self.core.handle_timeout(next);
-                self.drain();
-            }
             if self.robot_on && self.next_robot <= self.now {
                 self.next_robot = self.now.saturating_add(ROBOT_PERIOD);
                 self.input(robot());
@@ -458,7 +483,9 @@ proptest! {
             h.apply(&Op::See { cam, cells: cells.clone(), raised: false });
             h.send_frame(cam);
         }
-        let (_, oracle) = h.oracle();
+        let now = h.now;
+        let (core, observer) = h.parts();
+        let (_, oracle) = observer.oracle(core, now);
         let got = h.core.snapshot().min_separation_m;
         match (got, oracle) {
             (Some(a), Some(b)) => prop_assert!((a - b).abs() < 1e-12, "core {a} vs exhaustive {b}"),

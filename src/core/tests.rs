@@ -8,7 +8,7 @@ use super::config::{self, CameraRequirement, CoreConfig, SafetyConfigRaw};
 use super::input::{Body, CameraObservation, Input, Joint, JointSet, RobotStatus};
 use super::output::{Output, RobotCommand};
 use super::time::Time;
-use crate::geometry::{HumanModel, RobotGeometry};
+use crate::geometry::{GeometryConfig, HumanModel, RobotGeometry};
 use crate::kinematics::RobotModel;
 
 pub(crate) const SAFETY_TOML: &str = r#"
@@ -42,18 +42,20 @@ pub(crate) fn core_config(safety_toml: &str) -> CoreConfig {
     let mut problems = Vec::new();
     let safety = config::validate(&raw, "safety", &mut problems);
     assert!(problems.is_empty(), "{problems:?}");
-    CoreConfig {
-        safety: safety.unwrap_or_else(|| panic!("no config")),
-        robot: RobotModel::by_name("ur10").unwrap_or_else(|| panic!("no ur10")),
-        geometry: RobotGeometry::example_ur10(),
-        human: HumanModel::example(),
-        cameras: vec![CameraRequirement {
+    CoreConfig::compose(
+        safety.unwrap_or_else(|| panic!("no config")),
+        RobotModel::by_name("ur10").unwrap_or_else(|| panic!("no ur10")),
+        &GeometryConfig {
+            robot: RobotGeometry::example_ur10(),
+            human: HumanModel::example(),
+        },
+        vec![CameraRequirement {
             id: "cam0".into(),
             required: true,
             timeout: Duration::from_millis(100),
         }],
-        cloud_self_filter_margin_m: Some(0.05),
-    }
+        Some(0.05),
+    )
 }
 
 /// A standing person as a vertical column of joints at (x, y); hands at 1.0 m, head at 1.7 m.

@@ -14,7 +14,7 @@ use cellguard::core::{
     Body, CameraObservation, CameraRequirement, Controller, CoreConfig, Input, Joint, JointSet,
     RobotStatus, Time,
 };
-use cellguard::geometry::{HumanModel, RobotGeometry};
+use cellguard::geometry::{GeometryConfig, HumanModel, RobotGeometry};
 use cellguard::kinematics::RobotModel;
 use criterion::{Criterion, criterion_group, criterion_main};
 
@@ -59,18 +59,20 @@ fn core_config(law: &str) -> CoreConfig {
     let raw: SafetyConfigRaw = toml::from_str(&text).expect("toml");
     let mut problems = Vec::new();
     let safety = config::validate(&raw, "safety", &mut problems).expect("valid");
-    CoreConfig {
+    CoreConfig::compose(
         safety,
-        robot: RobotModel::by_name("ur10").expect("ur10"),
-        geometry: RobotGeometry::example_ur10(),
-        human: HumanModel::example(),
-        cameras: vec![CameraRequirement {
+        RobotModel::by_name("ur10").expect("ur10"),
+        &GeometryConfig {
+            robot: RobotGeometry::example_ur10(),
+            human: HumanModel::example(),
+        },
+        vec![CameraRequirement {
             id: "cam0".into(),
             required: true,
             timeout: Duration::from_secs(100_000),
         }],
-        cloud_self_filter_margin_m: Some(0.05),
-    }
+        Some(0.05),
+    )
 }
 
 /// A standing Kinect v2 person around `(x, y)`, head (joint 3) on top, hands down.

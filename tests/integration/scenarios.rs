@@ -1,8 +1,9 @@
 //! Scenario transcripts for the safety core: every `tests/scenarios/*.toml` is a list of timed
 //! inputs (camera streams with people or a separation profile, robot status, link events,
-//! resets, config changes, shutdown). The runner feeds them to `core::Controller`, calls
-//! `handle_timeout` at every `poll_timeout` deadline, and writes one line per output. The
-//! transcript must equal the golden `*.expected` next to it; `UPDATE_EXPECT=1` rewrites them.
+//! resets, config changes, shutdown). The runner feeds them to `core::Controller` through the
+//! library's one driver (`core::transcript`: every `poll_timeout` deadline fired at its time),
+//! and writes one line per output. The transcript must equal the golden `*.expected` next to
+//! it; `UPDATE_EXPECT=1` rewrites them.
 //!
 //! The runner also plays a minimal robot: the status it reports echoes the commanded slider
 //! (`target_speed_fraction`) and scales the nominal joint speeds by it (0 while stopped), as a
@@ -16,7 +17,7 @@ use std::time::Duration;
 use cellguard::core::config::{self, CameraRequirement, CoreConfig, SafetyConfigRaw};
 use cellguard::core::{
     Alarm, Body, CameraObservation, Controller, Input, Joint, JointSet, Output,
-    PointCloudObservation, RobotCommand, RobotStatus, Time,
+    PointCloudObservation, RobotCommand, RobotStatus, Time, transcript,
 };
 use cellguard::geometry::{self, GeometryConfig, GeometryConfigRaw, HumanModel, RobotGeometry};
 use cellguard::kinematics::RobotModel;
@@ -206,12 +207,11 @@ fn core_config(
     let mut problems = Vec::new();
     let safety = config::validate(safety, "safety", &mut problems);
     match safety {
-        Some(safety) if problems.is_empty() => Ok(CoreConfig {
+        Some(safety) if problems.is_empty() => Ok(CoreConfig::compose(
             safety,
-            robot: model.clone(),
-            geometry: geom.robot.clone(),
-            human: geom.human,
-            cameras: cameras
+            model.clone(),
+            geom,
+            cameras
                 .iter()
                 .map(|c| CameraRequirement {
                     id: c.id.clone(),
@@ -219,8 +219,8 @@ fn core_config(
                     timeout: Duration::from_millis(c.timeout_ms),
                 })
                 .collect(),
-            cloud_self_filter_margin_m: Some(margin),
-        }),
+            Some(margin),
+        )),
         _ => Err(format!("{problems:?}")),
     }
 }
@@ -380,6 +380,19 @@ struct EchoRobot {
     stopped: bool,
 }
 
+/// The transcript being written and the robot that echoes its commands: the driver's sink.
+struct Lines {
+    out: String,
+    echo: EchoRobot,
+}
+
+impl transcript::Sink for Lines {
+    fn output(&mut self, core: &Controller, at: Time, o: Output) {
+        let line = fmt_output(&o, core, &mut self.echo);
+        writeln!(self.out, "{} {line}", fmt_time(at)).ok();
+    }
+}
+
 fn fmt_output(o: &Output, c: &Controller, robot: &mut EchoRobot) -> String {
     match o {
         Output::Robot(RobotCommand::SetSpeedFraction(f)) => {
@@ -496,37 +509,27 @@ fn run(sc: &Scenario) -> Result<String, String> {
     }
     timeline.sort_by_key(|(t, k, n, _)| (*t, *k, *n));
 
-    let mut out = String::new();
+    let mut lines = Lines {
+        out: String::new(),
+        echo: EchoRobot {
+            slider: 1.0,
+            stopped: true,
+        },
+    };
     for line in sc.description.trim().lines() {
-        writeln!(out, "# {line}").ok();
+        writeln!(lines.out, "# {line}").ok();
     }
     let mut core = Controller::new(cfg, Time::ZERO);
     if let Some(restore) = &sc.restore {
         core.restore_latches(restore.latches.clone(), restore.lost);
     }
-    let mut echo = EchoRobot {
-        slider: 1.0,
-        stopped: true,
-    };
-    let drain = |core: &mut Controller, now: Time, out: &mut String, echo: &mut EchoRobot| {
-        while let Some(o) = core.poll_output() {
-            let line = fmt_output(&o, core, echo);
-            writeln!(out, "{} {line}", fmt_time(now)).ok();
-        }
-    };
-    drain(&mut core, Time::ZERO, &mut out, &mut echo);
-    let advance = |core: &mut Controller, until: Time, out: &mut String, echo: &mut EchoRobot| {
-        while let Some(dl) = core.poll_timeout().filter(|d| *d <= until) {
-            core.handle_timeout(dl);
-            while let Some(o) = core.poll_output() {
-                let line = fmt_output(&o, core, echo);
-                writeln!(out, "{} {line}", fmt_time(dl)).ok();
-            }
-        }
-    };
+    transcript::drain(&mut core, Time::ZERO, &mut lines);
     for (t_ms, _, _, item) in &timeline {
         let now = Time::from_millis(*t_ms);
-        advance(&mut core, now, &mut out, &mut echo);
+        // Deadlines first, then the event's own line, then its input: the driver's steps one
+        // by one because the `> event` line sits between them.
+        transcript::run_until(&mut core, now, &mut lines);
+        let echo = &lines.echo;
         let input = match item {
             Timed::Robot => {
                 let f = if echo.stopped { 0.0 } else { echo.slider };
@@ -561,17 +564,19 @@ fn run(sc: &Scenario) -> Result<String, String> {
             }
             Timed::Event(i) => {
                 let e = &sc.event[*i];
-                writeln!(out, "{} > {}", fmt_time(now), e.kind).ok();
-                match event_input(e, sc, &model, &geom, echo.slider)? {
+                let slider = echo.slider;
+                writeln!(lines.out, "{} > {}", fmt_time(now), e.kind).ok();
+                match event_input(e, sc, &model, &geom, slider)? {
                     Some(input) => input,
                     None => continue,
                 }
             }
         };
         core.handle_input(now, input);
-        drain(&mut core, now, &mut out, &mut echo);
+        transcript::drain(&mut core, now, &mut lines);
     }
-    advance(&mut core, Time::from_millis(sc.end_ms), &mut out, &mut echo);
+    transcript::run_until(&mut core, Time::from_millis(sc.end_ms), &mut lines);
+    let Lines { mut out, .. } = lines;
     let s = core.snapshot();
     writeln!(
         out,

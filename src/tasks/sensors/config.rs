@@ -11,7 +11,7 @@ use std::time::Duration;
 use serde::Deserialize;
 
 use crate::config_problem::ConfigProblem;
-use crate::core::JointSet;
+use crate::core::{CameraRequirement, JointSet};
 use crate::perception::depth::PixelCentre;
 use crate::perception::extrinsics::Extrinsics;
 use crate::perception::freeze::{DEFAULT_MAX_IDENTICAL_FRAMES, MIN_MAX_IDENTICAL_FRAMES};
@@ -118,6 +118,14 @@ pub struct SensorsConfig {
     pub idle_timeout: Duration,
     /// Point-cloud settings; `None`: depth frames are validated and counted only.
     pub pointcloud: Option<CloudSettings>,
+}
+
+impl SensorsConfig {
+    /// The core's point-cloud self-filter margin (`CoreConfig::compose`); `None` without
+    /// `[sensors.pointcloud]`.
+    pub fn cloud_self_filter_margin_m(&self) -> Option<f64> {
+        self.pointcloud.as_ref().map(|p| p.self_filter_margin_m)
+    }
 }
 
 /// `[cameras.pose]` as written: position plus either Euler angles or a quaternion.
@@ -257,6 +265,15 @@ impl CameraConfig {
     /// The joint set.
     pub fn joint_set(&self) -> JointSet {
         self.spec.joint_set
+    }
+
+    /// What the core needs to know of this camera (`CoreConfig::compose`).
+    pub fn requirement(&self) -> CameraRequirement {
+        CameraRequirement {
+            id: self.id.clone(),
+            required: self.required,
+            timeout: self.timeout,
+        }
     }
 }
 
