@@ -229,6 +229,7 @@ impl Daemon {
             liveness: liveness.clone(),
             latches_tx: Some(latches_tx),
             reset_source: None,
+            reset_button: config.robot.reset_input.map(|r| r.name()),
             watchdog: if systemd_watchdog {
                 Watchdog::from_env()
             } else {

@@ -89,6 +89,7 @@ async fn live(args: &CalibrateArgs) -> anyhow::Result<Vec<([f64; 3], [f64; 3])>>
         "input_int_register_24",
         // Claim no digital outputs: the tool only watches the robot.
         false,
+        false,
     )
     .await
     .with_context(|| format!("RTDE at {addr}"))?;

@@ -452,6 +452,10 @@ impl Config {
                 old_robot.stop_signal_output != new_robot.stop_signal_output,
             ),
             (
+                "robot.reset_input",
+                old_robot.reset_input != new_robot.reset_input,
+            ),
+            (
                 "robot.connect_timeout_ms / link_timeout_ms / reconnect_backoff_max_ms",
                 old_robot.connect_timeout != new_robot.connect_timeout
                     || old_robot.link_timeout != new_robot.link_timeout

@@ -176,6 +176,9 @@ pub struct Metrics {
     pub reset_rejected: Counter,
     /// `cellguard_http_reset_requests_total{result}`: every `POST /api/reset`, by outcome.
     pub http_reset_requests: Family<ResetLabels, Counter>,
+    /// `cellguard_button_reset_presses_total{result}`: every press of the reset button
+    /// (`[robot.reset_input]`), by outcome.
+    pub button_reset_presses: Family<ResetLabels, Counter>,
     /// `cellguard_recordings_written_total`.
     pub recordings_written: Counter,
     /// `cellguard_latch_state_writes_total`: latch state files written.
@@ -354,6 +357,12 @@ impl Metrics {
             "POST /api/reset requests by outcome (forbidden: wrong origin or content type; unauthorized: token; unavailable: controller busy; accepted/refused: the core's answer; queued: no answer in time)",
             http_reset_requests.clone(),
         );
+        let button_reset_presses = Family::<ResetLabels, Counter>::default();
+        registry.register(
+            "button_reset_presses",
+            "Reset button presses by outcome (accepted/refused: the core's answer to a press of 0.1-5 s; too_short: under 0.1 s, ignored; stuck: held over 5 s, a fault)",
+            button_reset_presses.clone(),
+        );
         let recordings_written = Counter::default();
         registry.register(
             "recordings_written",
@@ -416,6 +425,7 @@ impl Metrics {
             cell: cell.clone(),
             reset_rejected,
             http_reset_requests,
+            button_reset_presses,
             recordings_written,
             latch_state_writes,
             latch_state_write_errors,
@@ -497,6 +507,15 @@ impl Metrics {
     /// Counts one `POST /api/reset` with its outcome.
     pub fn http_reset(&self, result: &str) {
         self.http_reset_requests
+            .get_or_create(&ResetLabels {
+                result: result.to_owned(),
+            })
+            .inc();
+    }
+
+    /// Counts one press of the reset button with its outcome.
+    pub fn button_reset(&self, result: &str) {
+        self.button_reset_presses
             .get_or_create(&ResetLabels {
                 result: result.to_owned(),
             })

@@ -107,6 +107,7 @@ fn core_steps(config: &Config, steps: u64) -> Vec<Duration> {
                 safety_mode: 1,
                 runtime_state: 2,
                 controller_time_s: seq as f64 * 0.001,
+                reset_input: None,
             }),
         );
         while core.poll_output().is_some() {}

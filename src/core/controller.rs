@@ -26,10 +26,11 @@ use super::input::{CameraObservation, Input};
 use super::latch::{
     Evidence, Latch, LatchKind, LatchPhase, PersistedLatch, Release, ResetEvidence, ResetRefusal,
 };
-use super::output::{Alarm, Output, RobotCommand};
+use super::output::{Alarm, Output, ResetSource, RobotCommand};
 use super::pose::RaisedHands;
 use super::ramp::SpeedRamp;
 use super::reconfig;
+use super::reset_button::{ButtonEvent, ButtonTiming, ResetButton};
 use super::snapshot::{self, CoreSnapshot, EventRecord};
 use super::state::{Cause, Implausible, SafetyState, SpeedLimit, StateName};
 use super::supervise::StopSupervisor;
@@ -103,6 +104,8 @@ pub struct Controller {
     ghosts: Ghosts,
     ramp: SpeedRamp,
     stop_supervisor: StopSupervisor,
+    /// The reset button (`[robot.reset_input]`), timed from the robot state samples.
+    button: ResetButton,
     eval: Option<Evaluation>,
     events: VecDeque<EventRecord>,
     ignored: BTreeMap<IgnoreReason, u64>,
@@ -138,6 +141,7 @@ impl Controller {
             ghosts: Ghosts::default(),
             ramp: SpeedRamp::stopped(now),
             stop_supervisor: StopSupervisor::default(),
+            button: ResetButton::default(),
             eval: None,
             events: VecDeque::new(),
             ignored: BTreeMap::new(),
@@ -307,15 +311,23 @@ impl Controller {
                 None => self.ignore(IgnoreReason::UnknownCamera),
             },
             Input::RobotStatus(st) => {
+                let button = st.reset_input.map(|p| (p, st.controller_time_s));
                 let (model, geom) = (&self.cfg.robot, &self.cfg.geometry);
                 if self.robot.offer(st, now, model, geom).is_err() {
                     self.ignore(IgnoreReason::ImplausibleRobotStatus);
+                    // Data that cannot be real says nothing about the button either.
+                    self.button.interrupted();
+                } else if let Some((pressed, controller_time_s)) = button {
+                    self.on_button(now, pressed, controller_time_s);
                 }
             }
             Input::RobotLinkUp => self.robot.link_up(),
-            Input::RobotLinkDown => self.robot.link_down(),
+            Input::RobotLinkDown => {
+                self.robot.link_down();
+                self.button.interrupted();
+            }
             Input::ConfigChanged(cfg) => self.on_config(*cfg),
-            Input::OperatorReset => self.on_reset(now),
+            Input::OperatorReset => self.on_reset(now, ResetSource::Request),
             Input::ShutdownRequested => {
                 self.shutdown(now);
                 return;
@@ -429,13 +441,32 @@ impl Controller {
         }
     }
 
+    /// One sample of the reset button (`reset_button.rs`): a valid press, at its release, is an
+    /// operator reset; a stuck button faults (`faults::condition`) until it is released.
+    fn on_button(&mut self, now: Time, pressed: bool, controller_time_s: f64) {
+        let event = self.button.observe(
+            pressed,
+            now,
+            controller_time_s,
+            self.cfg.safety.robot_state_timeout,
+            &ButtonTiming::STANDARD,
+        );
+        match event {
+            ButtonEvent::None => {}
+            ButtonEvent::Press { held_ms } => self.on_reset(now, ResetSource::Button { held_ms }),
+            other => self
+                .outputs
+                .push_back(Output::Alarm(Alarm::ResetButton(other))),
+        }
+    }
+
     /// An operator reset (the reset button or `POST /api/reset`): releases every latch that
     /// waits for one, and gives the operator start, all or nothing. Hazard: an unexpected
     /// restart. Accepted only when every such latch's cause is known to be gone (the hand is
     /// down and its camera fresh, the separation clear, the fault gone, the data plausible)
     /// and, for the start, every input is fresh; otherwise refused with the first reason and
     /// nothing changes. Motion then still needs every other rule.
-    fn on_reset(&mut self, now: Time) {
+    fn on_reset(&mut self, now: Time, source: ResetSource) {
         // Persons the tracker lost go only with the cell in view: every required camera fresh
         // (and some camera at all). The separation latch then still needs its clear delay.
         let in_view = self
@@ -463,19 +494,27 @@ impl Controller {
             cleared.push(format!("{}: {}", latch.kind.as_str(), latch.cause));
         }
         if let Some(reason) = refusal {
-            self.reject_reset(reason);
+            self.reject_reset(reason, source);
             return;
         }
         let start = self.awaiting_operator_start();
         if start {
+            // A fault that releases by itself (`auto`) must be gone too: an operator start
+            // given during it would start the robot later, when nobody is pressing anything.
+            let fault_held =
+                |latch: &Option<Latch>| latch.as_ref().is_some_and(|l| !kinds.contains(&l.kind));
+            if fault_held(&self.latches.fault) || fault_held(&self.latches.implausible) {
+                self.reject_reset(ResetRefusal::FaultActive, source);
+                return;
+            }
             if !faults::all_inputs_ready(&self.cfg, &self.cameras, &self.robot, now) {
-                self.reject_reset(ResetRefusal::InputsNotReady);
+                self.reject_reset(ResetRefusal::InputsNotReady, source);
                 return;
             }
             cleared.push("operator start".to_owned());
         }
         if cleared.is_empty() {
-            self.reject_reset(ResetRefusal::NothingLatched);
+            self.reject_reset(ResetRefusal::NothingLatched, source);
             return;
         }
         for kind in kinds {
@@ -486,12 +525,12 @@ impl Controller {
             self.start_given = true;
         }
         self.outputs
-            .push_back(Output::Alarm(Alarm::ResetAccepted { cleared }));
+            .push_back(Output::Alarm(Alarm::ResetAccepted { cleared, source }));
     }
 
-    fn reject_reset(&mut self, reason: ResetRefusal) {
+    fn reject_reset(&mut self, reason: ResetRefusal, source: ResetSource) {
         self.outputs
-            .push_back(Output::Alarm(Alarm::ResetRejected { reason }));
+            .push_back(Output::Alarm(Alarm::ResetRejected { reason, source }));
     }
 
     /// What a reset of `latch` would see now.
@@ -520,6 +559,7 @@ impl Controller {
                     &self.robot,
                     started,
                     self.stop_supervisor.tripped(),
+                    self.button.is_stuck(),
                     now,
                 )
                 .is_some(),
@@ -603,6 +643,7 @@ impl Controller {
             &self.robot,
             started,
             not_effective,
+            self.button.is_stuck(),
             now,
         );
         // Persons the tracker lost (issue 12) join the fresh bodies inside `evaluate`, as

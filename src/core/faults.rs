@@ -3,7 +3,7 @@
 //! inputs the core ignored ([`IgnoreReason`]).
 //!
 //! Priority (the first that holds is the cause): implausible robot data, implausible camera
-//! data, then (once started) robot link down, robot state stale, a required camera stale, no
+//! data, a stop that was not effective, a stuck reset button, then (once started) robot link down, robot state stale, a required camera stale, no
 //! camera fresh at all. Implausible data outranks link loss and staleness because it is the
 //! more specific diagnosis: a robot reporting impossible joints is also "fresh", and an
 //! operator must see that the data is wrong, not only that it is old.
@@ -39,11 +39,17 @@ pub fn condition(
     robot: &RobotTrack,
     started: bool,
     stop_not_effective: bool,
+    reset_input_stuck: bool,
     now: Time,
 ) -> Option<Cause> {
     // Hazard: the robot moves while the core holds a stop (also during startup, a stop too).
     if stop_not_effective {
         return Some(Cause::StopNotEffective);
+    }
+    // Hazard: a reset channel that can no longer give a deliberate reset (stuck, or wired to
+    // a signal that is always on) goes unnoticed until the day it is needed.
+    if reset_input_stuck {
+        return Some(Cause::ResetInputStuck);
     }
     if !started {
         return None;

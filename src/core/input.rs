@@ -71,6 +71,10 @@ pub struct RobotStatus {
     pub runtime_state: u32,
     /// Controller `timestamp`, seconds since controller start.
     pub controller_time_s: f64,
+    /// The reset button's level (`[robot.reset_input]`, a bit of `actual_digital_input_bits`):
+    /// `Some(true)` while pressed; `None` when no button is configured.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reset_input: Option<bool>,
 }
 
 impl RobotStatus {
@@ -88,6 +92,7 @@ impl RobotStatus {
             safety_mode: 1,
             runtime_state: 2,
             controller_time_s,
+            reset_input: None,
         }
     }
 }
@@ -109,7 +114,8 @@ pub enum Input {
     /// recordings store the config text, not this value.
     #[serde(skip)]
     ConfigChanged(Box<CoreConfig>),
-    /// The operator acknowledged a latched stop (`POST /api/reset`).
+    /// The operator acknowledged a latched stop (`POST /api/reset`). The reset button is no
+    /// input of its own: its level rides on every `RobotStatus` and the core times the press.
     OperatorReset,
     /// The shell asks for a safe stop and the end of operation.
     ShutdownRequested,

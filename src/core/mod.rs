@@ -47,8 +47,9 @@ pub use input::{
     Body, CameraObservation, Input, Joint, JointSet, MAX_POINTS, PointCloudObservation, RobotStatus,
 };
 pub use latch::{Evidence, Latch, LatchKind, LatchPhase, PersistedLatch, Release, ResetRefusal};
-pub use output::{Alarm, Output, RobotCommand};
+pub use output::{Alarm, Output, ResetSource, RobotCommand};
 pub use ramp::RAMP_TICK;
+pub use reset_button::{ButtonEvent, ButtonTiming};
 pub use snapshot::CoreSnapshot;
 pub use state::{Cause, Implausible, SafetyState, SpeedLimit, StateName};
 pub use time::Time;

@@ -3,6 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::latch::{PersistedLatch, ResetRefusal};
+use super::reset_button::ButtonEvent;
 use super::state::{Cause, SpeedLimit, StateName};
 use super::time::Time;
 
@@ -30,6 +31,9 @@ pub enum Alarm {
     ResetRejected {
         /// Why; `Display` gives the operator-facing sentence.
         reason: ResetRefusal,
+        /// Who asked.
+        #[serde(default, skip_serializing_if = "ResetSource::is_request")]
+        source: ResetSource,
     },
     /// A config change was accepted; `deferred` when it loosens a limit while a hazard is
     /// present, so only its tightening parts apply now.
@@ -44,10 +48,38 @@ pub enum Alarm {
     ResetAccepted {
         /// The released latches, `kind: cause`, and `operator start` for the start interlock.
         cleared: Vec<String>,
+        /// Who asked.
+        #[serde(default, skip_serializing_if = "ResetSource::is_request")]
+        source: ResetSource,
     },
+    /// The reset button did something that is not a reset: a press too short to count, held
+    /// so long it is stuck (the core faults), or released after it was stuck.
+    ResetButton(ButtonEvent),
     /// The daemon started motion without an operator start (`[safety.restart] daemon_start =
     /// "auto"`).
     AutoStart,
+}
+
+/// Who gave an operator reset.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ResetSource {
+    /// `Input::OperatorReset`: a request the shell handed over (it knows who sent it, e.g.
+    /// the peer of `POST /api/reset`).
+    #[default]
+    Request,
+    /// The reset button (`[robot.reset_input]`), released after a valid press.
+    Button {
+        /// How long it was held, ms.
+        held_ms: u64,
+    },
+}
+
+impl ResetSource {
+    /// Whether this is [`ResetSource::Request`] (for serde: transcripts keep their old shape).
+    pub fn is_request(&self) -> bool {
+        *self == ResetSource::Request
+    }
 }
 
 /// Everything the core asks the shell to do or to know.

@@ -17,7 +17,7 @@ use proptest::prelude::*;
 use super::config::{Law, Zones};
 use super::input::{Body, Input, RobotStatus};
 use super::law::zones_fraction;
-use super::output::{Alarm, Output, RobotCommand};
+use super::output::{Alarm, Output, ResetSource, RobotCommand};
 use super::state::StateName;
 use super::tests::{SAFETY_TOML, core_config, frame, robot, standing};
 use super::time::Time;
@@ -49,6 +49,9 @@ enum Op {
     LinkDown,
     LinkUp,
     Reset,
+    /// The reset button is now pressed (true) or released: its level rides on the robot
+    /// samples, so presses of every length happen between the other operations.
+    Button(bool),
     /// Config change: stop distance 1.0 (base) or 1.3 (tighter).
     Config(bool),
     /// Config change that loosens the pose stop: disabled, restart policy `auto`.
@@ -67,6 +70,7 @@ fn op() -> impl Strategy<Value = Op> {
         1 => Just(Op::LinkDown),
         1 => Just(Op::LinkUp),
         1 => Just(Op::Reset),
+        2 => any::<bool>().prop_map(Op::Button),
         1 => any::<bool>().prop_map(Op::Config),
         1 => Just(Op::LoosePose),
     ]
@@ -118,6 +122,7 @@ struct Harness {
     latency_ms: u64,
     next_robot: Time,
     next_frame: [Time; 2],
+    button: bool,
 }
 
 /// Logs each output with what the test knew when it was produced (the oracle).
@@ -204,6 +209,7 @@ impl Harness {
             latency_ms: 0,
             next_robot: Time::ZERO,
             next_frame: [Time::ZERO, Time::from_millis(7)],
+            button: false,
         };
         h.drain();
         h
@@ -278,7 +284,13 @@ impl Harness {
             self.now = next.max(self.now);
             if self.robot_on && self.next_robot <= self.now {
                 self.next_robot = self.now.saturating_add(ROBOT_PERIOD);
-                self.input(robot());
+                if let Input::RobotStatus(s) = robot() {
+                    self.input(Input::RobotStatus(RobotStatus {
+                        reset_input: Some(self.button),
+                        controller_time_s: self.now.as_secs_f64(),
+                        ..s
+                    }));
+                }
             }
             for cam in 0..2 {
                 if self.camera_on[cam] && self.next_frame[cam] <= self.now {
@@ -323,6 +335,7 @@ impl Harness {
             Op::LinkDown => self.input(Input::RobotLinkDown),
             Op::LinkUp => self.input(Input::RobotLinkUp),
             Op::Reset => self.input(Input::OperatorReset),
+            Op::Button(pressed) => self.button = *pressed,
             Op::Config(tight) => self.input(Input::ConfigChanged(Box::new(config(*tight)))),
             Op::LoosePose => {
                 let text = SAFETY_TOML
@@ -387,6 +400,20 @@ proptest! {
                     prop_assert!(!latched, "resume at {:?} from a latched pose stop without an accepted reset", l.t);
                 }
                 _ => {}
+            }
+        }
+    }
+
+    #[test]
+    fn a_button_reset_is_only_a_released_press_of_the_allowed_length(ops in prop::collection::vec(op(), 1..80)) {
+        let h = run(&ops, false);
+        let timing = super::reset_button::ButtonTiming::STANDARD;
+        let (min, max) = (timing.min_press.as_millis() as u64, timing.max_press.as_millis() as u64);
+        for l in &h.log {
+            if let Output::Alarm(Alarm::ResetAccepted { source: ResetSource::Button { held_ms }, .. }
+                | Alarm::ResetRejected { source: ResetSource::Button { held_ms }, .. }) = &l.out
+            {
+                prop_assert!((min..=max).contains(held_ms), "a button reset at {:?} after a press of {held_ms} ms", l.t);
             }
         }
     }

@@ -99,7 +99,9 @@ impl RestartClass {
                 RestartClass::PoseStop
             }
             Cause::CameraStale { .. } | Cause::NoFreshCamera => RestartClass::CameraFault,
-            Cause::RobotStateStale | Cause::RobotLinkDown => RestartClass::RobotFault,
+            Cause::RobotStateStale | Cause::RobotLinkDown | Cause::ResetInputStuck => {
+                RestartClass::RobotFault
+            }
             Cause::ImplausibleCamera { .. } | Cause::ImplausibleRobot { .. } => {
                 RestartClass::ImplausibleData
             }

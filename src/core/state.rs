@@ -59,6 +59,9 @@ pub enum Cause {
     /// The latch state file of this host was missing, unreadable or corrupt at start: what
     /// was latched before is unknown, so an operator must reset.
     LatchStateLost,
+    /// The reset button (`[robot.reset_input]`) has been held longer than a press may last:
+    /// stuck, or wired wrong. Not a reset; a fault until it is released.
+    ResetInputStuck,
 }
 
 /// Why a piece of data was judged implausible.
@@ -116,6 +119,7 @@ impl Cause {
             Cause::StopNotEffective => "stop_not_effective",
             Cause::Shutdown => "shutdown",
             Cause::LatchStateLost => "latch_state_lost",
+            Cause::ResetInputStuck => "reset_input_stuck",
         }
     }
 }

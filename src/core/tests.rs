@@ -104,6 +104,7 @@ pub(crate) fn robot() -> Input {
         safety_mode: 1,
         runtime_state: 2,
         controller_time_s: 0.0,
+        reset_input: None,
     })
 }
 

@@ -23,7 +23,8 @@ use tokio_util::sync::CancellationToken;
 
 use crate::config::RecordingConfig;
 use crate::core::{
-    Alarm, Controller, CoreSnapshot, Input, Output, PersistedLatch, RobotCommand, Time,
+    Alarm, ButtonEvent, Controller, CoreSnapshot, Input, Output, PersistedLatch, ResetSource,
+    RobotCommand, Time,
 };
 use crate::metrics::Metrics;
 use crate::recording::Recorder;
@@ -158,8 +159,10 @@ pub struct ControllerTask {
     pub recorder: Option<FlightRecorder>,
     /// Where the latches needing a reset go to be persisted (the latch state writer).
     pub latches_tx: Option<watch::Sender<Vec<PersistedLatch>>>,
-    /// The source of the reset being handled, for the log.
+    /// The source of the reset request being handled, for the log.
     pub reset_source: Option<String>,
+    /// The reset button's input name (`[robot.reset_input]`), for the log: `input:<name>`.
+    pub reset_button: Option<String>,
     /// Renewed after every completed cycle; the robot task writes the RTDE heartbeat only
     /// while it is fresh.
     pub liveness: Liveness,
@@ -479,16 +482,30 @@ impl ControllerTask {
                         }
                     }
                 }
-                Output::Alarm(Alarm::ResetAccepted { cleared }) => {
-                    let source = self.reset_source.as_deref().unwrap_or("unknown");
-                    self.count_reset(source, "accepted");
-                    tracing::info!(source, result = "accepted", cleared = %cleared.join("; "), "operator reset accepted");
+                Output::Alarm(Alarm::ResetAccepted { cleared, source }) => {
+                    let from = self.count_reset(source, "accepted");
+                    tracing::info!(
+                        audit = %crate::telemetry::audit::RESET,
+                        source = %from,
+                        held_ms = held_ms(source),
+                        result = "accepted",
+                        cleared = %cleared.join("; "),
+                        "operator reset accepted"
+                    );
                 }
-                Output::Alarm(Alarm::ResetRejected { reason }) => {
-                    let source = self.reset_source.as_deref().unwrap_or("unknown");
-                    self.count_reset(source, "refused");
-                    tracing::warn!(source, result = "refused", reason = %reason, "operator reset refused");
+                Output::Alarm(Alarm::ResetRejected { reason, source }) => {
+                    let from = self.count_reset(source, "refused");
+                    tracing::warn!(
+                        audit = %crate::telemetry::audit::RESET,
+                        source = %from,
+                        held_ms = held_ms(source),
+                        result = "refused",
+                        reason = %reason,
+                        cleared = "none",
+                        "operator reset refused"
+                    );
                 }
+                Output::Alarm(Alarm::ResetButton(event)) => self.log_button(event),
                 Output::Alarm(Alarm::AutoStart) => {
                     tracing::warn!(
                         "starting motion without an operator start ([safety.restart] daemon_start = \"auto\")"
@@ -512,10 +529,48 @@ impl ControllerTask {
         Ok(state_changed)
     }
 
-    /// Counts the core's answer to a reset by its source.
-    fn count_reset(&self, source: &str, result: &str) {
-        if source.starts_with("http") {
-            self.metrics.http_reset(result);
+    /// Counts the core's answer to a reset by its source; returns the source for the log
+    /// (`http <peer>` or `input:<name>`).
+    fn count_reset(&self, source: ResetSource, result: &str) -> String {
+        match source {
+            ResetSource::Request => {
+                let from = self.reset_source.as_deref().unwrap_or("unknown");
+                if from.starts_with("http") {
+                    self.metrics.http_reset(result);
+                }
+                from.to_owned()
+            }
+            ResetSource::Button { .. } => {
+                self.metrics.button_reset(result);
+                self.button_source()
+            }
+        }
+    }
+
+    fn button_source(&self) -> String {
+        format!(
+            "input:{}",
+            self.reset_button.as_deref().unwrap_or("reset_input")
+        )
+    }
+
+    /// Logs and counts what the reset button did that is not a reset.
+    fn log_button(&self, event: ButtonEvent) {
+        let source = self.button_source();
+        let audit = crate::telemetry::audit::RESET;
+        match event {
+            ButtonEvent::TooShort { held_ms } => {
+                self.metrics.button_reset("too_short");
+                tracing::info!(audit = %audit, source, held_ms, result = "too_short", cleared = "none", "reset button press shorter than 0.1 s: ignored");
+            }
+            ButtonEvent::Stuck => {
+                self.metrics.button_reset("stuck");
+                tracing::error!(audit = %audit, source, result = "stuck", cleared = "none", "reset button held longer than 5 s: stuck or miswired; a fault, not a reset");
+            }
+            ButtonEvent::Released => {
+                tracing::warn!(audit = %audit, source, result = "released", cleared = "none", "the stuck reset button was released (not a reset)");
+            }
+            ButtonEvent::None | ButtonEvent::Press { .. } => {}
         }
     }
 
@@ -565,6 +620,14 @@ impl ControllerTask {
                 .set(i64::try_from(camera.bodies).unwrap_or(i64::MAX));
         }
         self.status_tx.send_replace(Arc::new(status));
+    }
+}
+
+/// The press length of a button reset, for the log (0 for a request).
+fn held_ms(source: ResetSource) -> u64 {
+    match source {
+        ResetSource::Button { held_ms } => held_ms,
+        ResetSource::Request => 0,
     }
 }
 

@@ -29,8 +29,8 @@ use tokio::sync::mpsc;
 use tokio::time::Instant;
 
 pub use config::{
-    ControlStyle, RobotLinkConfig, RobotLinkConfigRaw, SuperviseStop, TaskConfig, TaskConfigRaw,
-    WatchdogAction, validate,
+    ControlStyle, DigitalInputBank, ResetInput, RobotLinkConfig, RobotLinkConfigRaw, SuperviseStop,
+    TaskConfig, TaskConfigRaw, WatchdogAction, validate,
 };
 pub use control::{Action, Control, ESCALATION_LADDER, Escalation, Sample};
 pub use dashboard::DashboardClient;
@@ -58,6 +58,17 @@ pub const OUTPUT_RECIPE: &[&str] = &[
     "robot_status_bits",
     "safety_status_bits",
 ];
+
+/// The output recipe: [`OUTPUT_RECIPE`], plus `actual_digital_input_bits` (standard,
+/// configurable and tool inputs in one word) only when a reset button is configured (ask for
+/// nothing unused).
+pub fn output_recipe(digital_inputs: bool) -> Vec<&'static str> {
+    let mut names = OUTPUT_RECIPE.to_vec();
+    if digital_inputs {
+        names.push("actual_digital_input_bits");
+    }
+    names
+}
 
 /// Shortest spacing of heartbeat writes (the heartbeat rides on received samples).
 pub const HEARTBEAT_SPACING: Duration = Duration::from_millis(8);
@@ -255,13 +266,15 @@ pub fn input_recipe(heartbeat_input: &str, digital_outputs: bool) -> Vec<String>
 }
 
 impl RtdeSession {
-    /// Connects and runs the setup: V (2, then 1), v, O, I, S.
+    /// Connects and runs the setup: V (2, then 1), v, O, I, S. `digital_inputs` adds the
+    /// digital input word to the output recipe (the reset button).
     pub async fn connect(
         addr: &str,
         timeout: Duration,
         frequency: Option<f64>,
         heartbeat_input: &str,
         digital_outputs: bool,
+        digital_inputs: bool,
     ) -> Result<RtdeSession, RobotLinkError> {
         let stream = connect("RTDE", addr, timeout).await?;
         let (reader, writer) = stream.into_split();
@@ -305,17 +318,16 @@ impl RtdeSession {
             } else {
                 max
             };
-            let names: Vec<String> = OUTPUT_RECIPE.iter().map(|n| (*n).to_owned()).collect();
+            let recipe = output_recipe(digital_inputs);
+            let names: Vec<String> = recipe.iter().map(|n| (*n).to_owned()).collect();
             let setup = ClientMessage::SetupOutputs {
                 frequency: Some(s.frequency_hz),
                 names: names.clone(),
             };
             match s.request(setup).await? {
                 ServerMessage::SetupOutputs { types, .. } => {
-                    let expected: Vec<RtdeType> = OUTPUT_RECIPE
-                        .iter()
-                        .filter_map(|n| rtde::output_type(n))
-                        .collect();
+                    let expected: Vec<RtdeType> =
+                        recipe.iter().filter_map(|n| rtde::output_type(n)).collect();
                     if types != expected {
                         return Err(RobotLinkError::OutputsRefused(describe(&names, &types)));
                     }
@@ -481,6 +493,10 @@ fn sample_from(values: &[Value]) -> Option<Sample> {
         Some(Value::Uint32(x)) => Some(*x),
         _ => None,
     };
+    let digital_inputs = match values.get(12) {
+        Some(Value::Uint64(x)) => Some(*x),
+        _ => None,
+    };
     Some(Sample {
         timestamp: d(0)?,
         q: v6(1)?,
@@ -494,12 +510,13 @@ fn sample_from(values: &[Value]) -> Option<Sample> {
         runtime_state: u32_(9)?,
         robot_status_bits: u32_(10)?,
         safety_status_bits: u32_(11)?,
+        digital_inputs,
     })
 }
 
 impl Sample {
-    /// The core's view of a sample.
-    pub fn to_status(&self) -> RobotStatus {
+    /// The core's view of a sample; `reset_input` picks the reset button's bit.
+    pub fn to_status(&self, reset_input: Option<ResetInput>) -> RobotStatus {
         RobotStatus {
             q: self.q,
             qd: self.qd,
@@ -510,6 +527,7 @@ impl Sample {
             safety_mode: self.safety_mode,
             runtime_state: self.runtime_state,
             controller_time_s: self.timestamp,
+            reset_input: reset_input.and_then(|r| self.digital_inputs.map(|bits| r.pressed(bits))),
         }
     }
 }
@@ -609,6 +627,7 @@ impl RobotTask {
             self.config.rtde_frequency_hz,
             &self.config.heartbeat_input(),
             self.config.stop_signal_output.is_some(),
+            self.config.reset_input.is_some(),
         )
         .await?;
         let script = connect("script", &self.addr(self.config.script_port), timeout).await?;
@@ -725,7 +744,7 @@ impl RobotTask {
                         actions.extend(control.on_sample(s));
                     }
                     let Some(newest) = samples.pop() else { continue };
-                    let stamped = Stamped { received: self.clock.at(now), input: Input::RobotStatus(newest.to_status()) };
+                    let stamped = Stamped { received: self.clock.at(now), input: Input::RobotStatus(newest.to_status(self.config.reset_input)) };
                     latest = Some(newest);
                     if pending.replace(stamped).is_some() {
                         self.stats.superseded.fetch_add(1, Ordering::Relaxed);

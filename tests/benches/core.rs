@@ -108,6 +108,7 @@ fn bench_step(c: &mut Criterion, law: &str, n_bodies: usize) {
             safety_mode: 1,
             runtime_state: 2,
             controller_time_s: 0.0,
+            reset_input: None,
         }),
     );
     // People on a ring 1.5 - 2.5 m from the base: inside the slow zone, so the law works.

@@ -323,7 +323,10 @@ fn with_optional_tables_enabled(text: &str) -> String {
     let mut out = Vec::new();
     let mut inside = false;
     for line in text.lines() {
-        if line == "# [sensors.pointcloud]" || line == "# [cameras.depth]" {
+        if line == "# [sensors.pointcloud]"
+            || line == "# [cameras.depth]"
+            || line == "# [robot.reset_input]"
+        {
             inside = true;
         } else if line.trim().is_empty() {
             inside = false;
@@ -343,6 +346,10 @@ fn the_examples_optional_tables_validate_when_enabled() {
     let config =
         Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{}", e.problem_lines().join("\n")));
     assert!(config.sensors.pointcloud.is_some());
+    assert_eq!(
+        config.robot.reset_input.map(|r| r.name()).as_deref(),
+        Some("configurable_digital_in[0]")
+    );
 }
 
 #[test]

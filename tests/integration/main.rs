@@ -19,6 +19,7 @@ mod http;
 mod journald;
 mod kill_during_write;
 mod kinematics;
+mod latches;
 mod replay;
 mod robot_interop;
 mod robot_link;

@@ -230,6 +230,7 @@ async fn a_live_recording_over_loopback_replays() {
         safety_mode: 1,
         runtime_state: 2,
         controller_time_s: 0.0,
+        reset_input: None,
     });
     let mut cameras = 0;
     let mut robot_tick = tokio::time::interval(Duration::from_millis(8));

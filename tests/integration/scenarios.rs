@@ -17,7 +17,7 @@ use std::time::Duration;
 use cellguard::core::config::{self, CameraRequirement, CoreConfig, SafetyConfigRaw};
 use cellguard::core::{
     Alarm, Body, CameraObservation, Controller, Input, Joint, JointSet, Output,
-    PointCloudObservation, RobotCommand, RobotStatus, Time, transcript,
+    PointCloudObservation, ResetSource, RobotCommand, RobotStatus, Time, transcript,
 };
 use cellguard::geometry::{self, GeometryConfig, GeometryConfigRaw, HumanModel, RobotGeometry};
 use cellguard::kinematics::RobotModel;
@@ -82,6 +82,9 @@ struct RobotSpec {
     /// Windows with no robot status at all.
     #[serde(default)]
     gaps: Vec<[u64; 2]>,
+    /// The reset button: windows in which it reads pressed. Giving the key wires a button
+    /// (every robot status carries its level); without it there is none.
+    button: Option<Vec<[u64; 2]>>,
 }
 
 fn default_profile_id() -> u64 {
@@ -375,6 +378,14 @@ fn fmt_sep(c: &Controller) -> String {
     }
 }
 
+/// ` (button, held N ms)` for a button reset; nothing for a request (older transcripts).
+fn fmt_source(source: &ResetSource) -> String {
+    match source {
+        ResetSource::Request => String::new(),
+        ResetSource::Button { held_ms } => format!(" (button, held {held_ms} ms)"),
+    }
+}
+
 struct EchoRobot {
     slider: f64,
     stopped: bool,
@@ -419,7 +430,10 @@ fn fmt_output(o: &Output, c: &Controller, robot: &mut EchoRobot) -> String {
             (None, None) => format!("state {from} -> {to}  [{}]", fmt_sep(c)),
         },
         Output::Alarm(Alarm::Fault(cause)) => format!("alarm fault {cause}"),
-        Output::Alarm(Alarm::ResetRejected { reason }) => format!("alarm reset rejected: {reason}"),
+        Output::Alarm(Alarm::ResetRejected { reason, source }) => {
+            format!("alarm reset rejected{}: {reason}", fmt_source(source))
+        }
+        Output::Alarm(Alarm::ResetButton(event)) => format!("alarm reset button {event:?}"),
         Output::Alarm(Alarm::ConfigAccepted { deferred }) => {
             format!(
                 "alarm config accepted{}",
@@ -431,8 +445,12 @@ fn fmt_output(o: &Output, c: &Controller, robot: &mut EchoRobot) -> String {
             )
         }
         Output::Alarm(Alarm::ConfigApplied) => "alarm config applied in full".to_string(),
-        Output::Alarm(Alarm::ResetAccepted { cleared }) => {
-            format!("alarm reset accepted: {}", cleared.join("; "))
+        Output::Alarm(Alarm::ResetAccepted { cleared, source }) => {
+            format!(
+                "alarm reset accepted{}: {}",
+                fmt_source(source),
+                cleared.join("; ")
+            )
         }
         Output::Alarm(Alarm::AutoStart) => "alarm auto start (daemon_start = auto)".to_string(),
         Output::LatchesChanged(latches) => {
@@ -533,7 +551,11 @@ fn run(sc: &Scenario) -> Result<String, String> {
         let input = match item {
             Timed::Robot => {
                 let f = if echo.stopped { 0.0 } else { echo.slider };
-                Input::RobotStatus(status(sc.robot.q, sc.robot.qd.map(|v| v * f), echo.slider))
+                let mut st = status(sc.robot.q, sc.robot.qd.map(|v| v * f), echo.slider);
+                // The controller clock advances with every sample (the button needs new ones).
+                st.controller_time_s = *t_ms as f64 / 1e3;
+                st.reset_input = sc.robot.button.as_ref().map(|w| in_windows(w, *t_ms));
+                Input::RobotStatus(st)
             }
             Timed::Frame { stream, seq } => {
                 let s = &sc.stream[*stream];
@@ -601,6 +623,7 @@ fn status(q: [f64; 6], qd: [f64; 6], slider: f64) -> RobotStatus {
         safety_mode: 1,
         runtime_state: 2,
         controller_time_s: 0.0,
+        reset_input: None,
     }
 }
 

@@ -56,6 +56,133 @@ pub struct RobotLinkConfigRaw {
     pub reconnect_backoff_max_ms: Option<u64>,
     /// `[robot.task]`: the waypoint cycle of the task style.
     pub task: Option<TaskConfigRaw>,
+    /// `[robot.reset_input]`: the physical reset button, a robot digital input.
+    pub reset_input: Option<ResetInputRaw>,
+}
+
+/// `[robot.reset_input]` as written.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ResetInputRaw {
+    /// `bank`: `"standard"` (DI0-7), `"configurable"` (CI0-7) or `"tool"` (TI0-1).
+    pub bank: Option<String>,
+    /// `index`: the input's number within its bank.
+    pub index: Option<i64>,
+}
+
+/// The robot's digital input banks, as `actual_digital_input_bits` lays them out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DigitalInputBank {
+    /// DI0-7: bits 0-7.
+    Standard,
+    /// CI0-7: bits 8-15.
+    Configurable,
+    /// TI0-1 on the tool flange: bits 16-17.
+    Tool,
+}
+
+impl DigitalInputBank {
+    /// The config and URScript name (`get_standard_digital_in`, ...).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            DigitalInputBank::Standard => "standard",
+            DigitalInputBank::Configurable => "configurable",
+            DigitalInputBank::Tool => "tool",
+        }
+    }
+
+    /// How many inputs the bank has.
+    pub fn count(self) -> u8 {
+        match self {
+            DigitalInputBank::Standard | DigitalInputBank::Configurable => 8,
+            DigitalInputBank::Tool => 2,
+        }
+    }
+
+    fn first_bit(self) -> u8 {
+        match self {
+            DigitalInputBank::Standard => 0,
+            DigitalInputBank::Configurable => 8,
+            DigitalInputBank::Tool => 16,
+        }
+    }
+}
+
+/// The validated `[robot.reset_input]`: one digital input, high while the button is pressed
+/// (a normally open button; a broken wire then never gives a reset).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ResetInput {
+    /// The bank.
+    pub bank: DigitalInputBank,
+    /// Input number within the bank.
+    pub index: u8,
+}
+
+impl ResetInput {
+    /// The input's bit in `actual_digital_input_bits`.
+    pub fn bit(&self) -> u8 {
+        self.bank.first_bit() + self.index
+    }
+
+    /// Whether the button is pressed in this `actual_digital_input_bits` word.
+    pub fn pressed(&self, bits: u64) -> bool {
+        (bits >> self.bit()) & 1 == 1
+    }
+
+    /// The URScript name, e.g. `standard_digital_in[3]` (logs, the reset's source).
+    pub fn name(&self) -> String {
+        format!("{}_digital_in[{}]", self.bank.as_str(), self.index)
+    }
+}
+
+/// Validates `[robot.reset_input]` (both keys required).
+fn validate_reset_input(
+    raw: &ResetInputRaw,
+    path: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<ResetInput> {
+    let key = |k: &str| format!("{path}.{k}");
+    let bank = match raw.bank.as_deref() {
+        Some("standard") => Some(DigitalInputBank::Standard),
+        Some("configurable") => Some(DigitalInputBank::Configurable),
+        Some("tool") => Some(DigitalInputBank::Tool),
+        Some(other) => {
+            problems.push(ConfigProblem::new(
+                key("bank"),
+                format!("{other:?}: expected \"standard\", \"configurable\" or \"tool\""),
+            ));
+            None
+        }
+        None => {
+            problems.push(ConfigProblem::new(
+                key("bank"),
+                "missing (\"standard\", \"configurable\" or \"tool\")",
+            ));
+            None
+        }
+    };
+    let bank = bank?;
+    match raw.index {
+        Some(n) if (0..i64::from(bank.count())).contains(&n) => Some(ResetInput {
+            bank,
+            index: n as u8,
+        }),
+        Some(_) => {
+            problems.push(ConfigProblem::new(
+                key("index"),
+                format!(
+                    "must be 0..{} for the {} inputs",
+                    bank.count() - 1,
+                    bank.as_str()
+                ),
+            ));
+            None
+        }
+        None => {
+            problems.push(ConfigProblem::new(key("index"), "missing"));
+            None
+        }
+    }
 }
 
 /// `[robot.task]` as written.
@@ -106,6 +233,8 @@ pub struct RobotLinkConfig {
     pub link_timeout: Duration,
     /// Upper bound of the reconnect backoff.
     pub reconnect_backoff_max: Duration,
+    /// The physical reset button, when one is wired to a robot input.
+    pub reset_input: Option<ResetInput>,
 }
 
 impl RobotLinkConfig {
@@ -134,6 +263,7 @@ impl RobotLinkConfig {
             connect_timeout: Duration::from_secs(2),
             link_timeout: Duration::from_millis(500),
             reconnect_backoff_max: Duration::from_secs(2),
+            reset_input: None,
         }
     }
 }
@@ -408,6 +538,10 @@ pub fn validate(
         "reconnect_backoff_max_ms",
         problems,
     );
+    let reset_input = raw
+        .reset_input
+        .as_ref()
+        .and_then(|r| validate_reset_input(r, &key("reset_input"), problems));
 
     if problems.len() != start {
         return None;
@@ -430,6 +564,7 @@ pub fn validate(
         connect_timeout,
         link_timeout,
         reconnect_backoff_max,
+        reset_input,
     })
 }
 
@@ -553,5 +688,50 @@ mod tests {
         assert_eq!(problems.len(), 1, "{problems:?}");
         assert_eq!(problems[0].key_path, "robot.watchdog_min_frequency_hz");
         assert!(toml::from_str::<RobotLinkConfigRaw>("hots = \"x\"").is_err());
+    }
+
+    const SUPERVISE: &str = "host = \"r\"\nmodel = \"ur10\"\ncontrol_style = \"supervise\"\n\
+                             heartbeat_register = 24\nwatchdog_min_frequency_hz = 10\n";
+
+    #[test]
+    fn the_reset_input_names_a_bit_of_the_digital_input_word() {
+        for (bank, index, bit, name) in [
+            ("standard", 3, 3, "standard_digital_in[3]"),
+            ("configurable", 7, 15, "configurable_digital_in[7]"),
+            ("tool", 1, 17, "tool_digital_in[1]"),
+        ] {
+            let (cfg, problems) = parse(&format!(
+                "{SUPERVISE}[reset_input]\nbank = \"{bank}\"\nindex = {index}\n"
+            ));
+            assert!(problems.is_empty(), "{problems:?}");
+            let input = cfg.and_then(|c| c.reset_input).expect("reset input");
+            assert_eq!((input.bit(), input.name().as_str()), (bit, name));
+            assert!(input.pressed(1 << bit) && !input.pressed(!(1u64 << bit)));
+        }
+        let (cfg, _) = parse(SUPERVISE);
+        assert_eq!(cfg.map(|c| c.reset_input), Some(None));
+    }
+
+    #[test]
+    fn a_bad_reset_input_is_refused_with_its_path() {
+        for (body, path) in [
+            ("bank = \"tool\"\nindex = 2\n", "robot.reset_input.index"),
+            (
+                "bank = \"standard\"\nindex = -1\n",
+                "robot.reset_input.index",
+            ),
+            ("bank = \"analog\"\nindex = 0\n", "robot.reset_input.bank"),
+            ("index = 0\n", "robot.reset_input.bank"),
+            ("bank = \"standard\"\n", "robot.reset_input.index"),
+        ] {
+            let (cfg, problems) = parse(&format!("{SUPERVISE}[reset_input]\n{body}"));
+            assert!(cfg.is_none(), "{body}");
+            assert_eq!(problems.len(), 1, "{body}: {problems:?}");
+            assert_eq!(problems[0].key_path, path, "{body}");
+        }
+        assert!(
+            toml::from_str::<RobotLinkConfigRaw>("[reset_input]\nbank = \"tool\"\npin = 1\n")
+                .is_err()
+        );
     }
 }

@@ -52,6 +52,8 @@ pub struct Sample {
     pub robot_status_bits: u32,
     /// `safety_status_bits`.
     pub safety_status_bits: u32,
+    /// `actual_digital_input_bits`, when the recipe has it (a reset button is configured).
+    pub digital_inputs: Option<u64>,
 }
 
 /// Something the task must do on the wire.
@@ -457,6 +459,7 @@ mod tests {
             runtime_state: state,
             robot_status_bits: 3,
             safety_status_bits: 1,
+            digital_inputs: None,
         }
     }
 
