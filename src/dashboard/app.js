@@ -76,6 +76,7 @@
     banner: $('banner'), bannerTitle: $('banner-title'), bannerDetail: $('banner-detail'),
     stateCard: $('state-card'), state: $('state'), stateName: $('state-name'), cause: $('cause'), since: $('since'),
     speedFraction: $('speed-fraction'), speedScaling: $('speed-scaling'), minSep: $('min-sep'), protSep: $('prot-sep'),
+    latches: $('latches'), latchList: $('latch-list'),
     resetBtn: $('reset-btn'), tokenForm: $('token-form'), tokenInput: $('token-input'),
     tokenLabel: $('token-label'), tokenCancel: $('token-cancel'), resetResult: $('reset-result'),
     plot: $('plot'), topView: $('top-view'), sideView: $('side-view'), sideCaption: $('side-caption'),
@@ -358,6 +359,28 @@
     }
     setValue(el.minSep, fmtMetres(s.min_separation_m), noneSep);
     setValue(el.protSep, fmtMetres(s.protective_separation_m), '–');
+    renderLatches(s);
+  }
+
+  // The latches (also those restored from the state file after a restart), the start
+  // interlock and a deferred config: what an operator reset would release, and what waits.
+  function renderLatches(s) {
+    const items = [];
+    if (s.awaiting_operator_start === true) {
+      items.push('<li data-kind="start" data-manual="true">operator start: the daemon (re)started</li>');
+    }
+    for (const l of arr(s.latches)) {
+      const o = obj(l);
+      const manual = o.manual === true;
+      const phase = stateLabel(o.phase || '');
+      items.push('<li data-kind="' + esc(o.kind) + '" data-manual="' + manual + '">' + esc(o.kind) + ': ' + esc(o.cause) +
+        ' (' + esc(phase) + (manual ? ', reset needed' : ', releases by itself') + ')</li>');
+    }
+    if (s.config_deferred === true) {
+      items.push('<li data-kind="config" data-manual="false">a config change waits until no stop needs a reset</li>');
+    }
+    el.latches.hidden = items.length === 0;
+    setHtml(el.latchList, items.join(''));
   }
 
   function renderHealth(stale) {

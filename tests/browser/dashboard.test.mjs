@@ -313,8 +313,9 @@ async function partDemo(context) {
 
 // ---- part 3: `cellguard run` with a reset token --------------------------------------------------
 
-// config/demo.toml, pointed at a sim-robot and a sim-camera on free ports, with a reset token.
-function runConfig(robotBase, skeletonPort, httpPort, token) {
+// config/demo.toml, pointed at a sim-robot and a sim-camera on free ports, with a reset token
+// and its latch state in `stateDir`.
+function runConfig(robotBase, skeletonPort, httpPort, token, stateDir) {
   let text = fs.readFileSync(path.join(root, 'config/demo.toml'), 'utf8');
   const sub = (re, by, what) => {
     if (!re.test(text)) fail('config/demo.toml has no ' + what + ' to adapt for the test');
@@ -323,14 +324,20 @@ function runConfig(robotBase, skeletonPort, httpPort, token) {
   sub(/^host = .*$/m, 'host = "127.0.0.1"\nrtde_port = ' + (robotBase + 4) + '\ndashboard_port = ' + robotBase + '\nscript_port = ' + (robotBase + 2), '[robot] host');
   sub(/^skeleton_listen = .*$/m, 'skeleton_listen = "127.0.0.1:' + skeletonPort + '"', '[sensors] skeleton_listen');
   sub(/^listen = .*$/m, 'listen = "127.0.0.1:' + httpPort + '"\nreset_token = "' + token + '"', '[http] listen');
-  return text;
+  return text + '\n[state]\ndir = ' + JSON.stringify(stateDir) + '\n';
 }
 
 async function partRun(context) {
   const [robotBase, skeletonPort, httpPort] = await freePorts(3, 5);
   const dir = fs.mkdtempSync(path.join(os.tmpdir(), 'cellguard-dashboard-test-'));
   const configPath = path.join(dir, 'cellguard.toml');
-  fs.writeFileSync(configPath, runConfig(robotBase, skeletonPort, httpPort, DEMO_TOKEN));
+  // This host had a state file (the marker) and it is now damaged: cellguard starts latched
+  // (fault latch_state_lost), and the page must show that latch until the reset.
+  const stateDir = path.join(dir, 'state');
+  fs.mkdirSync(stateDir);
+  fs.writeFileSync(path.join(stateDir, 'latches.initialized'), '');
+  fs.writeFileSync(path.join(stateDir, 'latches.json'), '{"format":"cellguard-latches","vers');
+  fs.writeFileSync(configPath, runConfig(robotBase, skeletonPort, httpPort, DEMO_TOKEN, stateDir));
   const check = start(bin, ['check-config', configPath], {}, 'cellguard check-config');
   const checked = await check.exited;
   if (checked.code !== 0) fail('the test config derived from config/demo.toml is invalid:\n' + check.output);
@@ -344,6 +351,8 @@ async function partRun(context) {
     camera = start(bin, ['sim-camera', '--scenario', path.join(root, 'config/scenarios/demo.toml'), '--connect', '127.0.0.1:' + skeletonPort], {}, 'cellguard sim-camera');
     await page.goto(base);
     await waitFor(page, () => document.getElementById('state').dataset.stale === 'false', null, 20000, 'live data from cellguard run');
+    await waitFor(page, () => !document.getElementById('latches').hidden && /fault: latch_state_lost \(.*reset needed\)/.test(document.getElementById('latch-list').textContent), null, 20000, 'the restored latch (state file lost) drawn');
+    ok('run: the latch restored at start is drawn: ' + (await text(page, 'latch-list')));
     await clickReset(page);
     await waitFor(page, () => !document.getElementById('token-form').hidden, null, 5000, 'the token form (cellguard answers 401 without the token)');
     await page.fill('#token-input', 'not-the-token');
@@ -355,6 +364,8 @@ async function partRun(context) {
     const stored = await page.evaluate(() => sessionStorage.getItem('cellguard.token'));
     if (stored !== DEMO_TOKEN) fail('the accepted token was not kept in sessionStorage');
     ok('run: reset asks for the token, cellguard rejects a wrong one and accepts the right one: ' + (await text(page, 'reset-result')));
+    await waitFor(page, () => !/latch_state_lost/.test(document.getElementById('latch-list').textContent), null, 20000, 'the released latch gone from the page');
+    ok('run: the released latch is no longer drawn');
     noPageErrors(page, 'cellguard run');
   } finally {
     await page.close();
