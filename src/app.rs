@@ -36,6 +36,7 @@ use crate::tasks::controller::{
 };
 use crate::tasks::http::{self, ConfigStatus, HttpState, Status, ZonesStatus};
 use crate::tasks::latch_store::{self, LatchStore, Restored};
+use crate::tasks::reaction::ReactionCheck;
 use crate::tasks::reload::{self, ConfigState, ReloadTriggers, Reloader};
 use crate::tasks::robot::{RobotLinkStats, RobotTask};
 use crate::tasks::sensors::{self, SensorStats, Sensors, SensorsOptions};
@@ -227,6 +228,7 @@ impl Daemon {
                 .enabled
                 .then(|| FlightRecorder::new(config.recording.clone(), &config.source)),
             liveness: liveness.clone(),
+            reaction: ReactionCheck::default(),
             latches_tx: Some(latches_tx),
             reset_source: None,
             reset_button: config.robot.reset_input.map(|r| r.name()),

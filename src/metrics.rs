@@ -44,6 +44,12 @@ pub const CAPTURE_LATENCY_BUCKETS: [f64; 12] = [
     0.005, 0.01, 0.02, 0.033, 0.05, 0.075, 0.1, 0.15, 0.2, 0.3, 0.5, 1.0,
 ];
 
+/// Reaction-time buckets (seconds): capture → robot command written, cellguard's part of T_r.
+/// 0.26 s and 0.41 s are the shipped and demo configs' `reaction_time_ms`.
+pub const REACTION_TIME_BUCKETS: [f64; 14] = [
+    0.01, 0.02, 0.033, 0.05, 0.075, 0.1, 0.15, 0.2, 0.26, 0.3, 0.41, 0.5, 0.75, 1.0,
+];
+
 /// Control cycle duration buckets (seconds): time the controller spends on one wake-up.
 pub const CYCLE_DURATION_BUCKETS: [f64; 10] = [
     0.000_05, 0.000_1, 0.000_25, 0.000_5, 0.001, 0.002, 0.005, 0.01, 0.033, 0.1,
@@ -148,6 +154,20 @@ pub struct Metrics {
     pub capture_latency_seconds: Histogram,
     /// `cellguard_control_cycle_duration_seconds`: time spent in one controller wake-up.
     pub control_cycle_duration_seconds: Histogram,
+    /// `cellguard_reaction_time_seconds`: capture → the resulting robot command written
+    /// (capture latency + decision + command write: cellguard's part of T_r).
+    pub reaction_time_seconds: Histogram,
+    /// `cellguard_reaction_time_p99_seconds`: p99 of the above over the last minute (NaN
+    /// without samples).
+    pub reaction_time_p99_seconds: GaugeF64,
+    /// `cellguard_reaction_time_exceeded`: 1 while the ISO law's configured `reaction_time_ms`
+    /// is below that p99.
+    pub reaction_time_exceeded: Gauge,
+    /// `cellguard_reaction_time_alarms_total`: times that alarm was raised.
+    pub reaction_time_alarms: Counter,
+    /// The last minute of reaction times. The one lock among the metrics: taken by the robot
+    /// task per command and by the controller task about once a second, never by `/metrics`.
+    reaction_window: std::sync::Mutex<crate::tasks::reaction::ReactionWindow>,
     /// `cellguard_robot_connected`: 1 while the robot link is up.
     pub robot_connected: Gauge,
     /// `cellguard_robot_state_age_seconds`: age of the newest robot state sample.
@@ -270,6 +290,31 @@ impl Metrics {
             "capture_latency_seconds",
             "Camera capture time to frame received",
             capture_latency_seconds.clone(),
+        );
+        let reaction_time_seconds = Histogram::new(REACTION_TIME_BUCKETS);
+        registry.register(
+            "reaction_time_seconds",
+            "Camera capture to the resulting robot command written (cellguard's part of the reaction time)",
+            reaction_time_seconds.clone(),
+        );
+        let reaction_time_p99_seconds = GaugeF64::default();
+        reaction_time_p99_seconds.set(f64::NAN);
+        registry.register(
+            "reaction_time_p99_seconds",
+            "p99 of cellguard_reaction_time_seconds over the last minute",
+            reaction_time_p99_seconds.clone(),
+        );
+        let reaction_time_exceeded = Gauge::default();
+        registry.register(
+            "reaction_time_exceeded",
+            "1 while the ISO law's configured reaction_time_ms is below the measured p99",
+            reaction_time_exceeded.clone(),
+        );
+        let reaction_time_alarms = Counter::default();
+        registry.register(
+            "reaction_time_alarms",
+            "Times the configured reaction time fell below the measured p99",
+            reaction_time_alarms.clone(),
         );
         let control_cycle_duration_seconds = Histogram::new(CYCLE_DURATION_BUCKETS);
         registry.register(
@@ -412,6 +457,11 @@ impl Metrics {
             decision_latency_seconds,
             capture_latency_seconds,
             control_cycle_duration_seconds,
+            reaction_time_seconds,
+            reaction_time_p99_seconds,
+            reaction_time_exceeded,
+            reaction_time_alarms,
+            reaction_window: std::sync::Mutex::default(),
             robot_connected,
             robot_state_age_seconds,
             robot_commands,
@@ -522,6 +572,27 @@ impl Metrics {
             .inc();
     }
 
+    /// One reaction time (capture → command written), observed at `now`.
+    pub fn observe_reaction_time(&self, now: crate::core::Time, reaction: std::time::Duration) {
+        self.reaction_time_seconds.observe(reaction.as_secs_f64());
+        if let Ok(mut w) = self.reaction_window.lock() {
+            w.push(now, reaction);
+        }
+    }
+
+    /// The p99 reaction time over the last minute before `now` (also exported as
+    /// `cellguard_reaction_time_p99_seconds`).
+    pub fn reaction_time_p99(&self, now: crate::core::Time) -> Option<std::time::Duration> {
+        let p99 = self
+            .reaction_window
+            .lock()
+            .ok()
+            .and_then(|mut w| w.p99(now));
+        self.reaction_time_p99_seconds
+            .set(p99.map_or(f64::NAN, |d| d.as_secs_f64()));
+        p99
+    }
+
     /// Marks the config with `sha256` and format `config_version` as the running one (and no
     /// other), labelled with this process's cell.
     pub fn set_config_info(&self, sha256: &str, config_version: u32) {
@@ -604,6 +675,34 @@ mod tests {
             "cellguard_stops_total{cause=\"person_in_stop_zone\"} 1",
             "cellguard_config_reloads_total{result=\"failure\"} 0",
             "cellguard_config_last_reload_successful 0",
+        ] {
+            assert!(text.contains(name), "missing {name:?} in:\n{text}");
+        }
+    }
+
+    #[test]
+    fn reaction_times_feed_the_histogram_and_the_last_minute_p99() {
+        use crate::core::Time;
+        use std::time::Duration;
+        let metrics = Metrics::new();
+        assert_eq!(metrics.reaction_time_p99(Time::ZERO), None);
+        assert!(
+            metrics
+                .encode()
+                .contains("cellguard_reaction_time_p99_seconds NaN")
+        );
+        for i in 0..100u64 {
+            metrics.observe_reaction_time(Time::from_millis(i), Duration::from_millis(40 + i));
+        }
+        let p99 = metrics.reaction_time_p99(Time::from_millis(100));
+        assert_eq!(p99, Some(Duration::from_millis(138)));
+        let text = metrics.encode();
+        for name in [
+            "cellguard_reaction_time_seconds_count 100",
+            "cellguard_reaction_time_seconds_bucket{le=\"0.1\"} 61",
+            "cellguard_reaction_time_p99_seconds 0.138",
+            "cellguard_reaction_time_exceeded 0",
+            "cellguard_reaction_time_alarms_total 0",
         ] {
             assert!(text.contains(name), "missing {name:?} in:\n{text}");
         }

@@ -22,6 +22,7 @@ use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 
 use crate::config::RecordingConfig;
+use crate::core::config::Law;
 use crate::core::{
     Alarm, ButtonEvent, Controller, CoreSnapshot, Input, Output, PersistedLatch, ResetSource,
     RobotCommand, Time,
@@ -32,6 +33,7 @@ use crate::tasks::http::{
     BodyStatus, CameraPoseStatus, CameraStatus, CapsuleStatus, ClosestStatus, ConfigStatus,
     GeometryStatus, RobotLinkStatus, StateEvent, Status, ZonesStatus,
 };
+use crate::tasks::reaction::{ReactionChange, ReactionCheck};
 use crate::tasks::reload::ConfigState;
 use crate::tasks::systemd::Watchdog;
 
@@ -104,15 +106,27 @@ pub struct Stamped {
     pub input: Input,
 }
 
-/// A command for the robot task, with the receive time of the input that caused it (for
-/// `cellguard_decision_latency_seconds`, observed when the bytes are written).
+/// A command for the robot task, with the times of the camera input that caused it (for
+/// `cellguard_decision_latency_seconds` and `cellguard_reaction_time_seconds`, observed when
+/// the bytes are written).
 #[derive(Debug, Clone)]
 pub struct Command {
     /// What to do.
     pub command: RobotCommand,
-    /// Receive time of the input whose handling produced this command; `None` for commands
-    /// produced by a timer.
-    pub decided_from: Option<Time>,
+    /// The camera input whose handling produced this command; `None` for commands produced by
+    /// a timer or a robot sample.
+    pub decided_from: Option<Origin>,
+}
+
+/// When the camera data behind a command was captured and received, on the shell's
+/// monotonic time line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Origin {
+    /// Receive time on the socket (decision latency starts here, product spec §7).
+    pub received: Time,
+    /// Capture time (`t_capture`, the receive time minus the measured capture latency): the
+    /// reaction time cellguard contributes starts here.
+    pub captured: Time,
 }
 
 /// Why the controller task ended abnormally.
@@ -166,6 +180,8 @@ pub struct ControllerTask {
     /// Renewed after every completed cycle; the robot task writes the RTDE heartbeat only
     /// while it is fresh.
     pub liveness: Liveness,
+    /// The measured reaction time against the ISO law's configured one (`reaction.rs`).
+    pub reaction: ReactionCheck,
 }
 
 /// How old the controller's liveness token may be before the robot task withholds the RTDE
@@ -364,8 +380,15 @@ impl ControllerTask {
                     };
                     // Decision latency is defined from a camera frame's arrival (product spec
                     // §7); commands caused by robot samples or timers carry no start time.
-                    let from_frame = matches!(stamped.input, Input::Camera(_) | Input::PointCloud(_))
-                        .then_some(stamped.received);
+                    let from_frame = match &stamped.input {
+                        Input::Camera(obs) => Some(obs.t_capture),
+                        Input::PointCloud(obs) => Some(obs.t_capture),
+                        _ => None,
+                    }
+                    .map(|captured| Origin {
+                        received: stamped.received,
+                        captured: captured.min(stamped.received),
+                    });
                     let now = self.clock.now();
                     // Recorded with the time the core sees, so a replay reproduces the decisions exactly.
                     self.record(now, &stamped.input);
@@ -435,7 +458,7 @@ impl ControllerTask {
     }
 
     /// Dispatches every pending output. Returns whether the state changed.
-    fn drain(&mut self, decided_from: Option<Time>) -> Result<bool, ControllerError> {
+    fn drain(&mut self, decided_from: Option<Origin>) -> Result<bool, ControllerError> {
         let mut state_changed = false;
         while let Some(output) = self.core.poll_output() {
             match output {
@@ -580,8 +603,39 @@ impl ControllerTask {
         }
     }
 
+    /// Hazard: a configured T_r shorter than cellguard's own measured reaction time makes
+    /// every S_p too short. Raises (and clears) the alarm; about once a second.
+    fn check_reaction_time(&mut self, now: Time) {
+        if !self.reaction.due(now) {
+            return;
+        }
+        let p99 = self.metrics.reaction_time_p99(now);
+        let configured = match &self.core.config().safety.law {
+            Law::Iso15066(iso) => Some(Duration::from_secs_f64(iso.reaction_time_s)),
+            Law::Zones(_) => None,
+        };
+        match self.reaction.update(configured, p99) {
+            Some(ReactionChange::Raised { configured, p99 }) => {
+                self.metrics.reaction_time_alarms.inc();
+                tracing::warn!(
+                    configured_ms = configured.as_millis() as u64,
+                    measured_p99_ms = format!("{:.1}", p99.as_secs_f64() * 1e3),
+                    "safety alarm: [safety.iso15066] reaction_time_ms is below cellguard's own measured p99 reaction time over the last minute (capture + decision + command write); every protective distance is too short"
+                );
+            }
+            Some(ReactionChange::Cleared) => {
+                tracing::info!("reaction time alarm cleared");
+            }
+            None => {}
+        }
+        self.metrics
+            .reaction_time_exceeded
+            .set(i64::from(self.reaction.exceeded()));
+    }
+
     fn publish(&mut self) {
         let now = self.clock.now();
+        self.check_reaction_time(now);
         let config = Arc::clone(&self.config_rx.borrow());
         let mut status = build_status(&self.core.snapshot(), now, &config);
         if let Some(extra) = &self.extra {

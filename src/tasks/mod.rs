@@ -2,6 +2,7 @@
 pub mod controller;
 pub mod http;
 pub mod latch_store;
+pub mod reaction;
 pub mod reload;
 pub mod robot;
 pub mod sensors;

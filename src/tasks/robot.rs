@@ -854,7 +854,7 @@ impl RobotTask {
         control: &mut Control,
         heartbeat: &mut i32,
         actions: Vec<Action>,
-        decided_from: Option<crate::core::Time>,
+        decided_from: Option<crate::tasks::controller::Origin>,
     ) -> Result<(), RobotLinkError> {
         if actions.is_empty() {
             return Ok(());
@@ -937,11 +937,15 @@ impl RobotTask {
                 }
             }
         }
-        if let Some(t) = decided_from {
-            let latency = self.clock.now().as_secs_f64() - t.as_secs_f64();
+        if let Some(from) = decided_from {
+            let now = self.clock.now();
+            let latency = now.as_secs_f64() - from.received.as_secs_f64();
             self.metrics
                 .decision_latency_seconds
                 .observe(latency.max(0.0));
+            // Capture latency + decision + command write: cellguard's part of T_r.
+            self.metrics
+                .observe_reaction_time(now, now.saturating_duration_since(from.captured));
         }
         Ok(())
     }
