@@ -1,5 +1,5 @@
-//! cellguard's own contribution to the reaction time T_r, measured: capture latency + decision
-//! + command write (`cellguard_reaction_time_seconds`), its p99 over the last minute, and the
+//! cellguard's own contribution to the reaction time T_r, measured: capture latency, decision
+//! and command write (`cellguard_reaction_time_seconds`), its p99 over the last minute, and the
 //! check against the configured `[safety.iso15066] reaction_time_ms`.
 //!
 //! Hazard: the ISO law's S_p assumes the whole system reacts within T_r. A configured T_r
