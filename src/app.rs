@@ -449,10 +449,32 @@ fn spawn<F>(
     F: std::future::Future<Output = anyhow::Result<()>> + Send + 'static,
 {
     let exit_tx = exit_tx.clone();
+    // The task runs in a task of its own so that its panic ends up in a `JoinError` here
+    // instead of unwinding past the exit report: with `panic = "unwind"` (debug builds, the
+    // tests, `cargo run`) a panicked task is then still a task exit, and the supervisor stops
+    // the robot and ends the daemon exactly as in release builds (`panic = "abort"`).
     tracker.spawn(async move {
-        let result = future.await;
+        let result = match tokio::spawn(future).await {
+            Ok(result) => result,
+            Err(err) if err.is_panic() => Err(anyhow::anyhow!(
+                "panicked: {}",
+                panic_message(err.into_panic().as_ref())
+            )),
+            Err(err) => Err(anyhow::anyhow!("was cancelled: {err}")),
+        };
         let _ = exit_tx.send(TaskExit { name, result });
     });
+}
+
+/// The text of a panic payload (`panic!` with a literal or a format string), else a placeholder.
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    if let Some(text) = payload.downcast_ref::<&str>() {
+        (*text).to_owned()
+    } else if let Some(text) = payload.downcast_ref::<String>() {
+        text.clone()
+    } else {
+        "(no message)".to_owned()
+    }
 }
 
 async fn supervise(
@@ -594,4 +616,58 @@ pub fn run_daemon(args: &RunArgs) -> anyhow::Result<Outcome> {
         daemon.request_shutdown();
         daemon.finished().await.map(|()| Outcome::Ok)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Debug builds and the tests unwind on panic (only release aborts): a panicking task
+    /// must still reach the supervisor as a task exit, so the daemon stops and exits 1.
+    #[tokio::test]
+    async fn a_task_that_panics_is_a_task_exit_in_every_build() {
+        let tracker = TaskTracker::new();
+        let (exit_tx, exit_rx) = mpsc::unbounded_channel::<TaskExit>();
+        let root = CancellationToken::new();
+        let steady = root.child_token();
+        spawn(&tracker, &exit_tx, "steady", async move {
+            steady.cancelled().await;
+            Ok(())
+        });
+        spawn(&tracker, &exit_tx, "faulty", async {
+            tokio::task::yield_now().await;
+            panic!("injected fault");
+        });
+        tracker.close();
+        // Bounded only so that a regression fails instead of hanging the test run.
+        let result = tokio::time::timeout(
+            Duration::from_secs(60),
+            supervise(CancellationToken::new(), root.clone(), tracker, exit_rx),
+        )
+        .await
+        .expect("the supervisor never heard of the panicked task");
+        let err = result.expect_err("a panicked task must end the daemon with an error");
+        assert_eq!(
+            format!("{err:#}"),
+            "task faulty failed: panicked: injected fault"
+        );
+        assert!(root.is_cancelled(), "the other tasks were not cancelled");
+    }
+
+    #[tokio::test]
+    async fn a_requested_shutdown_is_not_a_failure() {
+        let tracker = TaskTracker::new();
+        let (exit_tx, exit_rx) = mpsc::unbounded_channel::<TaskExit>();
+        let root = CancellationToken::new();
+        let steady = root.child_token();
+        spawn(&tracker, &exit_tx, "steady", async move {
+            steady.cancelled().await;
+            Ok(())
+        });
+        tracker.close();
+        let shutdown = CancellationToken::new();
+        shutdown.cancel();
+        let result = supervise(shutdown, root, tracker, exit_rx).await;
+        assert!(result.is_ok(), "{result:?}");
+    }
 }
