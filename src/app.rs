@@ -208,7 +208,8 @@ impl Daemon {
                 "[safety.restart] daemon_start = \"auto\": the robot will start moving without an operator start as soon as every input is fresh"
             );
         }
-        let (latches_tx, latches_rx) = watch::channel(core.manual_latches());
+        let restored = core.manual_latches();
+        let (latches_tx, latches_rx) = watch::channel(restored.clone());
         let liveness = Liveness::new();
         let robot_stats = Arc::new(RobotLinkStats::default());
         let controller = ControllerTask {
@@ -223,10 +224,12 @@ impl Daemon {
             extra: Some(Arc::new(SensorStatus {
                 stats: Arc::clone(&sensor_stats),
             })),
-            recorder: config
-                .recording
-                .enabled
-                .then(|| FlightRecorder::new(config.recording.clone(), &config.source)),
+            recorder: config.recording.enabled.then(|| {
+                let mut recorder = FlightRecorder::new(config.recording.clone(), &config.source);
+                // A recording made before the first reset must hold the restored latches too.
+                recorder.recorder.push_latches(clock.now(), &restored);
+                recorder
+            }),
             liveness: liveness.clone(),
             reaction: ReactionCheck::default(),
             latches_tx: Some(latches_tx),

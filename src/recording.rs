@@ -4,16 +4,20 @@
 //!
 //! Format (one JSON object per line):
 //! - header: `{"type":"recording_header","v":1,"created":..,"daemon_version":..,
-//!   "reason":..,"config_sha256":..,"config":"<the TOML text>"}`
+//!   "reason":..,"config_sha256":..,"config":"<the TOML text>","latches":[..]}` (`latches`:
+//!   the latches awaiting an operator reset before the first event, e.g. restored from the
+//!   state file at start; absent when none)
 //! - input: `{"type":"input","t_ns":<receive time, monotonic ns>,"input":<core::Input>}`
 //! - config change: `{"type":"config","t_ns":..,"config":"<TOML text>"}`
 //!
 //! Invariants: the recorder never reads a clock (times are arguments), its memory is bounded
 //! by a time window, an event count and a point budget; replay uses no clock, socket or
 //! thread, so the same file (and config) gives a byte-identical transcript on every run and
-//! machine. The replay starts the core in `startup` at the first event: decisions that depend
-//! on state older than the window (a latched pose stop, a ramp in progress) converge only
-//! once the recorded inputs have made every required input fresh.
+//! machine. The replay starts the core in `startup` at the first event, with the header's
+//! latches restored (so a latched stop older than the window, or one restored after a
+//! restart, holds in the replay too, until the recorded reset); other state older than the
+//! window (a ramp in progress, an auto-release timer) converges only once the recorded inputs
+//! have made every required input fresh.
 
 pub mod k4abt;
 
@@ -26,7 +30,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::cli::{Outcome, ReplayArgs};
 use crate::config::Config;
-use crate::core::{Controller, CoreConfig, Input, Output, Time, transcript};
+use crate::core::{Controller, CoreConfig, Input, Output, PersistedLatch, Time, transcript};
 
 /// Recording format version.
 pub const RECORDING_VERSION: u32 = 1;
@@ -56,6 +60,10 @@ pub struct RecordingHeader {
     pub config_sha256: String,
     /// The config text in force at the first event.
     pub config: String,
+    /// The latches awaiting an operator reset before the first event (restored from the state
+    /// file at the daemon's start, or set before the window); replay restores them.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub latches: Vec<PersistedLatch>,
 }
 
 /// One event line.
@@ -144,6 +152,10 @@ pub struct Recorder {
     /// Config text in force before the first kept event, and its hash.
     base_config: (String, String),
     events: VecDeque<RecordedEvent>,
+    /// The latches awaiting a reset before the first kept event.
+    base_latches: Vec<PersistedLatch>,
+    /// Later changes of that list (the core's `LatchesChanged`), oldest first.
+    latch_changes: VecDeque<(Time, Vec<PersistedLatch>)>,
 }
 
 impl Recorder {
@@ -159,6 +171,20 @@ impl Recorder {
                 crate::config::sha256_hex(config_text.as_bytes()),
             ),
             events: VecDeque::new(),
+            base_latches: Vec::new(),
+            latch_changes: VecDeque::new(),
+        }
+    }
+
+    /// The list of latches awaiting an operator reset changed at `now` (the core's
+    /// `Output::LatchesChanged`; at start, what `Controller::restore_latches` restored). Kept
+    /// so that the header names the list in force before the first recorded event.
+    pub fn push_latches(&mut self, now: Time, latches: &[PersistedLatch]) {
+        if self.events.is_empty() {
+            self.base_latches = latches.to_vec();
+            self.latch_changes.clear();
+        } else {
+            self.latch_changes.push_back((now, latches.to_vec()));
         }
     }
 
@@ -218,6 +244,16 @@ impl Recorder {
                 }
             }
         }
+        // Latch changes before the first kept event become the list in force at the start.
+        let first = self.events.front().map(RecordedEvent::time);
+        while let Some((t, _)) = self.latch_changes.front() {
+            if first.is_some_and(|f| *t >= f) {
+                break;
+            }
+            if let Some((_, latches)) = self.latch_changes.pop_front() {
+                self.base_latches = latches;
+            }
+        }
     }
 
     /// Events currently held.
@@ -241,6 +277,7 @@ impl Recorder {
                 reason: reason.to_owned(),
                 config_sha256: self.base_config.1.clone(),
                 config: self.base_config.0.clone(),
+                latches: self.base_latches.clone(),
             },
             events: self.events.iter().cloned().collect(),
         }
@@ -389,6 +426,9 @@ pub fn replay(
         .first()
         .map_or(Time::ZERO, RecordedEvent::time);
     let mut core = Controller::new(cfg, start);
+    if !recording.header.latches.is_empty() {
+        core.restore_latches(recording.header.latches.clone(), false);
+    }
     let mut lines = JsonLines {
         start,
         out: String::new(),
@@ -560,6 +600,48 @@ mod tests {
         r.push(Time::from_millis(61), &cloud);
         // 120 points > 100: everything up to and including the first cloud is dropped.
         assert_eq!(r.len(), 1);
+    }
+
+    #[test]
+    fn the_latches_awaiting_a_reset_before_the_window_are_in_the_header_and_replayed() {
+        use crate::core::{Cause, LatchKind};
+        let pose = PersistedLatch {
+            kind: LatchKind::Pose,
+            cause: Cause::HandAboveHead {
+                camera_id: "cam0".into(),
+                body_id: 1,
+            },
+        };
+        let config = include_str!("../config/demo.toml");
+        let mut r = Recorder::new(Duration::from_secs(1), config);
+        // Restored from the state file at start, before any input.
+        r.push_latches(Time::ZERO, std::slice::from_ref(&pose));
+        r.push(Time::from_millis(10), &obs(10));
+        let rec = r.snapshot("request", "label");
+        assert_eq!(rec.header.latches, vec![pose.clone()]);
+        let text = String::from_utf8(rec.to_ndjson()).unwrap();
+        let parsed = Recording::parse(&text).unwrap();
+        assert_eq!(parsed, rec);
+        let transcript = replay(&parsed, None).unwrap();
+        assert!(
+            transcript
+                .lines()
+                .next()
+                .is_some_and(|l| l.contains("\"Robot\""))
+                && transcript.contains("LatchesChanged")
+                && transcript.contains("hand_above_head"),
+            "{transcript}"
+        );
+        // Released at 20 ms (a reset): once the window has passed that change, the header
+        // says nothing is latched.
+        r.push_latches(Time::from_millis(20), &[]);
+        r.push(Time::from_millis(500), &obs(500));
+        assert_eq!(r.snapshot("request", "label").header.latches, vec![pose]);
+        r.push(Time::from_millis(1100), &obs(1100));
+        let later = r.snapshot("request", "label");
+        assert!(later.header.latches.is_empty());
+        let text = String::from_utf8(later.to_ndjson()).unwrap();
+        assert!(!text.lines().next().unwrap_or("").contains("latches"));
     }
 
     #[test]

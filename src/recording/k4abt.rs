@@ -173,6 +173,7 @@ pub fn convert(
             daemon_version: env!("CARGO_PKG_VERSION").to_owned(),
             reason: "import".into(),
             config_sha256: crate::config::sha256_hex(config_text.as_bytes()),
+            latches: Vec::new(),
             config: config_text.to_owned(),
         },
         events,

@@ -610,6 +610,7 @@ pub fn scenario_recording(
             daemon_version: env!("CARGO_PKG_VERSION").to_owned(),
             reason: format!("scenario:{}", scenario.name),
             config_sha256: crate::config::sha256_hex(config_text.as_bytes()),
+            latches: Vec::new(),
             config: config_text.to_owned(),
         },
         events,

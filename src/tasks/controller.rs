@@ -543,6 +543,9 @@ impl ControllerTask {
                         .map(|l| format!("{}: {}", l.kind.as_str(), l.cause))
                         .collect();
                     tracing::info!(latches = %text.join("; "), "latches waiting for an operator reset changed");
+                    if let Some(recorder) = self.recorder.as_mut() {
+                        recorder.recorder.push_latches(self.clock.now(), &latches);
+                    }
                     if let Some(tx) = &self.latches_tx {
                         tx.send_replace(latches);
                     }

@@ -606,8 +606,12 @@ impl Running {
     }
 
     fn sighup(&self) {
+        self.signal("HUP");
+    }
+
+    fn signal(&self, name: &str) {
         let ok = Process::new("kill")
-            .arg("-HUP")
+            .arg(format!("-{name}"))
             .arg(self.child.id().to_string())
             .status()
             .expect("run kill");
@@ -649,8 +653,16 @@ async fn a_latched_pose_stop_survives_sigkill_a_deferred_reload_and_a_corrupt_st
     let state = dir.join("state");
     let path = dir.join("cellguard.toml");
     let far = scenario("restart-far", "");
+    let recordings = dir.join("recordings");
     let text = config_text(&sim, &far, &state, |t| {
         set(t, "safety.restart", "pose_stop", "manual".into());
+        set(t, "recording", "enabled", true.into());
+        set(
+            t,
+            "recording",
+            "dir",
+            recordings.display().to_string().into(),
+        );
     });
     std::fs::write(&path, &text).expect("write config");
 
@@ -682,6 +694,40 @@ async fn a_latched_pose_stop_survives_sigkill_a_deferred_reload_and_a_corrupt_st
     assert!(has_latch(&s, "pose: "), "{:?}", latches(&s));
     robot_never_moves(&sim, &q, Duration::from_secs(3), "after the restart").await;
     assert_not_moved(&sim, &q, "across the SIGKILL and the restart");
+    // A flight recording on demand carries the restored latch, and its replay holds it.
+    let _ = std::fs::remove_dir_all(&recordings);
+    second.signal("USR1");
+    let recording = {
+        let mut found = None;
+        for _ in 0..400 {
+            found = std::fs::read_dir(&recordings).ok().and_then(|d| {
+                d.flatten()
+                    .map(|e| e.path())
+                    .find(|p| p.to_string_lossy().ends_with("request.ndjson"))
+            });
+            if found.is_some() {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        found.expect("a flight recording written on SIGUSR1")
+    };
+    let text_rec = std::fs::read_to_string(&recording).expect("read the recording");
+    let parsed = cellguard::recording::Recording::parse(&text_rec).expect("a recording");
+    assert!(
+        parsed
+            .header
+            .latches
+            .iter()
+            .any(|l| l.cause.to_string() == "hand_above_head(cam0 body 1)"),
+        "{:?}",
+        parsed.header.latches
+    );
+    let transcript = cellguard::recording::replay(&parsed, None).expect("replay");
+    assert!(
+        transcript.contains("hand_above_head") && !transcript.contains("\"Resume\""),
+        "{transcript}"
+    );
 
     // 3. A reload disabling the pose stop while it is latched: accepted, deferred; still
     // stopped.
