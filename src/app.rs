@@ -233,7 +233,7 @@ impl Daemon {
             liveness: liveness.clone(),
             reaction: ReactionCheck::default(),
             latches_tx: Some(latches_tx),
-            reset_source: None,
+            reset: None,
             reset_button: config.robot.reset_input.map(|r| r.name()),
             watchdog: if systemd_watchdog {
                 Watchdog::from_env()

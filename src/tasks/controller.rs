@@ -17,7 +17,7 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use tokio::sync::{mpsc, watch};
+use tokio::sync::{mpsc, oneshot, watch};
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 
@@ -92,9 +92,41 @@ pub enum Request {
     OperatorReset {
         /// Who asked, for the log: `http <peer address>`.
         source: String,
+        /// Where the controller sends the core's answer, once the core has handled the reset
+        /// (mini-redis's request/reply shape); `None` when nobody waits for it.
+        reply: Option<oneshot::Sender<ResetReply>>,
     },
     /// Write the flight recorder to disk now.
     WriteRecording,
+}
+
+/// The controller's answer to [`Request::OperatorReset`]: what the core decided and the
+/// status right after it (published before the reply is sent).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ResetReply {
+    /// The core's verdict.
+    pub verdict: ResetVerdict,
+    /// The state after the core handled the reset (spec name).
+    pub state: String,
+    /// The cause after it.
+    pub cause: Option<String>,
+}
+
+/// What the core said to one operator reset.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ResetVerdict {
+    /// Accepted: these latches were released (`kind: cause`, or `operator start`).
+    Accepted {
+        /// The released latches.
+        cleared: Vec<String>,
+    },
+    /// Refused, with the core's reason (its operator-facing sentence).
+    Refused {
+        /// Why.
+        reason: String,
+    },
+    /// The core said nothing (it had already shut down).
+    None,
 }
 
 /// A data input with the time it was received on its socket.
@@ -173,8 +205,9 @@ pub struct ControllerTask {
     pub recorder: Option<FlightRecorder>,
     /// Where the latches needing a reset go to be persisted (the latch state writer).
     pub latches_tx: Option<watch::Sender<Vec<PersistedLatch>>>,
-    /// The source of the reset request being handled, for the log.
-    pub reset_source: Option<String>,
+    /// The reset request being handled: its source for the log, and the core's verdict once
+    /// `drain` has seen it. `None` outside a reset; start with `None`.
+    pub reset: Option<(String, ResetVerdict)>,
     /// The reset button's input name (`[robot.reset_input]`), for the log: `input:<name>`.
     pub reset_button: Option<String>,
     /// Renewed after every completed cycle; the robot task writes the RTDE heartbeat only
@@ -398,14 +431,26 @@ impl ControllerTask {
                 request = self.requests_rx.recv(), if requests_open => {
                     started = Instant::now();
                     match request {
-                        Some(Request::OperatorReset { source }) => {
+                        Some(Request::OperatorReset { source, reply }) => {
                             let now = self.clock.now();
                             tracing::info!(audit = %crate::telemetry::audit::RESET, result = "handed_to_core", "operator reset");
                             self.record(now, &Input::OperatorReset);
-                            self.reset_source = Some(source);
+                            self.reset = Some((source, ResetVerdict::None));
                             self.core.handle_input(now, Input::OperatorReset);
-                            state_changed = self.drain(None)?;
-                            self.reset_source = None;
+                            let drained = self.drain(None);
+                            let verdict = self.reset.take().map_or(ResetVerdict::None, |(_, v)| v);
+                            drained?;
+                            // Publish first, so the reply and the status agree.
+                            self.publish();
+                            if let Some(reply) = reply {
+                                let status = Arc::clone(&self.status_tx.borrow());
+                                // The asker may have given up (its own bound): nothing to do.
+                                let _ = reply.send(ResetReply {
+                                    verdict,
+                                    state: status.state.clone(),
+                                    cause: status.cause.clone(),
+                                });
+                            }
                         }
                         Some(Request::WriteRecording) => {
                             if let Some(recorder) = self.recorder.as_mut() {
@@ -507,6 +552,11 @@ impl ControllerTask {
                 }
                 Output::Alarm(Alarm::ResetAccepted { cleared, source }) => {
                     let from = self.count_reset(source, "accepted");
+                    if let (ResetSource::Request, Some((_, verdict))) = (source, &mut self.reset) {
+                        *verdict = ResetVerdict::Accepted {
+                            cleared: cleared.clone(),
+                        };
+                    }
                     tracing::info!(
                         audit = %crate::telemetry::audit::RESET,
                         source = %from,
@@ -518,6 +568,11 @@ impl ControllerTask {
                 }
                 Output::Alarm(Alarm::ResetRejected { reason, source }) => {
                     let from = self.count_reset(source, "refused");
+                    if let (ResetSource::Request, Some((_, verdict))) = (source, &mut self.reset) {
+                        *verdict = ResetVerdict::Refused {
+                            reason: reason.to_string(),
+                        };
+                    }
                     tracing::warn!(
                         audit = %crate::telemetry::audit::RESET,
                         source = %from,
@@ -560,7 +615,10 @@ impl ControllerTask {
     fn count_reset(&self, source: ResetSource, result: &str) -> String {
         match source {
             ResetSource::Request => {
-                let from = self.reset_source.as_deref().unwrap_or("unknown");
+                let from = self
+                    .reset
+                    .as_ref()
+                    .map_or("unknown", |(from, _)| from.as_str());
                 if from.starts_with("http") {
                     self.metrics.http_reset(result);
                 }

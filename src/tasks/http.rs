@@ -4,7 +4,8 @@
 //! [`Metrics`]; it holds no lock the controller needs, so a slow or hostile client cannot delay
 //! a safety decision. The one write is `POST /api/reset`, which queues
 //! [`Request::OperatorReset`] on a bounded channel with `try_send` (never waits) and lets the
-//! core decide. Bodies are capped at [`MAX_BODY_BYTES`] and request headers at
+//! core decide; the controller answers over the request's oneshot with the core's verdict and
+//! the state after it, awaited at most [`RESET_REPLY_WAIT`]. Bodies are capped at [`MAX_BODY_BYTES`] and request headers at
 //! [`MAX_HEADER_BYTES`].
 
 use std::convert::Infallible;
@@ -22,11 +23,11 @@ use axum::routing::{get, post};
 use futures_util::Stream;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
-use tokio::sync::{mpsc, watch};
+use tokio::sync::{mpsc, oneshot, watch};
 use tokio_util::sync::CancellationToken;
 
 use crate::metrics::Metrics;
-use crate::tasks::controller::{Clock, Request};
+use crate::tasks::controller::{Clock, Request, ResetReply, ResetVerdict};
 
 /// Largest request body accepted (the API takes no real bodies).
 pub const MAX_BODY_BYTES: usize = 4 * 1024;
@@ -36,6 +37,9 @@ pub const MAX_HEADER_BYTES: usize = 8 * 1024;
 pub const EVENTS_INTERVAL: Duration = Duration::from_millis(50);
 /// `/healthz` fails when the controller has not published a snapshot for this long.
 pub const LIVENESS_WINDOW: Duration = Duration::from_secs(1);
+/// How long `POST /api/reset` waits for the controller's answer before it reports the current
+/// snapshot without a verdict (a wedged controller must not hang the request).
+pub const RESET_REPLY_WAIT: Duration = Duration::from_millis(500);
 
 /// The `/api/status` document (product spec §5 plus the fields agreed for the dashboard).
 ///
@@ -547,6 +551,16 @@ pub struct ResetResponse {
     pub cause: Option<String>,
     /// Why it was refused, when it was.
     pub error: Option<String>,
+    /// The core's verdict when it answered within the bound: `accepted` or `refused` (absent
+    /// when the reset never reached the core or the controller did not answer in time).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub result: Option<String>,
+    /// What an accepted reset released (`kind: cause`, or `operator start`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub cleared: Vec<String>,
+    /// Why the core refused it (its operator-facing sentence).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
 }
 
 /// Why a `POST /api/reset` was refused before it reached the core.
@@ -643,6 +657,9 @@ fn reset_refused(state: &HttpState, code: StatusCode, error: &str) -> Response {
             state: status.state.clone(),
             cause: status.cause.clone(),
             error: Some(error.to_owned()),
+            result: None,
+            cleared: Vec::new(),
+            reason: None,
         },
     )
 }
@@ -696,10 +713,10 @@ async fn reset(State(state): State<HttpState>, request: HttpRequest) -> Response
             return response;
         }
     }
-    let mut rx = state.status.clone();
-    rx.borrow_and_update();
+    let (reply_tx, reply_rx) = oneshot::channel();
     let request = Request::OperatorReset {
         source: format!("http {peer}"),
+        reply: Some(reply_tx),
     };
     if state.requests.try_send(request).is_err() {
         state.metrics.http_reset("unavailable");
@@ -712,28 +729,48 @@ async fn reset(State(state): State<HttpState>, request: HttpRequest) -> Response
     }
     state.metrics.http_reset("queued");
     tracing::info!(audit = %crate::telemetry::audit::RESET, peer = %peer, result = "queued", "operator reset requested over http");
-    // The core's answer (accepted or refused, and what it cleared) is logged and counted by
-    // the controller task.
-    // Report the state after the core has seen the reset: wait for the next two snapshots (the
-    // one in flight may predate the reset), bounded so a wedged controller cannot hang us.
-    let _ = tokio::time::timeout(Duration::from_millis(500), async {
-        for _ in 0..2 {
-            if rx.changed().await.is_err() {
-                break;
+    // The controller answers with the core's verdict and the state right after it (it also
+    // logs and counts the verdict). Bounded, so a wedged controller cannot hang the request:
+    // then the current snapshot is reported, without a verdict.
+    let reply = tokio::time::timeout(RESET_REPLY_WAIT, reply_rx)
+        .await
+        .ok()
+        .and_then(Result::ok);
+    let response = match reply {
+        Some(ResetReply {
+            verdict,
+            state,
+            cause,
+        }) => {
+            let (result, cleared, reason) = match verdict {
+                ResetVerdict::Accepted { cleared } => (Some("accepted"), cleared, None),
+                ResetVerdict::Refused { reason } => (Some("refused"), Vec::new(), Some(reason)),
+                ResetVerdict::None => (None, Vec::new(), None),
+            };
+            ResetResponse {
+                accepted: true,
+                state,
+                cause,
+                error: None,
+                result: result.map(str::to_owned),
+                cleared,
+                reason,
             }
         }
-    })
-    .await;
-    let status = Arc::clone(&rx.borrow());
-    json(
-        StatusCode::OK,
-        &ResetResponse {
-            accepted: true,
-            state: status.state.clone(),
-            cause: status.cause.clone(),
-            error: None,
-        },
-    )
+        None => {
+            let status = Arc::clone(&state.status.borrow());
+            ResetResponse {
+                accepted: true,
+                state: status.state.clone(),
+                cause: status.cause.clone(),
+                error: None,
+                result: None,
+                cleared: Vec::new(),
+                reason: None,
+            }
+        }
+    };
+    json(StatusCode::OK, &response)
 }
 
 fn bearer_token(headers: &HeaderMap) -> Option<&str> {

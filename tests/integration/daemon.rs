@@ -642,9 +642,12 @@ async fn hand_raise_latches_until_reset(token: Option<&str>) {
         )
         .await;
         assert_eq!(code, 200, "{body}");
+        // The controller's answer: the core released the pose latch.
+        assert!(body.contains("\"result\":\"accepted\""), "{body}");
     } else {
         let (code, body) = http_async(addr, "POST", "/api/reset", json_content()).await;
         assert_eq!(code, 200, "{body}");
+        assert!(body.contains("\"result\":\"accepted\""), "{body}");
     }
     robot_until(&cell.sim, "moving after the reset", moving).await;
     cell.stop().await;

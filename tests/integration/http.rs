@@ -12,7 +12,7 @@ use tokio_util::sync::CancellationToken;
 use tower::ServiceExt;
 
 use cellguard::metrics::Metrics;
-use cellguard::tasks::controller::{Clock, Request as ControlRequest};
+use cellguard::tasks::controller::{Clock, Request as ControlRequest, ResetReply, ResetVerdict};
 use cellguard::tasks::http::{
     CameraStatus, ConfigStatus, HttpState, ResetResponse, Status, ZonesStatus, router,
 };
@@ -297,6 +297,76 @@ async fn reset_without_a_configured_token_is_queued_for_the_core() {
         h.requests_rx.try_recv(),
         Ok(ControlRequest::OperatorReset { .. })
     ));
+}
+
+/// The response carries the controller's answer (the core's verdict and the state right after
+/// it), not whatever snapshot happens to be current; without an answer it says so.
+#[tokio::test]
+async fn reset_reports_the_verdict_the_controller_answers() {
+    let mut h = harness();
+    let mut requests_rx = std::mem::replace(&mut h.requests_rx, mpsc::channel(1).1);
+    let controller = tokio::spawn(async move {
+        let mut sources = Vec::new();
+        for verdict in [
+            ResetVerdict::Refused {
+                reason: "a hand is still raised".to_owned(),
+            },
+            ResetVerdict::Accepted {
+                cleared: vec!["pose: pose_stop".to_owned()],
+            },
+        ] {
+            let Some(ControlRequest::OperatorReset { source, reply }) = requests_rx.recv().await
+            else {
+                panic!("no reset request");
+            };
+            sources.push(source);
+            let refused = matches!(verdict, ResetVerdict::Refused { .. });
+            reply
+                .expect("the router waits for an answer")
+                .send(ResetReply {
+                    verdict,
+                    state: if refused { "pose_stop" } else { "startup" }.to_owned(),
+                    cause: refused.then(|| "pose_stop".to_owned()),
+                })
+                .expect("the router is still waiting");
+        }
+        // The third request is dropped unanswered (a controller that is gone).
+        let third = requests_rx.recv().await;
+        assert!(matches!(third, Some(ControlRequest::OperatorReset { .. })));
+        drop(third);
+        sources
+    });
+
+    let (code, response) = post_reset(&h, None).await;
+    assert_eq!(code, StatusCode::OK);
+    assert!(response.accepted);
+    assert_eq!(response.result.as_deref(), Some("refused"));
+    assert_eq!(response.reason.as_deref(), Some("a hand is still raised"));
+    // The controller's state, not the router's snapshot ("normal").
+    assert_eq!(response.state, "pose_stop");
+    assert_eq!(response.cause.as_deref(), Some("pose_stop"));
+
+    let (code, response) = post_reset(&h, None).await;
+    assert_eq!(code, StatusCode::OK);
+    assert_eq!(response.result.as_deref(), Some("accepted"));
+    assert_eq!(response.cleared, vec!["pose: pose_stop".to_owned()]);
+    assert_eq!(response.reason, None);
+    assert_eq!(response.state, "startup");
+
+    let (code, response) = post_reset(&h, None).await;
+    assert_eq!(code, StatusCode::OK);
+    assert!(response.accepted);
+    assert_eq!(response.result, None, "no verdict without an answer");
+    assert_eq!(
+        response.state, "normal",
+        "the current snapshot without an answer"
+    );
+
+    let sources = controller.await.expect("fake controller");
+    assert!(
+        sources.iter().all(|s| s.starts_with("http ")),
+        "{sources:?}"
+    );
 }
 
 #[tokio::test]
