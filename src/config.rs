@@ -921,9 +921,16 @@ fn points_need_a_radius(
 }
 
 /// What a valid config cannot do that its author may not expect, for `check-config`: a
-/// camera whose joint set has no head or hands gives the pose stop nothing to evaluate.
+/// camera whose joint set has no head or hands gives the pose stop nothing to evaluate; an
+/// operator's slider that no longer caps cellguard's.
 pub fn notes(config: &Config) -> Vec<String> {
     let mut out = Vec::new();
+    if !config.robot.cap_at_pendant_slider {
+        out.push(format!(
+            "note: robot.cap_at_pendant_slider = false: cellguard commands up to max_speed_fraction = {} whatever the operator set on the pendant",
+            config.robot.max_speed_fraction
+        ));
+    }
     for (i, c) in config.cameras.iter().enumerate() {
         let set = c.joint_set();
         if !set.has_pose_landmarks() {

@@ -326,6 +326,7 @@ impl Controller {
                 self.robot.link_down();
                 self.button.interrupted();
             }
+            Input::RobotFindings(findings) => self.robot.findings = findings,
             Input::ConfigChanged(cfg) => self.on_config(*cfg),
             Input::OperatorReset => self.on_reset(now, ResetSource::Request),
             Input::ShutdownRequested => {

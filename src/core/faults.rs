@@ -51,6 +51,12 @@ pub fn condition(
     if reset_input_stuck {
         return Some(Cause::ResetInputStuck);
     }
+    // Hazard: a robot that does not obey (slider overridden, commands refused, local mode)
+    // or is not the robot the config describes. Also before the first start: the operator
+    // must see why the cell does not start.
+    if let Some(f) = robot.findings.first() {
+        return Some(f.cause());
+    }
     if !started {
         return None;
     }

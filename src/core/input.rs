@@ -97,6 +97,68 @@ impl RobotStatus {
     }
 }
 
+/// What the robot link found when it checked cellguard's commands and the robot's identity
+/// against what the robot reports (`docs/robot-link.md` "What cellguard verifies"). The link
+/// only observes; the core decides (each finding is a fault cause while it is reported).
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RobotFinding {
+    /// `target_speed_fraction` does not follow the written slider.
+    SliderNotEffective {
+        /// Written fraction (as text: causes compare exactly).
+        commanded: String,
+        /// Reported fraction.
+        reported: String,
+    },
+    /// A dashboard command was refused.
+    CommandRefused {
+        /// The command.
+        command: String,
+        /// The controller's exact reply.
+        reply: String,
+    },
+    /// The robot is in local control while a stop channel needs remote control.
+    NotInRemoteControl,
+    /// Model, controller generation or TCP differ from the config.
+    Mismatch {
+        /// `model`, `controller` or `tcp`.
+        what: String,
+        /// The config's value.
+        config: String,
+        /// The robot's value.
+        robot: String,
+    },
+}
+
+impl RobotFinding {
+    /// The fault cause this finding puts the core in.
+    pub fn cause(&self) -> super::state::Cause {
+        use super::state::Cause;
+        match self.clone() {
+            RobotFinding::SliderNotEffective {
+                commanded,
+                reported,
+            } => Cause::SliderNotEffective {
+                commanded,
+                reported,
+            },
+            RobotFinding::CommandRefused { command, reply } => {
+                Cause::CommandRefused { command, reply }
+            }
+            RobotFinding::NotInRemoteControl => Cause::RobotNotInRemoteControl,
+            RobotFinding::Mismatch {
+                what,
+                config,
+                robot,
+            } => Cause::RobotMismatch {
+                what,
+                config,
+                robot,
+            },
+        }
+    }
+}
+
 /// An input to the core.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Input {
@@ -110,6 +172,9 @@ pub enum Input {
     RobotLinkUp,
     /// The robot link went down.
     RobotLinkDown,
+    /// Everything the robot link currently finds wrong (empty: nothing). Replaces the
+    /// previous set; a link loss clears it (the next session checks again).
+    RobotFindings(Vec<RobotFinding>),
     /// A validated new configuration; the core decides when it takes effect. Not serialized:
     /// recordings store the config text, not this value.
     #[serde(skip)]

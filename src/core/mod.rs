@@ -44,7 +44,8 @@ pub use config::{CameraRequirement, CoreConfig, SafetyConfig, SafetyConfigRaw};
 pub use controller::{Controller, EVENT_HISTORY, Phase};
 pub use eval::ClosestPair;
 pub use input::{
-    Body, CameraObservation, Input, Joint, JointSet, MAX_POINTS, PointCloudObservation, RobotStatus,
+    Body, CameraObservation, Input, Joint, JointSet, MAX_POINTS, PointCloudObservation,
+    RobotFinding, RobotStatus,
 };
 pub use latch::{Evidence, Latch, LatchKind, LatchPhase, PersistedLatch, Release, ResetRefusal};
 pub use output::{Alarm, Output, ResetSource, RobotCommand};

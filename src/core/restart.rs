@@ -99,9 +99,13 @@ impl RestartClass {
                 RestartClass::PoseStop
             }
             Cause::CameraStale { .. } | Cause::NoFreshCamera => RestartClass::CameraFault,
-            Cause::RobotStateStale | Cause::RobotLinkDown | Cause::ResetInputStuck => {
-                RestartClass::RobotFault
-            }
+            Cause::RobotStateStale
+            | Cause::RobotLinkDown
+            | Cause::ResetInputStuck
+            | Cause::SliderNotEffective { .. }
+            | Cause::CommandRefused { .. }
+            | Cause::RobotNotInRemoteControl
+            | Cause::RobotMismatch { .. } => RestartClass::RobotFault,
             Cause::ImplausibleCamera { .. } | Cause::ImplausibleRobot { .. } => {
                 RestartClass::ImplausibleData
             }

@@ -54,6 +54,34 @@ pub enum Cause {
     /// The robot moved outside the envelope of the stop the core holds (a stop that did not
     /// take effect, motion starting again, or a program someone else started).
     StopNotEffective,
+    /// The robot's `target_speed_fraction` did not follow the slider cellguard wrote (within
+    /// three RTDE periods of the controller applying it): another RTDE client, a fieldbus or
+    /// the pendant overrides it.
+    SliderNotEffective {
+        /// The fraction cellguard wrote.
+        commanded: String,
+        /// The fraction the robot reported.
+        reported: String,
+    },
+    /// The controller refused a dashboard command cellguard sent.
+    CommandRefused {
+        /// The command line (`pause`, `stop`, `play`).
+        command: String,
+        /// The controller's exact reply.
+        reply: String,
+    },
+    /// A configured stop channel needs remote control (e-Series) and the robot is in local
+    /// mode: the dashboard and the script ports refuse cellguard's commands.
+    RobotNotInRemoteControl,
+    /// The robot is not the one the config describes (model, controller generation, TCP).
+    RobotMismatch {
+        /// What differs (`model`, `controller`, `tcp`).
+        what: String,
+        /// The config's value.
+        config: String,
+        /// The robot's value.
+        robot: String,
+    },
     /// The shell asked for shutdown; the core is finished.
     Shutdown,
     /// The latch state file of this host was missing, unreadable or corrupt at start: what
@@ -117,6 +145,10 @@ impl Cause {
             Cause::ImplausibleCamera { .. } => "implausible_camera",
             Cause::ImplausibleRobot { .. } => "implausible_robot",
             Cause::StopNotEffective => "stop_not_effective",
+            Cause::SliderNotEffective { .. } => "slider_not_effective",
+            Cause::CommandRefused { .. } => "command_refused",
+            Cause::RobotNotInRemoteControl => "robot_not_in_remote_control",
+            Cause::RobotMismatch { .. } => "robot_mismatch",
             Cause::Shutdown => "shutdown",
             Cause::LatchStateLost => "latch_state_lost",
             Cause::ResetInputStuck => "reset_input_stuck",
@@ -139,6 +171,16 @@ impl fmt::Display for Cause {
                 write!(f, "({camera_id} {})", reason.as_str())
             }
             Cause::ImplausibleRobot { reason } => write!(f, "({})", reason.as_str()),
+            Cause::SliderNotEffective {
+                commanded,
+                reported,
+            } => write!(f, "(commanded {commanded}, robot {reported})"),
+            Cause::CommandRefused { command, reply } => write!(f, "({command}: {reply:?})"),
+            Cause::RobotMismatch {
+                what,
+                config,
+                robot,
+            } => write!(f, "({what}: config {config}, robot {robot})"),
             _ => Ok(()),
         }
     }

@@ -240,3 +240,69 @@ fn reduced_speed_names_what_limits_the_speed() {
         "{out:?}"
     );
 }
+
+#[test]
+fn a_robot_finding_faults_with_its_details_until_cleared_for_the_resume_delay() {
+    use super::input::RobotFinding;
+    let mut c = Controller::new(core_config(SAFETY_TOML), Time::ZERO);
+    // Before the first start: the cell does not start, and says why.
+    c.handle_input(
+        Time::from_millis(5),
+        Input::RobotFindings(vec![RobotFinding::NotInRemoteControl]),
+    );
+    c.handle_input(Time::from_millis(10), robot());
+    c.handle_input(
+        Time::from_millis(20),
+        frame(1, Time::from_millis(20), vec![]),
+    );
+    assert_eq!(c.state().name(), "fault");
+    assert_eq!(
+        c.snapshot().cause.as_deref(),
+        Some("robot_not_in_remote_control")
+    );
+    let refused = RobotFinding::CommandRefused {
+        command: "pause".into(),
+        reply: "Failed to execute: pause".into(),
+    };
+    c.handle_input(Time::from_millis(30), Input::RobotFindings(vec![refused]));
+    assert_eq!(
+        c.snapshot().cause.as_deref(),
+        Some("command_refused(pause: \"Failed to execute: pause\")")
+    );
+    let out = drain(&mut c);
+    assert!(
+        !out.contains(&Output::Robot(RobotCommand::Resume)),
+        "{out:?}"
+    );
+    // Cleared: the fault holds for the resume delay (500 ms) of fresh evidence, then starts.
+    c.handle_input(Time::from_millis(40), Input::RobotFindings(vec![]));
+    let mut t = 40;
+    let mut seq = 2;
+    while t < 700 {
+        t += 20;
+        seq += 1;
+        c.handle_input(Time::from_millis(t), robot());
+        c.handle_input(
+            Time::from_millis(t),
+            frame(seq, Time::from_millis(t), vec![]),
+        );
+        if t < 520 {
+            assert_eq!(c.state().name(), "fault", "at {t} ms");
+        }
+    }
+    assert_eq!(c.state().name(), "normal");
+    // A link loss forgets what the link found (the next session checks again).
+    c.handle_input(
+        Time::from_millis(720),
+        Input::RobotFindings(vec![RobotFinding::SliderNotEffective {
+            commanded: "0.05".into(),
+            reported: "1".into(),
+        }]),
+    );
+    assert_eq!(
+        c.snapshot().cause.as_deref(),
+        Some("slider_not_effective(commanded 0.05, robot 1)")
+    );
+    c.handle_input(Time::from_millis(730), Input::RobotLinkDown);
+    assert_eq!(c.snapshot().cause.as_deref(), Some("robot_link_down"));
+}

@@ -12,7 +12,7 @@ use crate::kinematics::RobotModel;
 
 use super::config::CameraRequirement;
 use super::fusion::{Bound, body_bound};
-use super::input::{Body, CameraObservation, PointCloudObservation, RobotStatus};
+use super::input::{Body, CameraObservation, PointCloudObservation, RobotFinding, RobotStatus};
 use super::state::Implausible;
 use super::time::Time;
 
@@ -348,6 +348,8 @@ pub struct RobotTrack {
     pub capsules: Option<(RobotCapsules, Vec<LinkVelocity>)>,
     /// Set by an implausible status, cleared by the next plausible one.
     pub implausible: Option<Implausible>,
+    /// What the link last found wrong (`Input::RobotFindings`), in the link's order.
+    pub findings: Vec<RobotFinding>,
 }
 
 /// Time step of the forward-kinematics central difference for link velocities (s).
@@ -460,6 +462,7 @@ impl RobotTrack {
         self.connected = false;
         self.status = None;
         self.capsules = None;
+        self.findings.clear();
     }
 
     /// Stale at or after this time.

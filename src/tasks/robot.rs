@@ -35,7 +35,7 @@ pub use config::{
 pub use control::{Action, Control, ESCALATION_LADDER, Escalation, Sample};
 pub use dashboard::DashboardClient;
 
-use crate::core::{Input, RobotStatus};
+use crate::core::{Input, RobotFinding, RobotStatus};
 use crate::metrics::Metrics;
 use crate::protocol::dashboard::{Command as DashboardCommand, ProgramState};
 use crate::protocol::rtde::{
@@ -43,7 +43,10 @@ use crate::protocol::rtde::{
 };
 use crate::tasks::controller::{Clock, Command, LIVENESS_MAX_AGE, Liveness, Stamped};
 
-/// The output recipe cellguard asks for, in order.
+/// The output recipe cellguard asks for, in order; the heartbeat register follows it, read
+/// back (inputs can be outputs), so each sample says which of cellguard's input packages the
+/// controller had applied ([`Sample::heartbeat_echo`]): the slider readback check compares
+/// only samples that already reflect the write.
 pub const OUTPUT_RECIPE: &[&str] = &[
     "timestamp",
     "actual_q",
@@ -59,13 +62,14 @@ pub const OUTPUT_RECIPE: &[&str] = &[
     "safety_status_bits",
 ];
 
-/// The output recipe: [`OUTPUT_RECIPE`], plus `actual_digital_input_bits` (standard,
-/// configurable and tool inputs in one word) only when a reset button is configured (ask for
-/// nothing unused).
-pub fn output_recipe(digital_inputs: bool) -> Vec<&'static str> {
-    let mut names = OUTPUT_RECIPE.to_vec();
+/// The output recipe: [`OUTPUT_RECIPE`], the heartbeat register read back (index 12), plus
+/// `actual_digital_input_bits` (standard, configurable and tool inputs in one word) only when
+/// a reset button is configured (ask for nothing unused).
+pub fn output_recipe(heartbeat_input: &str, digital_inputs: bool) -> Vec<String> {
+    let mut names: Vec<String> = OUTPUT_RECIPE.iter().map(|n| (*n).to_owned()).collect();
+    names.push(heartbeat_input.to_owned());
     if digital_inputs {
-        names.push("actual_digital_input_bits");
+        names.push("actual_digital_input_bits".to_owned());
     }
     names
 }
@@ -127,6 +131,15 @@ pub enum RobotLinkError {
     /// Dashboard problem.
     #[error("dashboard: {0}")]
     Dashboard(String),
+    /// The controller answered a dashboard command with something other than UR's success
+    /// string.
+    #[error("dashboard {command:?} refused: {reply:?}")]
+    Refused {
+        /// The command line.
+        command: String,
+        /// The controller's exact reply.
+        reply: String,
+    },
 }
 
 /// Counters of the link, shared with metrics, tests and the soak benchmark.
@@ -318,8 +331,7 @@ impl RtdeSession {
             } else {
                 max
             };
-            let recipe = output_recipe(digital_inputs);
-            let names: Vec<String> = recipe.iter().map(|n| (*n).to_owned()).collect();
+            let names = output_recipe(heartbeat_input, digital_inputs);
             let setup = ClientMessage::SetupOutputs {
                 frequency: Some(s.frequency_hz),
                 names: names.clone(),
@@ -327,7 +339,7 @@ impl RtdeSession {
             match s.request(setup).await? {
                 ServerMessage::SetupOutputs { types, .. } => {
                     let expected: Vec<RtdeType> =
-                        recipe.iter().filter_map(|n| rtde::output_type(n)).collect();
+                        names.iter().filter_map(|n| rtde::output_type(n)).collect();
                     if types != expected {
                         return Err(RobotLinkError::OutputsRefused(describe(&names, &types)));
                     }
@@ -493,7 +505,7 @@ fn sample_from(values: &[Value]) -> Option<Sample> {
         Some(Value::Uint32(x)) => Some(*x),
         _ => None,
     };
-    let digital_inputs = match values.get(12) {
+    let digital_inputs = match values.get(13) {
         Some(Value::Uint64(x)) => Some(*x),
         _ => None,
     };
@@ -510,6 +522,7 @@ fn sample_from(values: &[Value]) -> Option<Sample> {
         runtime_state: u32_(9)?,
         robot_status_bits: u32_(10)?,
         safety_status_bits: u32_(11)?,
+        heartbeat_echo: i32_(12),
         digital_inputs,
     })
 }
@@ -697,6 +710,21 @@ impl RobotTask {
         let mut samples = Vec::new();
         let mut script_chunk = vec![0u8; 4096];
         let mut rtde_chunk = vec![0u8; 64 * 1024];
+        // What the core has been told the link finds wrong (a link loss cleared it).
+        let mut findings_sent: Vec<RobotFinding> = Vec::new();
+        control.session_started(link.rtde.frequency_hz);
+        if control.needs_pendant_slider() {
+            // The operator's slider, before cellguard takes the mask (the cap).
+            match tokio::time::timeout(self.config.link_timeout, link.rtde.next_sample()).await {
+                Ok(Ok(s)) => control.set_pendant_slider(s.target_speed_fraction),
+                Ok(Err(e)) => return SessionEnd::Failed(e),
+                Err(_) => {
+                    return SessionEnd::Failed(RobotLinkError::LinkTimeout(
+                        self.config.link_timeout,
+                    ));
+                }
+            }
+        }
         // Re-assert what the core last asked for (slider, stop signal) at once.
         if let Err(e) = self.write_inputs(link, control, heartbeat).await {
             return SessionEnd::Failed(e);
@@ -781,6 +809,22 @@ impl RobotTask {
             self.stats
                 .escalations
                 .store(control.escalations, Ordering::Relaxed);
+            let findings = control.findings();
+            if findings != findings_sent {
+                let stamped = Stamped {
+                    received: self.clock.now(),
+                    input: Input::RobotFindings(findings.clone()),
+                };
+                // Never blocks the link; a full channel retries on the next sample.
+                match self.inputs_tx.try_send(stamped) {
+                    Ok(()) => {
+                        findings_sent = findings;
+                        control.findings_delivered();
+                    }
+                    Err(mpsc::error::TrySendError::Full(_)) => {}
+                    Err(mpsc::error::TrySendError::Closed(_)) => {}
+                }
+            }
         }
     }
 
@@ -790,7 +834,7 @@ impl RobotTask {
     async fn write_inputs(
         &self,
         link: &mut Link,
-        control: &Control,
+        control: &mut Control,
         heartbeat: &mut i32,
     ) -> Result<(), RobotLinkError> {
         if let Some(liveness) = &self.liveness
@@ -811,7 +855,9 @@ impl RobotTask {
         *heartbeat = heartbeat.wrapping_add(1);
         link.rtde
             .write_inputs(&self.inputs(control, *heartbeat))
-            .await
+            .await?;
+        control.wrote_inputs(*heartbeat);
+        Ok(())
     }
 
     fn count(
@@ -901,8 +947,9 @@ impl RobotTask {
                                 control.own_pause = Some(before.1);
                             }
                         }
-                        Err(RobotLinkError::Dashboard(reply)) => {
-                            tracing::error!(%reply, "stop command refused; escalating");
+                        Err(RobotLinkError::Refused { command, reply }) => {
+                            tracing::error!(%command, %reply, "stop command refused; escalating");
+                            control.refused(&command, &reply);
                             self.stats.refusals.fetch_add(1, Ordering::Relaxed);
                             refusals += 1;
                             if refusals <= ESCALATION_LADDER.len() {
@@ -922,9 +969,14 @@ impl RobotTask {
                     let (state, program) = d.program_state().await?;
                     match control.own_pause.take() {
                         Some(own) if state == ProgramState::Paused && own == program => {
-                            if let Err(e) = d.expect_success(&DashboardCommand::Play).await {
-                                tracing::error!(error = %e, "play refused");
-                                self.stats.refusals.fetch_add(1, Ordering::Relaxed);
+                            match d.expect_success(&DashboardCommand::Play).await {
+                                Ok(()) => {}
+                                Err(RobotLinkError::Refused { command, reply }) => {
+                                    tracing::error!(%command, %reply, "play refused");
+                                    control.refused(&command, &reply);
+                                    self.stats.refusals.fetch_add(1, Ordering::Relaxed);
+                                }
+                                Err(e) => return Err(e),
                             }
                         }
                         own => tracing::info!(

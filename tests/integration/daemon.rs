@@ -1145,3 +1145,34 @@ async fn the_daemon_process_reloads_on_sighup_and_the_robot_survives_sigkill() {
     let _ = tokio::task::spawn_blocking(move || sim.shutdown()).await;
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// Issue 10: another writer wins the speed slider (a second RTDE client, a fieldbus). The
+/// readback check faults the daemon with both values, the robot stops, and it resumes only
+/// once the slider follows cellguard again.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_slider_override_faults_and_stops_the_robot_until_it_follows_again() {
+    let cell = start_cell(scenario("far", FAR, ""), |t| t).await;
+    let mut status = cell.daemon.status.clone();
+    robot_until(&cell.sim, "at full speed", full_speed).await;
+    assert_eq!(cell.sim.control("slider pin 0.6"), "ok");
+    let faulted = status_until(&mut status, "in fault(slider_not_effective)", |s| {
+        s.state == "fault"
+            && s.cause
+                .as_deref()
+                .is_some_and(|c| c.starts_with("slider_not_effective"))
+    })
+    .await;
+    // Both values in the cause (the commanded one is wherever the ramp was).
+    let cause = faulted.cause.as_deref().unwrap_or_default();
+    assert!(
+        cause.starts_with("slider_not_effective(commanded 0.")
+            || cause.starts_with("slider_not_effective(commanded 1,"),
+        "{cause}"
+    );
+    assert!(cause.ends_with(", robot 0.6)"), "{cause}");
+    robot_stops(&cell.sim, "still while the slider is overridden").await;
+    assert_eq!(cell.sim.control("slider unpin"), "ok");
+    robot_until(&cell.sim, "moving again", moving).await;
+    status_until(&mut status, "back to normal", |s| s.state == "normal").await;
+    cell.stop().await;
+}

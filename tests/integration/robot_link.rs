@@ -11,7 +11,7 @@ use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
 use tokio::net::TcpStream;
 use tokio::sync::mpsc;
 
-use cellguard::core::{Input, RobotCommand};
+use cellguard::core::{Input, RobotCommand, RobotFinding};
 use cellguard::kinematics::{RobotModel, pose_to_ur};
 use cellguard::metrics::Metrics;
 use cellguard::protocol::primary::{Package, RobotMessage};
@@ -467,6 +467,25 @@ impl Client {
     async fn until_link_up(&mut self) {
         while !matches!(self.next().await, Input::RobotLinkUp) {}
     }
+    /// The next finding set the task reports that satisfies `pred` (earlier ones skipped).
+    async fn until_findings(
+        &mut self,
+        what: &str,
+        mut pred: impl FnMut(&[RobotFinding]) -> bool,
+    ) -> Vec<RobotFinding> {
+        let deadline = tokio::time::Instant::now() + WAIT;
+        loop {
+            let next = tokio::time::timeout_at(deadline, self.inputs_rx.recv())
+                .await
+                .unwrap_or_else(|_| panic!("no findings {what} within {WAIT:?}"))
+                .expect("task alive");
+            if let Input::RobotFindings(f) = next.input
+                && pred(&f)
+            {
+                return f;
+            }
+        }
+    }
     async fn command(&self, command: RobotCommand) {
         self.commands_tx
             .send(Command {
@@ -560,10 +579,10 @@ async fn task_cycle_stop_resume_and_final_stop() {
     // As the core does: resume, then raise the slider (it stays at the floor until told).
     c.command(RobotCommand::Resume).await;
     c.command(RobotCommand::SetSpeedFraction(1.0)).await;
-    let (_, ok) = sim
+    let (s, ok) = sim
         .wait_for(WAIT, |s| near(&s.q, &wps[1]) && s.qd == [0.0; 6])
         .await;
-    assert!(ok, "resume re-sent the interrupted target");
+    assert!(ok, "resume re-sent the interrupted target: {s:?}");
     let (_, ok) = sim
         .wait_for(WAIT, |s| s.qd.iter().any(|v| v.abs() > 0.1))
         .await;
@@ -1002,6 +1021,90 @@ async fn a_refused_pause_escalates_to_a_stopj_program() {
     assert!(ok, "escalated to stopj: {s:?}");
     assert_eq!(s.target_speed_fraction, 0.05, "slider at the floor");
     assert!(c.stats.refusals.load(std::sync::atomic::Ordering::Relaxed) >= 1);
+}
+
+#[tokio::test]
+async fn a_refused_pause_is_reported_with_the_controllers_exact_reply() {
+    let sim = sim("5.11.0.108249");
+    assert_eq!(sim.control("refuse_pause on"), "ok");
+    pendant_program(&sim, CUSTOMER);
+    let mut c = client(&sim, supervise_pause());
+    c.until_link_up().await;
+    // The startup stop itself is a pause of the PLAYING pendant program: refused.
+    c.command(RobotCommand::Stop { deceleration: 2.0 }).await;
+    let refused = RobotFinding::CommandRefused {
+        command: "pause".into(),
+        reply: "Failed to execute: pause".into(),
+    };
+    let f = c
+        .until_findings("with the refusal", |f| f.contains(&refused))
+        .await;
+    assert_eq!(f, vec![refused]);
+    // The ladder stops the arm; standing still, the refusal is history and the finding clears.
+    let (s, ok) = sim
+        .wait_for(WAIT, |s| {
+            s.program.as_deref() == Some("cellguard_stop") && max_qd(s) == 0.0
+        })
+        .await;
+    assert!(ok, "escalated to stopj: {s:?}");
+    c.until_findings("cleared", |f| f.is_empty()).await;
+}
+
+#[tokio::test]
+async fn a_pinned_slider_is_slider_not_effective_until_it_follows_again() {
+    let sim = sim("5.11.0.108249");
+    let mut c = client(&sim, task_style());
+    c.until_link_up().await;
+    c.command(RobotCommand::Stop { deceleration: 2.0 }).await;
+    let (_, ok) = sim
+        .wait_for(WAIT, |s| s.target_speed_fraction == 0.05)
+        .await;
+    assert!(ok, "slider at the floor");
+    // Another RTDE client (or a fieldbus) wins the slider.
+    assert_eq!(sim.control("slider pin 0.8"), "ok");
+    let f = c
+        .until_findings("with the override", |f| !f.is_empty())
+        .await;
+    assert_eq!(
+        f,
+        vec![RobotFinding::SliderNotEffective {
+            commanded: "0.05".into(),
+            reported: "0.8".into(),
+        }]
+    );
+    assert_eq!(sim.control("slider unpin"), "ok");
+    c.until_findings("cleared", |f| f.is_empty()).await;
+    let (s, ok) = sim
+        .wait_for(WAIT, |s| s.target_speed_fraction == 0.05)
+        .await;
+    assert!(ok, "cellguard's slider again: {s:?}");
+}
+
+#[tokio::test]
+async fn the_operators_slider_caps_what_cellguard_commands() {
+    let sim = sim("3.15.0.1");
+    // The operator set 40 % on the pendant before cellguard took the mask.
+    assert_eq!(sim.control("slider 0.4"), "ok");
+    let (_, ok) = sim.wait_for(WAIT, |s| s.target_speed_fraction == 0.4).await;
+    assert!(ok);
+    let mut c = client(&sim, task_style());
+    c.until_link_up().await;
+    c.command(RobotCommand::Resume).await;
+    c.command(RobotCommand::SetSpeedFraction(0.9)).await;
+    c.command(RobotCommand::SetSpeedFraction(0.25)).await;
+    let (s, ok) = sim
+        .wait_for(WAIT, |s| s.target_speed_fraction == 0.25)
+        .await;
+    assert!(ok, "a lower slider is commanded: {s:?}");
+    c.command(RobotCommand::SetSpeedFraction(1.0)).await;
+    let (s, ok) = sim.wait_for(WAIT, |s| s.target_speed_fraction == 0.4).await;
+    assert!(ok, "capped at the operator's 0.4: {s:?}");
+    let (s, above) = sim
+        .wait_for(Duration::from_millis(300), |s| {
+            s.target_speed_fraction > 0.4
+        })
+        .await;
+    assert!(!above, "above the operator's slider: {s:?}");
 }
 
 #[tokio::test]

@@ -648,6 +648,23 @@ impl Controller {
         self.inputs.get(name).map(|s| s.value)
     }
 
+    /// The host descheduled the simulator for `dt` seconds beyond one period (the tick loop
+    /// steps the due ticks at once). A client could not have been heard during it: its input
+    /// packages wait in the socket until the ticks are done. So the stall does not count
+    /// against `rtde_set_watchdog` (a real controller never stalls; this keeps a loaded test
+    /// machine from firing the watchdog on a client that wrote on time).
+    pub fn host_stalled(&mut self, dt: f64) {
+        if !(dt.is_finite() && dt > 0.0) {
+            return;
+        }
+        if let Some(w) = &mut self.watchdog {
+            w.armed_at += dt;
+        }
+        for slot in self.inputs.values_mut() {
+            slot.written_at += dt;
+        }
+    }
+
     /// Advances the controller by `dt` seconds.
     pub fn step(&mut self, dt: f64) {
         let dt = if dt.is_finite() {

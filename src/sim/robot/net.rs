@@ -71,6 +71,9 @@ pub(super) async fn tick_loop(shared: Arc<Shared>) {
             let mut c = shared.lock();
             // At most one second of catch-up, so a stalled process does not spin afterwards.
             let steps = due.saturating_sub(done).clamp(1, shared.tick_hz as u64);
+            if steps > 1 {
+                c.host_stalled((steps - 1) as f64 / shared.tick_hz);
+            }
             for _ in 0..steps {
                 c.step(1.0 / shared.tick_hz);
             }

@@ -48,6 +48,9 @@ pub struct RobotLinkConfigRaw {
     pub stop_signal_output: Option<i64>,
     /// `max_speed_fraction`: cellguard never commands a higher slider (default 1.0).
     pub max_speed_fraction: Option<f64>,
+    /// `cap_at_pendant_slider`: read the operator's slider before taking the mask and never
+    /// command more than it (default true).
+    pub cap_at_pendant_slider: Option<bool>,
     /// `connect_timeout_ms` (default 2000).
     pub connect_timeout_ms: Option<u64>,
     /// `link_timeout_ms`: no RTDE data for this long drops the link (default 500).
@@ -224,6 +227,9 @@ pub struct RobotLinkConfig {
     pub stop_signal_output: Option<u8>,
     /// The highest slider cellguard commands (`max_speed_fraction`).
     pub max_speed_fraction: f64,
+    /// Whether the operator's slider, as read at the first connect before cellguard takes the
+    /// mask, caps every slider cellguard commands (`cap_at_pendant_slider`).
+    pub cap_at_pendant_slider: bool,
     /// The slider every stop drives to and holds (`[safety] min_speed_fraction`, filled in by
     /// `Config`): a second channel beside the stop command.
     pub floor_speed_fraction: f64,
@@ -259,6 +265,7 @@ impl RobotLinkConfig {
             watchdog_action: WatchdogAction::Stop,
             stop_signal_output: None,
             max_speed_fraction: 1.0,
+            cap_at_pendant_slider: true,
             floor_speed_fraction: 0.05,
             connect_timeout: Duration::from_secs(2),
             link_timeout: Duration::from_millis(500),
@@ -559,6 +566,7 @@ pub fn validate(
         watchdog_action,
         stop_signal_output,
         max_speed_fraction,
+        cap_at_pendant_slider: raw.cap_at_pendant_slider.unwrap_or(true),
         // Filled in from `[safety] min_speed_fraction` by `Config`.
         floor_speed_fraction: 0.0,
         connect_timeout,

@@ -3,7 +3,7 @@
 //! maps `RobotCommand`s onto URScript programs, dashboard calls and slider writes, and runs
 //! the task style's waypoint cycle (advance when a waypoint is reached, never re-send while moving).
 
-use crate::core::RobotCommand;
+use crate::core::{RobotCommand, RobotFinding};
 use crate::protocol::rtde::runtime_state;
 use crate::protocol::urscript::{format_joints, format_number, quote, write_def};
 
@@ -24,6 +24,29 @@ pub const STANDSTILL_RAD_S: f64 = 0.01;
 pub const STOP_REACTION_ALLOWANCE_S: f64 = 0.5;
 /// Shortest spacing of re-sent stops (controller time, s).
 pub const STOP_RESEND_SPACING_S: f64 = 0.1;
+/// RTDE periods within which `target_speed_fraction` must show the slider cellguard wrote,
+/// counted from the first sample that reflects the write (issue 10).
+pub const SLIDER_READBACK_PERIODS: f64 = 3.0;
+/// Difference between the written and the reported slider that counts as equal (the
+/// controller reports the double it was sent; this only absorbs rounding).
+pub const SLIDER_TOLERANCE: f64 = 1e-4;
+
+/// A slider fraction for a cause: three decimals, trailing zeros dropped (`1`, `0.05`).
+pub fn fraction_text(f: f64) -> String {
+    let t = format!("{f:.3}");
+    let t = t.trim_end_matches('0').trim_end_matches('.');
+    t.to_owned()
+}
+
+/// The slider readback check: what was written, from which heartbeat on, and since when the
+/// robot reports something else.
+#[derive(Debug, Clone, Default, PartialEq)]
+struct SliderCheck {
+    /// The fraction written and the heartbeat of the first package that carried it.
+    written: Option<(f64, i32)>,
+    /// Controller time of the first sample reflecting the write that showed another value.
+    mismatch_since: Option<f64>,
+}
 
 /// One state sample as the task reads it from RTDE.
 #[derive(Debug, Clone, PartialEq)]
@@ -54,6 +77,9 @@ pub struct Sample {
     pub safety_status_bits: u32,
     /// `actual_digital_input_bits`, when the recipe has it (a reset button is configured).
     pub digital_inputs: Option<u64>,
+    /// The heartbeat register read back: the newest of cellguard's input packages the
+    /// controller had applied when it sampled this (`None` if the recipe lacks it).
+    pub heartbeat_echo: Option<i32>,
 }
 
 /// Something the task must do on the wire.
@@ -135,6 +161,22 @@ pub struct Control {
     pub own_pause: Option<String>,
     /// Stops re-sent because the arm kept moving (every rung counts).
     pub escalations: u64,
+    /// RTDE period of the session, s.
+    period_s: f64,
+    cap_at_pendant_slider: bool,
+    /// The operator's slider as read before cellguard first took the mask.
+    pendant_slider: Option<f64>,
+    /// Whether a package with the slider mask set has been written (the pendant's value is
+    /// no longer the operator's after that).
+    mask_taken: bool,
+    slider_check: SliderCheck,
+    slider_finding: Option<RobotFinding>,
+    /// A refused dashboard command, and whether the core has been told.
+    refusal: Option<(RobotFinding, bool)>,
+    /// `is in remote control` answered false.
+    pub local_mode: bool,
+    /// Identity differences found at connect (model, controller, TCP).
+    pub identity: Vec<RobotFinding>,
 }
 
 impl Control {
@@ -163,6 +205,140 @@ impl Control {
             }),
             own_pause: None,
             escalations: 0,
+            period_s: 0.008,
+            cap_at_pendant_slider: cfg.cap_at_pendant_slider,
+            pendant_slider: None,
+            mask_taken: false,
+            slider_check: SliderCheck::default(),
+            slider_finding: None,
+            refusal: None,
+            local_mode: false,
+            identity: Vec::new(),
+        }
+    }
+
+    /// A new session at `frequency_hz`: the readback check starts afresh (the controller may
+    /// have restarted; its registers with it).
+    pub fn session_started(&mut self, frequency_hz: f64) {
+        self.period_s = 1.0 / frequency_hz.max(1.0);
+        self.slider_check = SliderCheck::default();
+        self.slider_finding = None;
+        self.refusal = None;
+    }
+
+    /// Whether the operator's slider still needs reading (nothing written with the mask yet).
+    pub fn needs_pendant_slider(&self) -> bool {
+        self.cap_at_pendant_slider && !self.mask_taken && self.pendant_slider.is_none()
+    }
+
+    /// The operator's slider, read before cellguard takes the mask: with
+    /// `cap_at_pendant_slider` cellguard never commands more. A slider below the floor is
+    /// taken as the floor (a zero slider would protective-stop the robot on the next move).
+    pub fn set_pendant_slider(&mut self, fraction: f64) {
+        if !fraction.is_finite() {
+            return;
+        }
+        let f = fraction.clamp(0.0, 1.0);
+        tracing::info!(
+            pendant_slider = f,
+            "operator's speed slider read before taking the mask"
+        );
+        self.pendant_slider = Some(f);
+        let ceiling = self.ceiling();
+        if let Some(v) = &mut self.slider {
+            *v = v.min(ceiling);
+        }
+    }
+
+    /// The highest slider cellguard commands: `max_speed_fraction`, and the operator's
+    /// slider when it caps (never below the floor).
+    pub fn ceiling(&self) -> f64 {
+        let pendant = self
+            .pendant_slider
+            .filter(|_| self.cap_at_pendant_slider)
+            .unwrap_or(1.0);
+        self.max_speed_fraction
+            .min(pendant.max(self.floor_speed_fraction))
+    }
+
+    /// An input package carrying heartbeat `heartbeat` was written.
+    pub fn wrote_inputs(&mut self, heartbeat: i32) {
+        match self.slider {
+            Some(v) => {
+                self.mask_taken = true;
+                if self.slider_check.written.map(|(w, _)| w) != Some(v) {
+                    self.slider_check = SliderCheck {
+                        written: Some((v, heartbeat)),
+                        mismatch_since: None,
+                    };
+                }
+            }
+            None => self.slider_check = SliderCheck::default(),
+        }
+    }
+
+    /// The readback check on one sample: a sample that reflects the write (its heartbeat echo
+    /// at or after the package that carried the value) must show the value; a difference
+    /// that lasts [`SLIDER_READBACK_PERIODS`] is `slider_not_effective`, cleared by the
+    /// next sample that agrees.
+    fn check_slider(&mut self, s: &Sample) {
+        let (Some((v, h0)), Some(echo)) = (self.slider_check.written, s.heartbeat_echo) else {
+            return;
+        };
+        if echo.wrapping_sub(h0) < 0 {
+            return; // the controller has not applied the write yet
+        }
+        let reported = s.target_speed_fraction;
+        if (reported - v).abs() <= SLIDER_TOLERANCE {
+            self.slider_check.mismatch_since = None;
+            if self.slider_finding.take().is_some() {
+                tracing::info!(slider = v, "the robot's slider follows cellguard again");
+            }
+            return;
+        }
+        let since = *self.slider_check.mismatch_since.get_or_insert(s.timestamp);
+        // The first differing sample is period 0; the fourth (three periods later) trips.
+        let periods = (s.timestamp - since) / self.period_s;
+        if periods >= SLIDER_READBACK_PERIODS - 0.5 && self.slider_finding.is_none() {
+            tracing::error!(
+                commanded = v,
+                reported,
+                "the robot's slider does not follow cellguard's: another RTDE client, a fieldbus or the pendant overrides it"
+            );
+            self.slider_finding = Some(RobotFinding::SliderNotEffective {
+                commanded: fraction_text(v),
+                reported: fraction_text(reported),
+            });
+        }
+    }
+
+    /// The controller refused a dashboard command: a fault whose cause carries the reply.
+    /// Held until the core has been told and the arm is seen standing still.
+    pub fn refused(&mut self, command: &str, reply: &str) {
+        self.refusal = Some((
+            RobotFinding::CommandRefused {
+                command: command.to_owned(),
+                reply: reply.to_owned(),
+            },
+            false,
+        ));
+    }
+
+    /// Everything found wrong now, in a fixed order (identity first: it explains the rest).
+    pub fn findings(&self) -> Vec<RobotFinding> {
+        let mut v = self.identity.clone();
+        if self.local_mode {
+            v.push(RobotFinding::NotInRemoteControl);
+        }
+        v.extend(self.refusal.iter().map(|(f, _)| f.clone()));
+        v.extend(self.slider_finding.iter().cloned());
+        v
+    }
+
+    /// The core now knows [`findings`](Control::findings).
+    pub fn findings_delivered(&mut self) {
+        if let Some((_, told)) = &mut self.refusal {
+            *told = true;
         }
     }
 
@@ -313,9 +489,9 @@ impl Control {
                 if f.is_finite() {
                     // Never above the cap; while stopped the slider stays at the floor.
                     let ceiling = if self.stopped {
-                        self.floor_speed_fraction
+                        self.floor_speed_fraction.min(self.ceiling())
                     } else {
-                        self.max_speed_fraction
+                        self.ceiling()
                     };
                     self.slider = Some(f.clamp(0.0, ceiling));
                 }
@@ -331,7 +507,7 @@ impl Control {
                 self.stopped = true;
                 self.sent = None;
                 // The slider is a second channel: down to the floor with every stop.
-                self.slider = Some(self.floor_speed_fraction);
+                self.slider = Some(self.floor_speed_fraction.min(self.ceiling()));
                 // A stop while stopped keeps the running supervision (its start time).
                 if self.asserted.is_none() {
                     self.asserted = Some(Asserted {
@@ -376,6 +552,12 @@ impl Control {
     /// Follows the task cycle on each new sample.
     pub fn on_sample(&mut self, s: &Sample) -> Vec<Action> {
         self.last_timestamp = Some(s.timestamp);
+        self.check_slider(s);
+        let still = s.qd.iter().all(|v| v.abs() <= STANDSTILL_RAD_S);
+        if still && self.refusal.as_ref().is_some_and(|(_, told)| *told) {
+            // The refused command's job is done by the ladder (or was not needed).
+            self.refusal = None;
+        }
         if self.stopped {
             return self.supervise_stop(s);
         }
@@ -460,6 +642,7 @@ mod tests {
             robot_status_bits: 3,
             safety_status_bits: 1,
             digital_inputs: None,
+            heartbeat_echo: None,
         }
     }
 

@@ -64,10 +64,10 @@ impl DashboardClient {
         let reply = self.command(cmd).await?;
         match cmd.success_reply() {
             Some(expected) if reply == expected => Ok(()),
-            Some(_) => Err(RobotLinkError::Dashboard(format!(
-                "{:?} answered {reply:?}",
-                cmd.as_line().trim_end()
-            ))),
+            Some(_) => Err(RobotLinkError::Refused {
+                command: cmd.as_line().trim_end().to_owned(),
+                reply,
+            }),
             None => Ok(()),
         }
     }
