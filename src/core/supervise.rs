@@ -1,7 +1,10 @@
 //! Stop supervision (issue 10; ISO 10218-1 5.10.2: a monitored stop is one whose standstill is
 //! monitored). In every stopped state the robot's reported joint speeds must stay inside an
-//! envelope derived from the commanded deceleration: full speed for the reaction time, then
-//! falling at the commanded deceleration, plus a speed tolerance. Motion outside it (a stop
+//! envelope derived from the commanded deceleration: during the reaction time the robot is
+//! still doing what it did before the stop reached it (an arm that was accelerating goes on
+//! accelerating, and the core's last report may be a few periods old), so the envelope's start
+//! speed is the highest speed reported until the reaction time ends; from then on the speed
+//! must fall at the commanded deceleration, plus a speed tolerance. Motion outside it (a stop
 //! that does not bite, motion starting again, a program someone else started) trips the
 //! supervisor, and the core faults with `stop_not_effective` until the arm stands still.
 //! Pure: time and reports come in as arguments.
@@ -73,6 +76,15 @@ impl StopSupervisor {
         };
         let v = s.qd.iter().fold(0.0f64, |m, x| m.max(x.abs()));
         let v = if v.is_finite() { v } else { f64::INFINITY };
+        if let Some(e) = &mut self.envelope
+            && v.is_finite()
+            && now.saturating_duration_since(e.at).as_secs_f64() <= STOP_REACTION_S
+        {
+            // The stop has not reached the arm yet: whatever it does now is where the
+            // deceleration starts from. (Before this, an arm accelerating out of a ramp tripped
+            // the supervisor a few milliseconds after the stop, on a loaded host.)
+            e.v0 = e.v0.max(v);
+        }
         if v > self.allowed_speed(now) {
             self.tripped = true;
         } else if v <= STOP_SPEED_TOLERANCE_RAD_S {
@@ -130,6 +142,39 @@ mod tests {
     }
 
     #[test]
+    fn an_arm_still_accelerating_when_the_stop_reaches_it_decelerates_from_its_peak() {
+        let mut sup = StopSupervisor::default();
+        // The core's last report said 0.2 rad/s; the arm was accelerating at 2 rad/s².
+        sup.arm(at(10.0), 0.2, 3.0);
+        for i in 0..=30 {
+            let t = 10.0 + f64::from(i) * 0.01;
+            assert!(
+                !sup.observe(at(t), Some(&status(0.2 + 2.0 * (t - 10.0)))),
+                "t={t}"
+            );
+        }
+        // Peak 0.8 rad/s at the end of the reaction time; then 3 rad/s² down from it.
+        assert!(!sup.observe(at(10.4), Some(&status(0.5))));
+        assert!(
+            sup.observe(at(10.45), Some(&status(0.8))),
+            "still at its peak after the reaction time"
+        );
+        assert!(sup.tripped());
+        assert!(
+            !sup.observe(at(11.0), Some(&status(0.0))),
+            "standstill clears"
+        );
+    }
+
+    #[test]
+    fn a_foreign_motion_at_the_stop_trips_right_after_the_reaction_time() {
+        let mut sup = StopSupervisor::default();
+        sup.arm(at(10.0), 1.0, 3.0);
+        assert!(!sup.observe(at(10.2), Some(&status(1.0))));
+        assert!(sup.observe(at(10.33), Some(&status(1.0))), "never slowed");
+    }
+
+    #[test]
     fn the_startup_stop_allows_no_motion() {
         let mut sup = StopSupervisor::default();
         assert!(!sup.observe(at(0.0), Some(&status(0.01))));
@@ -143,9 +188,11 @@ mod tests {
         fn motion_beyond_the_envelope_always_trips(
             v0 in 0.0f64..3.0,
             a in 0.5f64..10.0,
-            t in 0.0f64..5.0,
+            t in (STOP_REACTION_S + 0.001)..5.0,
             excess in 0.001f64..2.0,
         ) {
+            // (During the reaction time the arm's own speed raises the envelope's start: it
+            // is still doing what it did before the stop reached it.)
             let mut sup = StopSupervisor::default();
             sup.arm(at(1.0), v0, a);
             let now = at(1.0 + t);
