@@ -119,6 +119,13 @@ pub enum RobotFinding {
     },
     /// The robot is in local control while a stop channel needs remote control.
     NotInRemoteControl,
+    /// cellguard's own task program ended while motion was allowed, away from its waypoint
+    /// (the robot's RTDE watchdog, the pendant's stop, a runtime error): the robot stands still
+    /// while the state says it may move, and restarting it is a start.
+    ProgramEnded {
+        /// The program's name.
+        program: String,
+    },
     /// Model, controller generation or TCP differ from the config.
     Mismatch {
         /// `model`, `controller` or `tcp`.
@@ -146,6 +153,7 @@ impl RobotFinding {
                 Cause::CommandRefused { command, reply }
             }
             RobotFinding::NotInRemoteControl => Cause::RobotNotInRemoteControl,
+            RobotFinding::ProgramEnded { program } => Cause::RobotProgramEnded { program },
             RobotFinding::Mismatch {
                 what,
                 config,

@@ -105,6 +105,7 @@ impl RestartClass {
             | Cause::SliderNotEffective { .. }
             | Cause::CommandRefused { .. }
             | Cause::RobotNotInRemoteControl
+            | Cause::RobotProgramEnded { .. }
             | Cause::RobotMismatch { .. } => RestartClass::RobotFault,
             Cause::ImplausibleCamera { .. } | Cause::ImplausibleRobot { .. } => {
                 RestartClass::ImplausibleData

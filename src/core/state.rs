@@ -73,6 +73,13 @@ pub enum Cause {
     /// A configured stop channel needs remote control (e-Series) and the robot is in local
     /// mode: the dashboard and the script ports refuse cellguard's commands.
     RobotNotInRemoteControl,
+    /// cellguard's task program ended without the core asking (the robot's RTDE watchdog, the
+    /// pendant, a runtime error). Sending it again is a start, so it goes through the restart
+    /// policy like any robot fault instead of the link restarting it by itself.
+    RobotProgramEnded {
+        /// The program's name.
+        program: String,
+    },
     /// The robot is not the one the config describes (model, controller generation, TCP).
     RobotMismatch {
         /// What differs (`model`, `controller`, `tcp`).
@@ -148,6 +155,7 @@ impl Cause {
             Cause::SliderNotEffective { .. } => "slider_not_effective",
             Cause::CommandRefused { .. } => "command_refused",
             Cause::RobotNotInRemoteControl => "robot_not_in_remote_control",
+            Cause::RobotProgramEnded { .. } => "robot_program_ended",
             Cause::RobotMismatch { .. } => "robot_mismatch",
             Cause::Shutdown => "shutdown",
             Cause::LatchStateLost => "latch_state_lost",
@@ -176,6 +184,7 @@ impl fmt::Display for Cause {
                 reported,
             } => write!(f, "(commanded {commanded}, robot {reported})"),
             Cause::CommandRefused { command, reply } => write!(f, "({command}: {reply:?})"),
+            Cause::RobotProgramEnded { program } => write!(f, "({program})"),
             Cause::RobotMismatch {
                 what,
                 config,

@@ -23,7 +23,7 @@ use cellguard::config::Config;
 use cellguard::demo::{DEMO_CONFIG, sim_config_text};
 use cellguard::sim::camera::{Scenario, SimCamera, SimCameraHandle, SimCameraOptions};
 use cellguard::sim::robot::{SimPorts, SimRobot, SimRobotHandle, SimRobotOptions, SimState};
-use cellguard::tasks::http::Status;
+use cellguard::tasks::http::{StateEvent, Status};
 use cellguard::telemetry::LogHandle;
 
 use crate::util::temp_dir;
@@ -130,6 +130,31 @@ async fn status_until(
     }
 }
 
+/// Waits until the status history holds a state change after `after_ms` that `pred` accepts,
+/// and returns the first such. The history is kept by the daemon, so a state that came and
+/// went while the test was descheduled still counts, and an earlier unrelated fault (a loaded
+/// machine's watchdog trip) does not stand in for the one the test provokes.
+async fn event_after(
+    status: &mut watch::Receiver<Arc<Status>>,
+    what: &str,
+    after_ms: u64,
+    pred: impl Fn(&StateEvent) -> bool,
+) -> StateEvent {
+    let s = status_until(status, what, |s| {
+        s.events.iter().any(|e| e.t_ms > after_ms && pred(e))
+    })
+    .await;
+    s.events
+        .iter()
+        .find(|e| e.t_ms > after_ms && pred(e))
+        .cloned()
+        .expect("the event the wait found")
+}
+
+fn camera_fault(e: &StateEvent) -> bool {
+    e.state == "fault" && e.cause.as_deref().is_some_and(|c| c.contains("camera"))
+}
+
 /// The state changes a status snapshot remembers, for failure messages.
 fn history(s: &Status) -> String {
     s.events
@@ -144,7 +169,7 @@ fn history(s: &Status) -> String {
 /// another races the scenario's clock: on a loaded machine a camera goes stale for a moment
 /// (a legitimate `fault`, then a slow ramp back up), and the sequential waits can miss a whole
 /// phase. The recorder sees every tick, so the assertions hold however the phases are timed.
-#[derive(Default)]
+#[derive(Debug, Default)]
 struct Observed {
     full_speed_in_normal: bool,
     slowed_in_reduced_speed: bool,
@@ -513,16 +538,21 @@ async fn approach_slows_stops_and_resumes(law: &str) {
                     .any(|e| e.t_ms > stop.t_ms && e.state == "normal")
         })
         .await;
-        until(
-            "the robot moving again in normal after resting in the stop",
-            || {
-                observed
-                    .lock()
-                    .map(|o| o.moving_in_normal_after_stop)
-                    .unwrap_or(false)
-            },
-        )
-        .await;
+        let deadline = tokio::time::Instant::now() + WAIT;
+        loop {
+            let summary = match observed.lock() {
+                Ok(o) if o.moving_in_normal_after_stop => break,
+                Ok(o) => format!("{o:?}"),
+                Err(_) => "poisoned".to_owned(),
+            };
+            assert!(
+                tokio::time::Instant::now() < deadline,
+                "the robot never moved again in normal after resting in the stop: {summary}; \
+                 state changes: {}",
+                history(&status.borrow())
+            );
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
         done.store(true, Ordering::Relaxed);
         resumed
     };
@@ -671,6 +701,7 @@ async fn a_silent_or_garbled_camera_stops_the_robot_until_it_recovers() {
 ]";
     let cell = start_cell(scenario_with_camera_events("faults", FAR, events), |t| t).await;
     let mut status = cell.daemon.status.clone();
+    let mut after_ms = 0;
     for fault in ["silence", "garbage"] {
         robot_until(
             &cell.sim,
@@ -678,33 +709,46 @@ async fn a_silent_or_garbled_camera_stops_the_robot_until_it_recovers() {
             full_speed,
         )
         .await;
-        let s = status_until(&mut status, &format!("in fault during the {fault}"), |s| {
-            s.state == "fault"
-        })
-        .await;
-        assert!(
-            s.cause.as_deref().is_some_and(|c| c.contains("camera")),
-            "fault cause {:?}",
-            s.cause
-        );
-        robot_stops(&cell.sim, &format!("still during the {fault}")).await;
-        status_until(
+        let faulted = event_after(
             &mut status,
-            &format!("out of fault after the {fault}"),
-            |s| s.state != "fault",
+            &format!("in a camera fault during the {fault}"),
+            after_ms,
+            camera_fault,
         )
         .await;
+        robot_stops(&cell.sim, &format!("still during the {fault}")).await;
+        let out = event_after(
+            &mut status,
+            &format!("out of fault after the {fault}"),
+            faulted.t_ms,
+            |e| e.state != "fault",
+        )
+        .await;
+        after_ms = out.t_ms;
     }
     robot_until(&cell.sim, "moving after the faults", moving).await;
-    let (code, body) = http_async(cell.daemon.http_addr, "GET", "/metrics", vec![]).await;
-    assert_eq!(code, 200);
-    let samples = parse_prometheus(&body);
-    let rejected = samples
-        .iter()
-        .filter(|(n, l, _)| n == "cellguard_frames_rejected_total" && l.contains("camera=\"cam0\""))
-        .map(|(_, _, v)| *v)
-        .sum::<f64>();
-    assert!(rejected > 0.0, "garbage was not counted as rejected");
+    // The garbage is counted as rejected frames. (Polled: on a loaded machine the fault the
+    // loop saw may have been a momentary stale camera before the garbage began.)
+    let deadline = tokio::time::Instant::now() + WAIT;
+    loop {
+        let (code, body) = http_async(cell.daemon.http_addr, "GET", "/metrics", vec![]).await;
+        assert_eq!(code, 200);
+        let rejected = parse_prometheus(&body)
+            .iter()
+            .filter(|(n, l, _)| {
+                n == "cellguard_frames_rejected_total" && l.contains("camera=\"cam0\"")
+            })
+            .map(|(_, _, v)| *v)
+            .sum::<f64>();
+        if rejected > 0.0 {
+            break;
+        }
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "garbage was not counted as rejected"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
     cell.stop().await;
 }
 
@@ -716,19 +760,20 @@ async fn a_frozen_camera_stops_the_robot_until_it_recovers() {
     let cell = start_cell(scenario_with_camera_events("frozen", FAR, events), |t| t).await;
     let mut status = cell.daemon.status.clone();
     robot_until(&cell.sim, "at full speed before the freeze", full_speed).await;
-    let s = status_until(&mut status, "in fault during the freeze", |s| {
-        s.state == "fault"
-    })
+    let faulted = event_after(
+        &mut status,
+        "in a camera fault during the freeze",
+        0,
+        camera_fault,
+    )
     .await;
-    assert!(
-        s.cause.as_deref().is_some_and(|c| c.contains("camera")),
-        "fault cause {:?}",
-        s.cause
-    );
     robot_stops(&cell.sim, "still during the freeze").await;
-    status_until(&mut status, "out of fault after the freeze", |s| {
-        s.state != "fault"
-    })
+    event_after(
+        &mut status,
+        "out of fault after the freeze",
+        faulted.t_ms,
+        |e| e.state != "fault",
+    )
     .await;
     robot_until(&cell.sim, "moving after the freeze", moving).await;
     let (code, body) = http_async(cell.daemon.http_addr, "GET", "/metrics", vec![]).await;
@@ -810,6 +855,63 @@ impl Drop for Proxy {
     fn drop(&mut self) {
         self.cancel.cancel();
     }
+}
+
+/// Someone else ends cellguard's task program while the robot may move (here the pendant's
+/// stop; the robot's RTDE watchdog on a loaded host does the same). The link does not restart
+/// it by itself: the core faults with `robot_program_ended`, and the demo's restart policy
+/// (`robot_fault = "auto"`) then sends it again after the resume delay. Before this, the
+/// state said `normal` while the arm stood still for good.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_task_program_ended_by_someone_else_faults_and_restarts_only_through_the_policy() {
+    let cell = start_cell(scenario("far", FAR, ""), |t| t).await;
+    let mut status = cell.daemon.status.clone();
+    robot_until(&cell.sim, "at full speed", full_speed).await;
+    let ended = |s: &Status| {
+        s.events.iter().any(|e| {
+            e.state == "fault" && e.cause.as_deref() == Some("robot_program_ended(cellguard_task)")
+        })
+    };
+    // A stop that lands between two waypoints ends a program that had finished anyway, and the
+    // link sends the next one: press stop again until one ends a program on its way.
+    let mut pressed = 0;
+    let faulted = loop {
+        assert_eq!(cell.sim.control("stop"), "ok");
+        pressed += 1;
+        let seen = tokio::time::timeout(Duration::from_secs(5), async {
+            loop {
+                let current = Arc::clone(&status.borrow_and_update());
+                if ended(&current) || status.changed().await.is_err() {
+                    return current;
+                }
+            }
+        })
+        .await;
+        match seen {
+            Ok(s) if ended(&s) => break s,
+            _ => assert!(
+                pressed < 8,
+                "no fault(robot_program_ended) after {pressed} stops; state changes: {}",
+                history(&status.borrow())
+            ),
+        }
+    };
+    let fault_at = faulted
+        .events
+        .iter()
+        .rev()
+        .find(|e| e.cause.as_deref() == Some("robot_program_ended(cellguard_task)"))
+        .map(|e| e.t_ms)
+        .expect("the fault event");
+    status_until(&mut status, "back to normal after the fault", |s| {
+        s.state == "normal"
+            && s.events
+                .iter()
+                .any(|e| e.t_ms > fault_at && e.state == "normal")
+    })
+    .await;
+    robot_until(&cell.sim, "at full speed again", full_speed).await;
+    cell.stop().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -17,6 +17,8 @@ pub const WAYPOINT_TOLERANCE_RAD: f64 = 1e-3;
 /// Controller time after sending a task program before a `STOPPED` away from the waypoint
 /// means the program failed (covers packets already in flight when it was sent).
 pub const PROGRAM_START_GRACE_S: f64 = 0.1;
+/// The name of the program cellguard runs in task style (also what the robot reports).
+pub const TASK_PROGRAM: &str = "cellguard_task";
 /// Joint speed below which the arm counts as standing still (rad/s).
 pub const STANDSTILL_RAD_S: f64 = 0.01;
 /// What a stop is allowed on top of `v0 / a` before it counts as not taking effect (s): the
@@ -173,6 +175,10 @@ pub struct Control {
     slider_finding: Option<RobotFinding>,
     /// A refused dashboard command, and whether the core has been told.
     refusal: Option<(RobotFinding, bool)>,
+    /// cellguard's task program ended by someone else's hand, and whether the core has been
+    /// told. Held until the core has stopped (its `Stop` after the fault), so the restart goes
+    /// through the core's restart policy and its `Resume`.
+    program_ended: Option<(RobotFinding, bool)>,
     /// `is in remote control` answered false.
     pub local_mode: bool,
     /// Identity differences found at connect (model, controller, TCP).
@@ -212,6 +218,7 @@ impl Control {
             slider_check: SliderCheck::default(),
             slider_finding: None,
             refusal: None,
+            program_ended: None,
             local_mode: false,
             identity: Vec::new(),
         }
@@ -224,6 +231,7 @@ impl Control {
         self.slider_check = SliderCheck::default();
         self.slider_finding = None;
         self.refusal = None;
+        self.program_ended = None;
     }
 
     /// Whether the operator's slider still needs reading (nothing written with the mask yet).
@@ -331,6 +339,7 @@ impl Control {
             v.push(RobotFinding::NotInRemoteControl);
         }
         v.extend(self.refusal.iter().map(|(f, _)| f.clone()));
+        v.extend(self.program_ended.iter().map(|(f, _)| f.clone()));
         v.extend(self.slider_finding.iter().cloned());
         v
     }
@@ -338,6 +347,9 @@ impl Control {
     /// The core now knows [`findings`](Control::findings).
     pub fn findings_delivered(&mut self) {
         if let Some((_, told)) = &mut self.refusal {
+            *told = true;
+        }
+        if let Some((_, told)) = &mut self.program_ended {
             *told = true;
         }
     }
@@ -453,7 +465,7 @@ impl Control {
     /// `def cellguard_task(): rtde_set_watchdog(..) movej(waypoint, a, v) end`.
     pub fn task_program(&self, q: &[f64; 6], a: f64, v: f64) -> String {
         write_def(
-            "cellguard_task",
+            TASK_PROGRAM,
             &[
                 self.watchdog_line(),
                 format!(
@@ -558,6 +570,11 @@ impl Control {
             // The refused command's job is done by the ladder (or was not needed).
             self.refusal = None;
         }
+        if self.stopped && self.program_ended.as_ref().is_some_and(|(_, told)| *told) {
+            // The core has faulted and stopped; its next Resume (as its restart policy
+            // allows) sends the program again.
+            self.program_ended = None;
+        }
         if self.stopped {
             return self.supervise_stop(s);
         }
@@ -599,12 +616,19 @@ impl Control {
         }
         if age > PROGRAM_START_GRACE_S && (sent.seen_playing || age > 1.0) {
             // Someone else stopped our program (a watchdog, the pendant, a runtime error). The
-            // cycle waits for the core's next Stop/Resume instead of restarting by itself.
+            // link never restarts it by itself (that would be a start): the core is told, faults
+            // and stops, and its restart policy decides when the next Resume sends it again.
             tracing::warn!(
                 waypoint = sent.waypoint,
-                "task program ended away from its waypoint; waiting for a resume"
+                "task program ended away from its waypoint; the core decides the restart"
             );
             self.sent = None;
+            self.program_ended = Some((
+                RobotFinding::ProgramEnded {
+                    program: TASK_PROGRAM.to_owned(),
+                },
+                false,
+            ));
         }
         Vec::new()
     }
@@ -692,6 +716,42 @@ mod tests {
             Some(&sample(2.0, 0.2, runtime_state::STOPPED)),
         );
         assert!(matches!(&resume[1], Action::Program(p) if p.contains("movej([0.5, 0.0")));
+    }
+
+    #[test]
+    fn a_task_program_ended_by_someone_else_is_a_finding_until_the_core_has_stopped() {
+        let mut c = Control::new(&task_cfg());
+        c.on_sample(&sample(1.0, 0.3, runtime_state::STOPPED));
+        c.on_command(&RobotCommand::Resume, None);
+        c.on_sample(&sample(1.002, 0.3, runtime_state::PLAYING));
+        assert!(c.findings().is_empty());
+        // The watchdog (or the pendant) stopped it halfway: never restarted by the link.
+        let after = c.on_sample(&sample(1.5, 0.2, runtime_state::STOPPED));
+        assert!(
+            after.is_empty(),
+            "the link restarted the program itself: {after:?}"
+        );
+        let ended = vec![RobotFinding::ProgramEnded {
+            program: TASK_PROGRAM.to_owned(),
+        }];
+        assert_eq!(c.findings(), ended);
+        assert!(
+            c.on_sample(&sample(1.6, 0.2, runtime_state::STOPPED))
+                .is_empty()
+        );
+        // Delivered, but the core has not stopped yet: still reported.
+        c.findings_delivered();
+        c.on_sample(&sample(1.7, 0.2, runtime_state::STOPPED));
+        assert_eq!(c.findings(), ended);
+        // The core's fault stop; then the finding clears and the core's Resume sends it again.
+        c.on_command(&RobotCommand::Stop { deceleration: 2.0 }, None);
+        c.on_sample(&sample(1.8, 0.2, runtime_state::STOPPED));
+        assert!(c.findings().is_empty());
+        let resume = c.on_command(
+            &RobotCommand::Resume,
+            Some(&sample(3.0, 0.2, runtime_state::STOPPED)),
+        );
+        assert!(matches!(&resume[1], Action::Program(p) if p.contains("movej([0.0, 0.0")));
     }
 
     #[test]
