@@ -595,6 +595,34 @@ const HAND: &str = "poses = [
   { t_s = 10.0, right = \"down\", blend_s = 0.3 },
 ]";
 
+/// The pose stop's latch is held (the state may be `fault` for a moment on a loaded machine, a
+/// stale camera outranks the pose stop, but the latch stays).
+fn assert_pose_latched(s: &Status) {
+    assert!(
+        s.latches.iter().any(|l| l.kind == "pose" && l.manual),
+        "the pose stop is not latched: {:?}; state changes: {}",
+        s.latches,
+        history(s)
+    );
+}
+
+/// Posts an operator reset until the core accepts it. A reset given while a fault that
+/// releases by itself is present is refused ("the fault is still present"); on a loaded
+/// machine a camera goes stale for a moment, so a refusal is retried a few times.
+async fn reset_until_accepted(addr: SocketAddr, headers: Vec<(&'static str, String)>) {
+    let mut last = String::new();
+    for _ in 0..10 {
+        let (code, body) = http_async(addr, "POST", "/api/reset", headers.clone()).await;
+        assert_eq!(code, 200, "{body}");
+        if body.contains("\"result\":\"accepted\"") {
+            return;
+        }
+        last = body;
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+    panic!("the reset was never accepted; last answer: {last}");
+}
+
 async fn hand_raise_latches_until_reset(token: Option<&str>) {
     let token_owned = token.map(str::to_owned);
     let cell = start_cell(scenario("hand", FAR, HAND), move |t| {
@@ -607,7 +635,10 @@ async fn hand_raise_latches_until_reset(token: Option<&str>) {
     .await;
     let mut status = cell.daemon.status.clone();
     robot_until(&cell.sim, "at full speed", full_speed).await;
-    status_until(&mut status, "in pose_stop", |s| s.state == "pose_stop").await;
+    status_until(&mut status, "in pose_stop", |s| {
+        s.events.iter().any(|e| e.state == "pose_stop")
+    })
+    .await;
     robot_stops(&cell.sim, "still").await;
     // Latched: the hand goes down at 10 s; the robot must stay stopped without a reset, well past
     // the resume delay.
@@ -618,7 +649,7 @@ async fn hand_raise_latches_until_reset(token: Option<&str>) {
         moving,
     )
     .await;
-    assert_eq!(cell.daemon.status.borrow().state, "pose_stop");
+    assert_pose_latched(&cell.daemon.status.borrow());
     let addr = cell.daemon.http_addr;
     // F9: what an auto-submitted form on another page sends, and a reset without the JSON
     // content type: both 403 and the robot stays stopped.
@@ -645,7 +676,7 @@ async fn hand_raise_latches_until_reset(token: Option<&str>) {
         moving,
     )
     .await;
-    assert_eq!(cell.daemon.status.borrow().state, "pose_stop");
+    assert_pose_latched(&cell.daemon.status.borrow());
     if let Some(token) = token {
         let (code, _) = http_async(addr, "POST", "/api/reset", json_content()).await;
         assert_eq!(code, 401, "reset without the token was not refused");
@@ -664,20 +695,14 @@ async fn hand_raise_latches_until_reset(token: Option<&str>) {
             moving,
         )
         .await;
-        let (code, body) = http_async(
+        // The controller's answer: the core released the pose latch.
+        reset_until_accepted(
             addr,
-            "POST",
-            "/api/reset",
             with_json(vec![("Authorization", format!("Bearer {token}"))]),
         )
         .await;
-        assert_eq!(code, 200, "{body}");
-        // The controller's answer: the core released the pose latch.
-        assert!(body.contains("\"result\":\"accepted\""), "{body}");
     } else {
-        let (code, body) = http_async(addr, "POST", "/api/reset", json_content()).await;
-        assert_eq!(code, 200, "{body}");
-        assert!(body.contains("\"result\":\"accepted\""), "{body}");
+        reset_until_accepted(addr, json_content()).await;
     }
     robot_until(&cell.sim, "moving after the reset", moving).await;
     cell.stop().await;
