@@ -39,7 +39,7 @@ use crate::tasks::latch_store::{self, LatchStore, Restored};
 use crate::tasks::reaction::ReactionCheck;
 use crate::tasks::reload::{self, ConfigState, ReloadTriggers, Reloader};
 use crate::tasks::robot::{RobotLinkStats, RobotTask};
-use crate::tasks::sensors::{self, SensorStats, Sensors, SensorsOptions};
+use crate::tasks::sensors::{self, SensorStats, Sensors, SensorsOptions, SensorsReconfigure};
 use crate::tasks::systemd::{self, Watchdog};
 use crate::telemetry::{self, LogHandle};
 
@@ -89,9 +89,17 @@ pub struct Daemon {
 }
 
 impl Daemon {
-    /// Binds every listener, starts every task, waits for the core's first snapshot and sends
-    /// `READY=1`.
+    /// [`Daemon::bind`], then [`Bound::spawn`]: binds every listener, starts every task, waits
+    /// for the core's first snapshot and sends `READY=1`.
     pub async fn start(options: DaemonOptions) -> anyhow::Result<Daemon> {
+        Ok(Daemon::bind(options).await?.spawn().await)
+    }
+
+    /// Everything that can fail, before anything runs (linkerd2-proxy's bind-then-spawn): the
+    /// listeners, the reload triggers, the latch state (restored, and the directory proven
+    /// writable), the channels and the tasks' values. An error here ends the start with
+    /// nothing spawned.
+    pub async fn bind(options: DaemonOptions) -> anyhow::Result<Bound> {
         let DaemonOptions {
             config,
             config_path,
@@ -165,11 +173,6 @@ impl Daemon {
         );
         let (status_tx, status_rx) = watch::channel(Arc::new(initial));
 
-        let root = CancellationToken::new();
-        let shutdown = CancellationToken::new();
-        let tracker = TaskTracker::new();
-        let (exit_tx, exit_rx) = mpsc::unbounded_channel::<TaskExit>();
-
         // Latch state: restore what the last run latched (F5), before the core sees any input.
         let store = LatchStore::new(&config.state.dir);
         let mut core = Controller::new(config.core.clone(), clock.now());
@@ -241,6 +244,122 @@ impl Daemon {
                 Watchdog::disabled()
             },
         };
+        let robot = RobotTask {
+            config: config.robot.clone(),
+            clock,
+            commands_rx,
+            inputs_tx: inputs_tx.clone(),
+            metrics: Arc::clone(&metrics),
+            stats: Arc::clone(&robot_stats),
+            liveness: Some(liveness.clone()),
+        };
+        Ok(Bound {
+            config,
+            config_path,
+            log,
+            clock,
+            metrics,
+            config_tx,
+            config_rx,
+            token_tx,
+            token_rx,
+            inputs_tx,
+            requests_tx,
+            status_rx,
+            http_listener,
+            http_addr,
+            sensors,
+            skeleton_addr,
+            depth_addr,
+            sensors_reconfigure,
+            triggers,
+            store,
+            latches_rx,
+            controller,
+            robot,
+            liveness,
+            robot_stats,
+        })
+    }
+}
+
+/// A daemon with every listener bound and every task built, nothing running yet
+/// ([`Daemon::bind`]); [`Bound::spawn`] starts it.
+pub struct Bound {
+    config: Arc<Config>,
+    config_path: Option<PathBuf>,
+    log: LogHandle,
+    clock: Clock,
+    metrics: Arc<Metrics>,
+    config_tx: watch::Sender<Arc<ConfigState>>,
+    config_rx: watch::Receiver<Arc<ConfigState>>,
+    token_tx: watch::Sender<Option<String>>,
+    token_rx: watch::Receiver<Option<String>>,
+    inputs_tx: mpsc::Sender<Stamped>,
+    requests_tx: mpsc::Sender<Request>,
+    status_rx: watch::Receiver<Arc<Status>>,
+    http_listener: tokio::net::TcpListener,
+    http_addr: SocketAddr,
+    sensors: Sensors,
+    skeleton_addr: SocketAddr,
+    depth_addr: SocketAddr,
+    sensors_reconfigure: SensorsReconfigure,
+    triggers: Option<ReloadTriggers>,
+    store: LatchStore,
+    latches_rx: watch::Receiver<Vec<PersistedLatch>>,
+    controller: ControllerTask,
+    robot: RobotTask,
+    liveness: Liveness,
+    robot_stats: Arc<RobotLinkStats>,
+}
+
+impl std::fmt::Debug for Bound {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Bound")
+            .field("http_addr", &self.http_addr)
+            .field("skeleton_addr", &self.skeleton_addr)
+            .field("depth_addr", &self.depth_addr)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Bound {
+    /// Spawns every task on one `TaskTracker` under the supervisor, waits for the core's first
+    /// snapshot (at most 5 s) and sends `READY=1`. Nothing here can fail: what could, did in
+    /// [`Daemon::bind`].
+    pub async fn spawn(self) -> Daemon {
+        let Bound {
+            config,
+            config_path,
+            log,
+            clock,
+            metrics,
+            config_tx,
+            config_rx,
+            token_tx,
+            token_rx,
+            inputs_tx,
+            requests_tx,
+            status_rx,
+            http_listener,
+            http_addr,
+            sensors,
+            skeleton_addr,
+            depth_addr,
+            sensors_reconfigure,
+            triggers,
+            store,
+            latches_rx,
+            controller,
+            robot,
+            liveness,
+            robot_stats,
+        } = self;
+        let root = CancellationToken::new();
+        let shutdown = CancellationToken::new();
+        let tracker = TaskTracker::new();
+        let (exit_tx, exit_rx) = mpsc::unbounded_channel::<TaskExit>();
+
         // The latch state writer ends after the controller (it writes the last list first);
         // it is tracked, so shutdown waits for it.
         tracker.spawn(latch_store::run_writer(
@@ -256,16 +375,7 @@ impl Daemon {
 
         // Robot link: not cancelled; it ends when the controller drops the command sender.
         spawn(&tracker, &exit_tx, "robot", {
-            let task = RobotTask {
-                config: config.robot.clone(),
-                clock,
-                commands_rx,
-                inputs_tx: inputs_tx.clone(),
-                metrics: Arc::clone(&metrics),
-                stats: Arc::clone(&robot_stats),
-                liveness: Some(liveness.clone()),
-            };
-            async move { task.run().await.map_err(anyhow::Error::from) }
+            async move { robot.run().await.map_err(anyhow::Error::from) }
                 .instrument(tracing::info_span!("robot", host = %config.robot.host))
         });
 
@@ -288,37 +398,12 @@ impl Daemon {
         drop(inputs_tx);
 
         // Config fan-out to the tasks that take live changes outside the core.
-        spawn(&tracker, &exit_tx, "config-fanout", {
-            let token = root.child_token();
-            let mut rx = config_rx.clone();
-            async move {
-                let mut generation = rx.borrow_and_update().generation;
-                // The camera table the sensors task started with: its restart-only keys stay.
-                let started_with = rx.borrow().config.cameras.clone();
-                loop {
-                    tokio::select! {
-                        () = token.cancelled() => return Ok(()),
-                        changed = rx.changed() => {
-                            if changed.is_err() {
-                                // The reload task is gone (demo: never started); nothing to fan out.
-                                token.cancelled().await;
-                                return Ok(());
-                            }
-                            let state = Arc::clone(&rx.borrow_and_update());
-                            if state.generation != generation {
-                                generation = state.generation;
-                                sensors_reconfigure.set_cameras(
-                                    crate::tasks::sensors::config::keep_restart_only(
-                                        &started_with,
-                                        &state.config.cameras,
-                                    ),
-                                );
-                            }
-                        }
-                    }
-                }
-            }
-        });
+        spawn(
+            &tracker,
+            &exit_tx,
+            "config-fanout",
+            fan_out_cameras(config_rx.clone(), sensors_reconfigure, root.child_token()),
+        );
 
         // Reload.
         match (triggers, config_path) {
@@ -332,13 +417,12 @@ impl Daemon {
                 });
             }
             _ => {
-                // Keep the senders alive so the watches stay open for the daemon's lifetime.
-                let token = root.child_token();
-                spawn(&tracker, &exit_tx, "reload", async move {
-                    token.cancelled().await;
-                    drop((config_tx, token_tx));
-                    Ok(())
-                });
+                spawn(
+                    &tracker,
+                    &exit_tx,
+                    "reload",
+                    reload_disabled(config_tx, token_tx, root.child_token()),
+                );
             }
         }
 
@@ -376,7 +460,7 @@ impl Daemon {
         systemd::ready(&format!("running config {}", &config.sha256[..12]));
 
         let supervisor = tokio::spawn(supervise(shutdown.clone(), root, tracker, exit_rx));
-        Ok(Daemon {
+        Daemon {
             http_addr,
             skeleton_addr,
             depth_addr,
@@ -387,9 +471,11 @@ impl Daemon {
             supervisor,
             liveness,
             robot_stats,
-        })
+        }
     }
+}
 
+impl Daemon {
     /// Test hook: wedges the controller task (it stops cycling; every other task runs on), to
     /// show that the robot's watchdog then stops the arm.
     #[doc(hidden)]
@@ -541,6 +627,50 @@ fn status_config(state: &ConfigState) -> ConfigStatus {
         last_reload_problems: state.last_problems.clone(),
         restart_required: state.restart_required.clone(),
     }
+}
+
+/// The config fan-out task: hands each newly applied camera table to the sensors (keeping the
+/// restart-only keys they started with); the core gets its config from the controller task.
+async fn fan_out_cameras(
+    mut rx: watch::Receiver<Arc<ConfigState>>,
+    sensors: SensorsReconfigure,
+    token: CancellationToken,
+) -> anyhow::Result<()> {
+    let mut generation = rx.borrow_and_update().generation;
+    // The camera table the sensors task started with: its restart-only keys stay.
+    let started_with = rx.borrow().config.cameras.clone();
+    loop {
+        tokio::select! {
+            () = token.cancelled() => return Ok(()),
+            changed = rx.changed() => {
+                if changed.is_err() {
+                    // The reload task is gone (demo: never started); nothing to fan out.
+                    token.cancelled().await;
+                    return Ok(());
+                }
+                let state = Arc::clone(&rx.borrow_and_update());
+                if state.generation != generation {
+                    generation = state.generation;
+                    sensors.set_cameras(crate::tasks::sensors::config::keep_restart_only(
+                        &started_with,
+                        &state.config.cameras,
+                    ));
+                }
+            }
+        }
+    }
+}
+
+/// The reload task when reloading is off (the demo's embedded config): it only keeps the
+/// senders alive so the config and token watches stay open for the daemon's lifetime.
+async fn reload_disabled(
+    config_tx: watch::Sender<Arc<ConfigState>>,
+    token_tx: watch::Sender<Option<String>>,
+    token: CancellationToken,
+) -> anyhow::Result<()> {
+    token.cancelled().await;
+    drop((config_tx, token_tx));
+    Ok(())
 }
 
 /// Camera connection, rate and reject figures from the sensors task.

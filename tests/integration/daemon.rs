@@ -1303,3 +1303,57 @@ async fn a_slider_override_faults_and_stops_the_robot_until_it_follows_again() {
     status_until(&mut status, "back to normal", |s| s.state == "normal").await;
     cell.stop().await;
 }
+
+/// Bind, then spawn: a listener that cannot be bound ends the start with its reason before any
+/// task runs, so the robot link never opens (nothing talks to the robot of a daemon that
+/// failed to start).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_port_in_use_fails_the_start_before_any_task_runs() {
+    let mut robot = Vec::new();
+    for _ in 0..5 {
+        robot.push(TcpListener::bind("127.0.0.1:0").await.expect("robot port"));
+    }
+    let addr = |i: usize| robot[i].local_addr().expect("robot addr");
+    let ports = SimPorts {
+        dashboard: addr(0),
+        primary: addr(1),
+        secondary: addr(2),
+        realtime: addr(3),
+        rtde: addr(4),
+        control: None,
+    };
+    let taken = TcpListener::bind("127.0.0.1:0").await.expect("taken port");
+    let taken_addr = taken.local_addr().expect("taken addr");
+    let text = config_text(&scenario("port_in_use", FAR, ""), &ports, |text| {
+        set_key(
+            &text,
+            "sensors",
+            "skeleton_listen",
+            taken_addr.to_string().into(),
+        )
+    });
+    let config =
+        Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{}", e.problem_lines().join("\n")));
+    let err = Daemon::start(DaemonOptions {
+        config,
+        config_path: None,
+        http_listen: None,
+        log: LogHandle::inert(),
+        systemd_watchdog: false,
+    })
+    .await
+    .expect_err("a taken skeleton port must fail the start");
+    assert!(
+        format!("{err:#}").contains("binding the sensor listeners"),
+        "{err:#}"
+    );
+    // Generous: a spawned robot task would connect within milliseconds.
+    for listener in &robot {
+        let accepted = tokio::time::timeout(Duration::from_secs(2), listener.accept()).await;
+        assert!(
+            accepted.is_err(),
+            "a daemon that failed to start connected to the robot at {:?}",
+            listener.local_addr()
+        );
+    }
+}
