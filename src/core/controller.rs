@@ -383,6 +383,7 @@ impl Controller {
                 })
                 .collect(),
             awaiting_operator_start: self.awaiting_operator_start(),
+            ghosts: self.ghosts.list(),
         }
     }
 

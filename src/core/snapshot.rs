@@ -101,6 +101,21 @@ pub struct ZonesSnapshot {
     pub resume_hysteresis_m: f64,
 }
 
+/// One person the tracker lost (a ghost), for `/api/status` and the dashboard.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct GhostSnapshot {
+    /// The camera that lost it.
+    pub camera: String,
+    /// Its tracker id there.
+    pub body_id: u64,
+    /// Joint centroid where it was last seen, world frame (m).
+    pub last_position: [f64; 3],
+    /// How long ago it was last seen, ms.
+    pub lost_ms: u64,
+    /// How far it may have walked since (its capsules grow by this), m.
+    pub reach_m: f64,
+}
+
 /// One latch, for `/api/status` and the dashboard.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct LatchSnapshot {
@@ -159,6 +174,8 @@ pub struct CoreSnapshot {
     pub latches: Vec<LatchSnapshot>,
     /// The start interlock holds the robot in `startup` until an operator start.
     pub awaiting_operator_start: bool,
+    /// Persons the tracker lost, counted by every law like a person until evidence drops them.
+    pub ghosts: Vec<GhostSnapshot>,
     /// Inputs the core ignored, by reason.
     pub ignored_inputs: BTreeMap<String, u64>,
 }
@@ -179,6 +196,7 @@ pub(super) struct View<'a> {
     pub(super) ignored: &'a BTreeMap<IgnoreReason, u64>,
     pub(super) latches: Vec<LatchSnapshot>,
     pub(super) awaiting_operator_start: bool,
+    pub(super) ghosts: &'a [super::ghosts::Ghost],
 }
 
 fn ms(d: std::time::Duration) -> u64 {
@@ -283,6 +301,17 @@ pub(super) fn build(v: View<'_>) -> CoreSnapshot {
         config_pending: v.pending,
         latches: v.latches,
         awaiting_operator_start: v.awaiting_operator_start,
+        ghosts: v
+            .ghosts
+            .iter()
+            .map(|g| GhostSnapshot {
+                camera: g.camera_id.clone(),
+                body_id: g.body_id,
+                last_position: g.centroid,
+                lost_ms: ms(now.saturating_duration_since(g.last_seen)),
+                reach_m: g.reach_m(now, s.persistence.human_speed_mps),
+            })
+            .collect(),
         ignored_inputs: v
             .ignored
             .iter()

@@ -755,6 +755,7 @@ pub fn build_status(snapshot: &CoreSnapshot, now: Time, config: &ConfigState) ->
         reset_required: snapshot.awaiting_operator_start
             || snapshot.latches.iter().any(|l| l.manual),
         awaiting_operator_start: snapshot.awaiting_operator_start,
+        ghosts: snapshot.ghosts.clone(),
         config_deferred: snapshot.config_pending,
         state: snapshot.state.clone(),
         cause: snapshot.cause.clone(),

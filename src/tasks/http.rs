@@ -89,6 +89,10 @@ pub struct Status {
     /// no latch waits for a reset).
     #[serde(default)]
     pub config_deferred: bool,
+    /// Persons the tracker lost (ghosts): held where last seen with a growing reach, counted
+    /// like a person until evidence drops them.
+    #[serde(default)]
+    pub ghosts: Vec<crate::core::snapshot::GhostSnapshot>,
 }
 
 /// How many state changes `/api/status` keeps.
@@ -267,6 +271,7 @@ impl Status {
             latches: Vec::new(),
             reset_required: false,
             awaiting_operator_start: false,
+            ghosts: Vec::new(),
             config_deferred: false,
         }
     }

@@ -93,8 +93,16 @@ fn body(id: u64, x: f64, y: f64) -> Body {
     Body { id, joints }
 }
 
-fn bench_step(c: &mut Criterion, law: &str, n_bodies: usize) {
-    let name = format!("core_step_{law}_{n_bodies}_bodies");
+/// One step with `n_bodies` tracked bodies and `n_ghosts` persons the tracker lost (issue 12:
+/// 6 + 6 under the ISO law, p99 <= 50 us). Ghosts are made by one frame with every body
+/// followed by frames without the lost ones; the timed steps then advance 1 us each, so the
+/// ghosts' reach stays within what a real loss of a second or so gives.
+fn bench_step(c: &mut Criterion, law: &str, n_bodies: usize, n_ghosts: usize) {
+    let name = if n_ghosts == 0 {
+        format!("core_step_{law}_{n_bodies}_bodies")
+    } else {
+        format!("core_step_{law}_{n_bodies}_bodies_{n_ghosts}_ghosts")
+    };
     let mut core = Controller::new(core_config(law), Time::ZERO);
     core.handle_input(
         Time::from_millis(1),
@@ -120,10 +128,37 @@ fn bench_step(c: &mut Criterion, law: &str, n_bodies: usize) {
         })
         .collect();
     let mut seq = 0u64;
+    if n_ghosts > 0 {
+        // The lost ones: on the same ring, between the tracked ones.
+        let mut all = bodies.clone();
+        all.extend((0..n_ghosts).map(|i| {
+            let a = i as f64 * 1.047 + 0.52;
+            let r = 1.6 + 0.2 * i as f64;
+            body(100 + i as u64, r * a.cos(), r * a.sin())
+        }));
+        for frame in [all, bodies.clone()] {
+            seq += 1;
+            let now = Time::from_millis(2);
+            core.handle_input(
+                now,
+                Input::Camera(CameraObservation {
+                    camera_id: "cam0".into(),
+                    epoch: 0,
+                    seq,
+                    t_capture: now,
+                    joint_set: JointSet::KinectV2_25,
+                    bodies: frame,
+                }),
+            );
+        }
+        while core.poll_output().is_some() {}
+        assert_eq!(core.snapshot().ghosts.len(), n_ghosts, "ghosts made");
+    }
+    let tick = if n_ghosts == 0 { 1_000_000 } else { 1_000 };
     let samples: RefCell<Vec<Duration>> = RefCell::new(Vec::new());
     let mut step = |core: &mut Controller| {
         seq += 1;
-        let now = Time::from_millis(10 + seq);
+        let now = Time::from_nanos(10_000_000 + seq * tick);
         let obs = CameraObservation {
             camera_id: "cam0".into(),
             epoch: 0,
@@ -170,9 +205,10 @@ fn bench_step(c: &mut Criterion, law: &str, n_bodies: usize) {
 fn bench(c: &mut Criterion) {
     for law in ["zones", "iso15066"] {
         for n in [1, 6] {
-            bench_step(c, law, n);
+            bench_step(c, law, n, 0);
         }
     }
+    bench_step(c, "iso15066", 6, 6);
 }
 
 criterion_group!(benches, bench);
