@@ -308,7 +308,7 @@ pub struct SafetyConfig {
 }
 
 /// What the core needs to know about one configured camera.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CameraRequirement {
     /// Camera id as in `[[cameras]]`.
     pub id: String,
@@ -316,6 +316,39 @@ pub struct CameraRequirement {
     pub required: bool,
     /// A frame older than this is stale (spec default: 3 frame periods, set by the cameras section).
     pub timeout: Duration,
+    /// Where the camera looks, when its side edges are where people leave
+    /// (`[[cameras]] fov_edge_margin_deg`): a body it loses there leaves no ghost. Not
+    /// serialised: a deserialised requirement has none (no loss is at an edge: the safe side).
+    #[serde(skip)]
+    pub view: Option<CameraView>,
+}
+
+/// A camera's field of view in the world frame, for the ghost rule "lost where people leave:
+/// at the edge of that camera's field of view" (`ghosts.rs`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraView {
+    /// Camera-to-world pose (optical axis camera +z).
+    pub extrinsics: crate::perception::extrinsics::Extrinsics,
+    /// Horizontal field of view, degrees (full angle).
+    pub horizontal_fov_deg: f64,
+    /// A body whose joint centroid was within this angle of a side edge of the view (or
+    /// beyond it) when the tracker lost it walked out of the view.
+    pub edge_margin_deg: f64,
+}
+
+impl CameraView {
+    /// Whether world point `p` is at (or beyond) a side edge of the view. Only the side edges
+    /// count: people walk out sideways; the top and bottom edges of a camera looking down at a
+    /// cell cut through the floor and the robot, where a crouching or occluded person is lost
+    /// without leaving. A point behind the camera is not at an edge.
+    pub fn at_side_edge(&self, p: [f64; 3]) -> bool {
+        let c = self.extrinsics.to_camera(p);
+        if !(c[2] > 0.0) {
+            return false;
+        }
+        let azimuth = c[0].abs().atan2(c[2]).to_degrees();
+        azimuth >= 0.5 * self.horizontal_fov_deg - self.edge_margin_deg
+    }
 }
 
 /// Everything the core runs on. Built by the daemon from the validated sections.

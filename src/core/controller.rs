@@ -419,9 +419,14 @@ impl Controller {
         match v {
             FrameVerdict::Accepted => {
                 if let Some(f) = &self.cameras[i].skeleton {
-                    let id = &self.cameras[i].req.id;
-                    self.ghosts
-                        .on_frame(id, f.obs.t_capture, &f.capsules, persistence);
+                    let req = &self.cameras[i].req;
+                    self.ghosts.on_frame_in_view(
+                        &req.id,
+                        f.obs.t_capture,
+                        &f.capsules,
+                        persistence,
+                        req.view.as_ref(),
+                    );
                 }
                 if let Some(pose) = &self.cfg.safety.pose_stop {
                     self.raised.observe(&self.cameras[i], pose, now);

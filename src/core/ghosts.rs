@@ -7,17 +7,22 @@
 //! A ghost is dropped only on evidence:
 //! - a tracked body that can account for it appears within its reach (a body the tracker
 //!   acquired after the ghost was made: a new id in its camera, or the lost id again);
-//! - it was lost where people leave: inside a configured exit area;
+//! - it was lost where people leave: inside a configured exit area, or at a side edge of the
+//!   losing camera's field of view when that camera's config says its side edges are where
+//!   people leave (`[[cameras]] fov_edge_margin_deg`, [`CameraView`]);
 //! - an operator reset with every required camera fresh (the controller calls [`Ghosts::reset`]).
 //!
-//! Not implemented (the ghost then stays, the safe direction): a loss at the edge of a camera's
-//! field of view (the core does not know the camera frustums) and depth evidence of free space.
+//! Not implemented (the ghost then stays, the safe direction): depth evidence of free space.
+//! The depth stream reaching the core is a foreground point cloud with the robot's own points
+//! removed, so "no points in the ghost's region" cannot tell free space from space the arm
+//! occludes (the very case that loses people); free-space evidence needs per-ray depth
+//! beyond the region, which the core does not receive.
 
 use std::collections::BTreeSet;
 
 use crate::geometry::BodyCapsules;
 
-use super::config::Persistence;
+use super::config::{CameraView, Persistence};
 use super::fusion::{Bound, body_bound};
 use super::time::Time;
 
@@ -93,6 +98,8 @@ pub struct GhostCounts {
     pub reassociated: u64,
     /// Bodies lost inside an exit area (no ghost made).
     pub exited: u64,
+    /// Bodies lost at a side edge of the losing camera's view (no ghost made).
+    pub left_view: u64,
     /// Cleared by an operator reset.
     pub reset: u64,
 }
@@ -137,8 +144,22 @@ impl Ghosts {
             .collect()
     }
 
-    /// An accepted skeleton frame of `camera` captured at `t`, with its bodies' capsules.
+    /// An accepted skeleton frame of `camera` captured at `t`, with its bodies' capsules (a
+    /// camera with no view configured: no loss is at an edge).
     pub fn on_frame(&mut self, camera: &str, t: Time, bodies: &[BodyCapsules], cfg: &Persistence) {
+        self.on_frame_in_view(camera, t, bodies, cfg, None);
+    }
+
+    /// [`on_frame`](Ghosts::on_frame) for a camera with `view`: a body it loses at a side edge
+    /// of that view walked out of it.
+    pub fn on_frame_in_view(
+        &mut self,
+        camera: &str,
+        t: Time,
+        bodies: &[BodyCapsules],
+        cfg: &Persistence,
+        view: Option<&CameraView>,
+    ) {
         let now: Vec<Seen> = bodies
             .iter()
             .filter_map(|b| {
@@ -177,6 +198,11 @@ impl Ghosts {
         };
         let current: Vec<u64> = bodies.iter().map(|b| b.body_id).collect();
         for lost in previous.into_iter().filter(|s| !current.contains(&s.id)) {
+            // Where people leave a camera's view: its side edge (configured per camera).
+            if view.is_some_and(|v| v.at_side_edge(lost.centroid)) {
+                self.counts.left_view += 1;
+                continue;
+            }
             self.lose(camera, lost, cfg);
         }
     }
@@ -319,6 +345,61 @@ mod tests {
         g.on_frame("cam0", t(100), &[], &cfg());
         assert!(g.list().is_empty());
         assert_eq!(g.counts.exited, 1);
+    }
+
+    /// A camera at (-3, 0, 1) m looking along +x (camera x along world -y, y down), 70 deg
+    /// wide, whose side edges (5 deg margin) are where people leave.
+    fn side_view() -> CameraView {
+        CameraView {
+            extrinsics: crate::perception::extrinsics::Extrinsics::from_euler_xyz_deg(
+                [-3.0, 0.0, 1.0],
+                0.0,
+                90.0,
+                -90.0,
+            )
+            .unwrap_or_else(|e| panic!("{e}")),
+            horizontal_fov_deg: 70.0,
+            edge_margin_deg: 5.0,
+        }
+    }
+
+    #[test]
+    fn the_view_edge_is_the_side_edge_of_that_camera() {
+        let v = side_view();
+        // On the optical axis, and straight below it (a bottom edge is not a side edge).
+        assert!(!v.at_side_edge([1.0, 0.0, 1.0]));
+        assert!(!v.at_side_edge([1.0, 0.0, -3.0]));
+        // 4 m in front: the edge band starts at atan(|y| / 4) = 30 deg, |y| = 2.31 m.
+        assert!(!v.at_side_edge([1.0, 2.2, 1.0]));
+        assert!(v.at_side_edge([1.0, 2.4, 1.0]));
+        assert!(v.at_side_edge([1.0, -2.4, 1.0]));
+        // Behind the camera.
+        assert!(!v.at_side_edge([-4.0, 3.0, 1.0]));
+    }
+
+    #[test]
+    fn a_body_lost_at_the_side_edge_of_its_cameras_view_leaves_no_ghost() {
+        let mut g = Ghosts::default();
+        let t = Time::from_millis;
+        let v = side_view();
+        let view = Some(&v);
+        g.on_frame_in_view(
+            "cam0",
+            t(0),
+            &[caps(1, 1.0, 2.5), caps(2, 1.0, 0.5)],
+            &cfg(),
+            view,
+        );
+        g.on_frame_in_view("cam0", t(100), &[], &cfg(), view);
+        // Body 1 walked out of the view; body 2 vanished in the middle of it.
+        assert_eq!(g.counts.left_view, 1);
+        assert_eq!(g.list().len(), 1);
+        assert_eq!(g.list()[0].body_id, 2);
+        // Another camera's view edge is no evidence for this camera's loss.
+        let mut g = Ghosts::default();
+        g.on_frame("cam0", t(0), &[caps(1, 1.0, 2.5)], &cfg());
+        g.on_frame("cam0", t(100), &[], &cfg());
+        assert_eq!(g.list().len(), 1);
     }
 
     #[test]

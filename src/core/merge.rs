@@ -120,6 +120,8 @@ fn cameras(a: &[CameraRequirement], b: &[CameraRequirement]) -> Vec<CameraRequir
                 id: y.id.clone(),
                 required: x.required || y.required,
                 timeout: x.timeout.min(y.timeout),
+                // A view drops ghosts: merged, only an unchanged one keeps doing so.
+                view: if x.view == y.view { y.view } else { None },
             },
             None => y.clone(),
         })

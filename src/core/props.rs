@@ -94,6 +94,7 @@ fn config(tight: bool) -> CoreConfig {
         id: "cam1".into(),
         required: false,
         timeout: std::time::Duration::from_millis(100),
+        view: None,
     });
     cfg
 }

@@ -53,6 +53,7 @@ pub(crate) fn core_config(safety_toml: &str) -> CoreConfig {
             id: "cam0".into(),
             required: true,
             timeout: Duration::from_millis(100),
+            view: None,
         }],
         Some(0.05),
     )

@@ -70,6 +70,7 @@ fn core_config(law: &str) -> CoreConfig {
             id: "cam0".into(),
             required: true,
             timeout: Duration::from_secs(100_000),
+            view: None,
         }],
         Some(0.05),
     )

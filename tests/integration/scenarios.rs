@@ -14,13 +14,14 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use cellguard::core::config::{self, CameraRequirement, CoreConfig, SafetyConfigRaw};
+use cellguard::core::config::{self, CameraRequirement, CameraView, CoreConfig, SafetyConfigRaw};
 use cellguard::core::{
     Alarm, Body, CameraObservation, Controller, Input, Joint, JointSet, Output,
     PointCloudObservation, ResetSource, RobotCommand, RobotStatus, Time, transcript,
 };
 use cellguard::geometry::{self, GeometryConfig, GeometryConfigRaw, HumanModel, RobotGeometry};
 use cellguard::kinematics::RobotModel;
+use cellguard::perception::extrinsics::Extrinsics;
 use serde::Deserialize;
 
 // ---- scenario file format ---------------------------------------------------------------
@@ -63,6 +64,20 @@ struct CameraSpec {
     id: String,
     required: bool,
     timeout_ms: u64,
+    /// The camera's view for the ghost rule "lost at the side edge of that camera's view"
+    /// (`[[cameras]] fov_edge_margin_deg` in a daemon config); frames stay world-frame.
+    view: Option<ViewSpec>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ViewSpec {
+    /// Camera position, m.
+    at: [f64; 3],
+    /// Intrinsic XYZ Euler angles, degrees (as `[cameras.pose]`).
+    euler_deg: [f64; 3],
+    horizontal_fov_deg: f64,
+    edge_margin_deg: f64,
 }
 
 #[derive(Debug, Deserialize)]
@@ -220,6 +235,17 @@ fn core_config(
                     id: c.id.clone(),
                     required: c.required,
                     timeout: Duration::from_millis(c.timeout_ms),
+                    view: c.view.as_ref().map(|v| CameraView {
+                        extrinsics: Extrinsics::from_euler_xyz_deg(
+                            v.at,
+                            v.euler_deg[0],
+                            v.euler_deg[1],
+                            v.euler_deg[2],
+                        )
+                        .expect("finite view pose"),
+                        horizontal_fov_deg: v.horizontal_fov_deg,
+                        edge_margin_deg: v.edge_margin_deg,
+                    }),
                 })
                 .collect(),
             Some(margin),

@@ -11,6 +11,7 @@ use std::time::Duration;
 use serde::Deserialize;
 
 use crate::config_problem::ConfigProblem;
+use crate::core::config::CameraView;
 use crate::core::{CameraRequirement, JointSet};
 use crate::perception::depth::PixelCentre;
 use crate::perception::extrinsics::Extrinsics;
@@ -171,6 +172,10 @@ pub struct CameraConfigRaw {
     pub pose: Option<PoseRaw>,
     /// Horizontal and vertical field of view, degrees, for the dashboard; default Kinect v2.
     pub fov_deg: Option<[f64; 2]>,
+    /// When set, the side edges of this camera's view are where people leave: a body this
+    /// camera loses within this many degrees of a side edge (or beyond it) leaves no ghost.
+    /// Needs `fov_deg` written. Absent (the default): every loss keeps a ghost.
+    pub fov_edge_margin_deg: Option<f64>,
     /// Depth settings of this camera.
     pub depth: Option<CameraDepthRaw>,
     /// Consecutive bit-identical frames with people in view tolerated before the tracker is
@@ -248,8 +253,10 @@ pub struct CameraConfig {
     pub allowed_sources: Vec<SourceNet>,
     /// Capture clock treatment.
     pub clock: CaptureClock,
-    /// Field of view (h, v) in degrees, for display.
+    /// Field of view (h, v) in degrees, for display (and the view edge rule).
     pub fov_deg: [f64; 2],
+    /// The ghost rule's side-edge margin, degrees (`None`: no loss is at an edge).
+    pub fov_edge_margin_deg: Option<f64>,
     /// Depth settings.
     pub depth: CameraDepth,
     /// More consecutive bit-identical frames with people in view than this = frozen tracker.
@@ -273,6 +280,11 @@ impl CameraConfig {
             id: self.id.clone(),
             required: self.required,
             timeout: self.timeout,
+            view: self.fov_edge_margin_deg.map(|m| CameraView {
+                extrinsics: self.spec.extrinsics,
+                horizontal_fov_deg: self.fov_deg[0],
+                edge_margin_deg: m,
+            }),
         }
     }
 }
@@ -552,6 +564,28 @@ fn validate_camera(
             "each angle must be in (0, 180)".into(),
         );
     }
+    // Hazard: dropping a ghost at an edge the integrator never looked at. The rule needs the
+    // field of view written down, not the dashboard's default.
+    let fov_edge_margin_deg = match raw.fov_edge_margin_deg {
+        None => None,
+        Some(_) if raw.fov_deg.is_none() => {
+            problem(
+                problems,
+                format!("{key}.fov_edge_margin_deg"),
+                "needs fov_deg written (the camera's measured field of view, degrees)".into(),
+            );
+            None
+        }
+        Some(m) if m.is_finite() && m >= 0.0 && m < 0.5 * fov_deg[0] => Some(m),
+        Some(m) => {
+            problem(
+                problems,
+                format!("{key}.fov_edge_margin_deg"),
+                format!("{m} must be in [0, half the horizontal fov_deg)"),
+            );
+            None
+        }
+    };
     // A default is acceptable here (unlike the timeouts): the key tunes a check that is on
     // either way, and the default is tight enough for a 30 Hz tracker.
     let max_identical_frames = match raw.max_identical_frames {
@@ -617,6 +651,7 @@ fn validate_camera(
         allowed_sources,
         clock,
         fov_deg,
+        fov_edge_margin_deg,
         max_identical_frames,
     })
 }
@@ -822,6 +857,44 @@ mod tests {
         assert!(!cam.allows("10.0.1.77".parse().unwrap()));
         assert!(cam.allows("::1".parse().unwrap()));
         assert!(!cam.allows("127.0.0.1".parse().unwrap()));
+    }
+
+    #[test]
+    fn the_view_edge_rule_needs_a_written_fov_and_a_margin_inside_it() {
+        let camera = |extra: &str| {
+            format!(
+                r#"
+            [[cameras]]
+            id = "cam0"
+            joint_set = "kinect_v2_25"
+            timeout_ms = 200
+            pose = {{ x_m = 3.0, y_m = 0.0, z_m = 2.0, alpha_deg = -110.0, beta_deg = 0.0, gamma_deg = 90.0 }}
+            {extra}
+            "#
+            )
+        };
+        let (cams, problems) = parse_cameras(&camera(""));
+        assert!(problems.is_empty(), "{problems:?}");
+        assert_eq!(cams.unwrap()[0].requirement().view, None);
+        let (cams, problems) =
+            parse_cameras(&camera("fov_deg = [70.6, 60.0]\nfov_edge_margin_deg = 4.0"));
+        assert!(problems.is_empty(), "{problems:?}");
+        let view = cams.unwrap()[0].requirement().view.unwrap();
+        assert_eq!(view.horizontal_fov_deg, 70.6);
+        assert_eq!(view.edge_margin_deg, 4.0);
+        for bad in [
+            "fov_edge_margin_deg = 4.0",
+            "fov_deg = [70.6, 60.0]\nfov_edge_margin_deg = 36.0",
+            "fov_deg = [70.6, 60.0]\nfov_edge_margin_deg = -1.0",
+        ] {
+            let (_, problems) = parse_cameras(&camera(bad));
+            assert!(
+                problems
+                    .iter()
+                    .any(|p| p.key_path == "cameras[0].fov_edge_margin_deg"),
+                "{bad}: {problems:?}"
+            );
+        }
     }
 
     #[test]
