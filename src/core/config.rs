@@ -343,7 +343,8 @@ impl CameraView {
     /// without leaving. A point behind the camera is not at an edge.
     pub fn at_side_edge(&self, p: [f64; 3]) -> bool {
         let c = self.extrinsics.to_camera(p);
-        if !(c[2] > 0.0) {
+        // NaN (a non-finite point) is not at an edge either.
+        if c[2].is_nan() || c[2] <= 0.0 {
             return false;
         }
         let azimuth = c[0].abs().atan2(c[2]).to_degrees();
