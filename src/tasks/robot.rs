@@ -76,6 +76,8 @@ pub fn output_recipe(heartbeat_input: &str, digital_inputs: bool) -> Vec<String>
 
 /// Shortest spacing of heartbeat writes (the heartbeat rides on received samples).
 pub const HEARTBEAT_SPACING: Duration = Duration::from_millis(8);
+/// How often the remote-control mode is queried (issue 10: at connect and every 2 s).
+pub const REMOTE_CHECK_INTERVAL: Duration = Duration::from_secs(2);
 /// First reconnect delay; doubles up to the configured maximum.
 pub const RECONNECT_BACKOFF_MIN: Duration = Duration::from_millis(100);
 
@@ -167,6 +169,8 @@ pub struct RobotLinkStats {
     /// Input packages not written because the controller task had not renewed its liveness
     /// token (the heartbeat stops so the robot's watchdog acts).
     pub heartbeats_withheld: AtomicU64,
+    /// Remote/local control mode changes seen (each reconnects the dashboard and script).
+    pub mode_changes: AtomicU64,
 }
 
 impl RobotLinkStats {
@@ -554,6 +558,9 @@ struct Link {
     rtde: RtdeSession,
     script: TcpStream,
     dashboard: Option<DashboardClient>,
+    /// The last `is in remote control` answer (`None`: the controller has no such mode).
+    remote: Option<bool>,
+    next_remote_check: Instant,
 }
 
 impl RobotTask {
@@ -644,17 +651,75 @@ impl RobotTask {
         )
         .await?;
         let script = connect("script", &self.addr(self.config.script_port), timeout).await?;
-        let dashboard = match self.config.control {
-            ControlStyle::Supervise { .. } => Some(
-                DashboardClient::connect(&self.addr(self.config.dashboard_port), timeout).await?,
-            ),
-            ControlStyle::Task(_) => None,
-        };
-        Ok(Link {
+        let dashboard = self.open_dashboard().await?;
+        let mut link = Link {
             rtde,
             script,
             dashboard,
-        })
+            remote: None,
+            next_remote_check: Instant::now() + REMOTE_CHECK_INTERVAL,
+        };
+        link.remote = self.query_remote(&mut link).await?;
+        Ok(link)
+    }
+
+    /// The dashboard connection: required in supervise style (its stop and resume channel);
+    /// in task style it carries the remote-control query and the ladder's `stop` rung, and a
+    /// controller without a reachable dashboard server is run without them (logged).
+    async fn open_dashboard(&self) -> Result<Option<DashboardClient>, RobotLinkError> {
+        let addr = self.addr(self.config.dashboard_port);
+        match (
+            &self.config.control,
+            DashboardClient::connect(&addr, self.config.connect_timeout).await,
+        ) {
+            (_, Ok(d)) => Ok(Some(d)),
+            (ControlStyle::Supervise { .. }, Err(e)) => Err(e),
+            (ControlStyle::Task(_), Err(e)) => {
+                tracing::warn!(error = %e, "no dashboard server: remote control mode is not checked and the ladder's top rung is stopj again");
+                Ok(None)
+            }
+        }
+    }
+
+    /// `is in remote control` (PolyScope 5.6+; `None` where the controller has no such mode
+    /// or no dashboard is connected).
+    async fn query_remote(&self, link: &mut Link) -> Result<Option<bool>, RobotLinkError> {
+        match link.dashboard.as_mut() {
+            Some(d) => d.is_in_remote_control().await,
+            None => Ok(None),
+        }
+    }
+
+    /// Every [`REMOTE_CHECK_INTERVAL`]: the remote-control mode. Local mode is a finding (every
+    /// stop channel but the RTDE slider needs remote control); a change of mode reconnects
+    /// the dashboard and script sockets (UR: connections from before the switch stay refused).
+    async fn check_remote(
+        &self,
+        link: &mut Link,
+        control: &mut Control,
+    ) -> Result<(), RobotLinkError> {
+        link.next_remote_check = Instant::now() + REMOTE_CHECK_INTERVAL;
+        let now = self.query_remote(link).await?;
+        if let (Some(before), Some(after)) = (link.remote, now)
+            && before != after
+        {
+            tracing::warn!(
+                remote = after,
+                "remote control mode changed: reconnecting the dashboard and script sockets"
+            );
+            self.stats.mode_changes.fetch_add(1, Ordering::Relaxed);
+            let _ = link.script.shutdown().await;
+            link.script = connect(
+                "script",
+                &self.addr(self.config.script_port),
+                self.config.connect_timeout,
+            )
+            .await?;
+            link.dashboard = self.open_dashboard().await?;
+        }
+        link.remote = now;
+        control.set_local_mode(now == Some(false));
+        Ok(())
     }
 
     async fn session(
@@ -713,6 +778,7 @@ impl RobotTask {
         // What the core has been told the link finds wrong (a link loss cleared it).
         let mut findings_sent: Vec<RobotFinding> = Vec::new();
         control.session_started(link.rtde.frequency_hz);
+        control.set_local_mode(link.remote == Some(false));
         if control.needs_pendant_slider() {
             // The operator's slider, before cellguard takes the mask (the cap).
             match tokio::time::timeout(self.config.link_timeout, link.rtde.next_sample()).await {
@@ -790,6 +856,11 @@ impl RobotTask {
                 },
                 _ = tokio::time::sleep_until(timeout_at) => {
                     return SessionEnd::Failed(RobotLinkError::LinkTimeout(self.config.link_timeout));
+                }
+                _ = tokio::time::sleep_until(link.next_remote_check), if link.remote.is_some() => {
+                    if let Err(e) = self.check_remote(link, control).await {
+                        return SessionEnd::Failed(e);
+                    }
                 }
             }
             if let Some(stamped) = pending.take() {
@@ -916,8 +987,8 @@ impl RobotTask {
                     link.script.flush().await?;
                 }
                 Action::DashboardStop if link.dashboard.is_none() => {
-                    // Task style has no dashboard connection: the ladder's last rung there
-                    // is the stopj program again.
+                    // No dashboard server (task style may run without): the ladder's last
+                    // rung is the stopj program again.
                     let a = control.last_deceleration();
                     link.script
                         .write_all(control.stop_program(a).as_bytes())

@@ -277,7 +277,15 @@ fn config_text(
 }
 
 async fn start_cell(scenario: Scenario, edit: impl FnOnce(String) -> String) -> Cell {
-    let sim = start_sim();
+    start_cell_on(start_sim(), scenario, edit).await
+}
+
+/// A cell on a simulator the test has already set up (fault modes, a pendant program).
+async fn start_cell_on(
+    sim: SimRobotHandle,
+    scenario: Scenario,
+    edit: impl FnOnce(String) -> String,
+) -> Cell {
     let text = config_text(&scenario, &sim.ports(), edit);
     let config =
         Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{}", e.problem_lines().join("\n")));
@@ -1356,4 +1364,93 @@ async fn a_port_in_use_fails_the_start_before_any_task_runs() {
             listener.local_addr()
         );
     }
+}
+
+/// Issue 10: an e-Series in local control refuses cellguard's stops (dashboard and script
+/// ports). The daemon holds the robot stopped with a cause that says why, and starts only once
+/// the pendant is switched to remote control.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn local_control_keeps_the_robot_stopped_with_a_clear_cause() {
+    let sim = start_sim();
+    assert_eq!(sim.control("remote off"), "ok");
+    let cell = start_cell_on(sim, scenario("far", FAR, ""), |t| t).await;
+    let mut status = cell.daemon.status.clone();
+    status_until(&mut status, "in fault(robot_not_in_remote_control)", |s| {
+        s.state == "fault" && s.cause.as_deref() == Some("robot_not_in_remote_control")
+    })
+    .await;
+    robot_never(
+        &cell.sim,
+        Duration::from_secs(3),
+        "moved in local mode",
+        moving,
+    )
+    .await;
+    assert_eq!(cell.sim.control("remote on"), "ok");
+    robot_until(&cell.sim, "moving in remote control", moving).await;
+    status_until(&mut status, "normal", |s| s.state == "normal").await;
+    assert!(
+        cell.daemon
+            .robot_stats()
+            .mode_changes
+            .load(Ordering::Relaxed)
+            >= 1
+    );
+    cell.stop().await;
+}
+
+/// Issue 10: a refused `pause` (supervise style) is a fault whose cause carries the
+/// controller's exact reply, and the ladder stops the pendant program with `stopj`. Prints the
+/// controller time from the refusal to standstill (docs/benchmarks.md, "Stop verification").
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_refused_pause_faults_with_the_reply_and_escalates_to_standstill() {
+    let sim = start_sim();
+    assert_eq!(sim.control("refuse_pause on"), "ok");
+    // Long moves: the arm is at speed whenever cellguard's pause comes.
+    let program = "def customer():\n  movej([4.0, -1.57, 1.57, -1.57, -1.57, 0.0], a=1.4, v=0.8)\n  movej([-4.0, -1.57, 1.57, -1.57, -1.57, 0.0], a=1.4, v=0.8)\nend";
+    assert_eq!(sim.control(&format!("program {program}")), "ok");
+    robot_until(&sim, "running the pendant program", moving).await;
+    let cell = start_cell_on(sim, scenario("far", FAR, ""), |t| {
+        let mut table: toml::Table = toml::from_str(&t).expect("config is TOML");
+        let robot = table
+            .get_mut("robot")
+            .and_then(|r| r.as_table_mut())
+            .expect("[robot]");
+        robot.remove("task");
+        robot.insert("control_style".into(), "supervise".into());
+        toml::to_string(&table).expect("serialize")
+    })
+    .await;
+    let stats = cell.daemon.robot_stats();
+    let mut status = cell.daemon.status.clone();
+    // The startup stop pauses the PLAYING pendant program: refused.
+    let (refused, ok) = cell
+        .sim
+        .wait_for(WAIT, |_| stats.refusals.load(Ordering::Relaxed) > 0)
+        .await;
+    assert!(ok, "no refusal");
+    let faulted = status_until(&mut status, "in fault(command_refused)", |s| {
+        s.state == "fault"
+            && s.cause
+                .as_deref()
+                .is_some_and(|c| c.starts_with("command_refused"))
+    })
+    .await;
+    assert_eq!(
+        faulted.cause.as_deref(),
+        Some("command_refused(pause: \"Failed to execute: pause\")")
+    );
+    let still_at = robot_until(&cell.sim, "stopped by the ladder", still).await;
+    assert_eq!(still_at.program.as_deref(), Some("cellguard_stop"));
+    let v0 = refused.qd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    // A figure for docs/benchmarks.md (run with --nocapture), not an assertion.
+    #[allow(clippy::print_stderr)]
+    {
+        eprintln!(
+            "refused pause -> standstill: {:.3} s controller time (joint speed {v0:.2} rad/s at the refusal)",
+            still_at.timestamp - refused.timestamp
+        );
+    }
+    robot_stops(&cell.sim, "still after the escalation").await;
+    cell.stop().await;
 }

@@ -999,7 +999,14 @@ async fn a_foreign_program_started_while_stopped_is_stopped_by_the_task() {
             >= 1
     );
     // The time to standstill is a benchmark figure (docs/benchmarks.md, "Stop verification"),
-    // not asserted here.
+    // not asserted here (run with --nocapture).
+    #[allow(clippy::print_stderr)]
+    {
+        eprintln!(
+            "foreign motion -> standstill: {:.3} s controller time, {travelled:.4} rad travelled",
+            still.timestamp - first.timestamp
+        );
+    }
 }
 
 #[tokio::test]
@@ -1164,4 +1171,30 @@ async fn supervise_style_plays_only_what_it_paused_itself() {
         })
         .await;
     assert!(!started, "started from STOPPED: {s:?}");
+}
+
+#[tokio::test]
+async fn local_control_is_a_finding_until_remote_control_returns() {
+    let sim = sim("5.11.0.108249");
+    assert_eq!(sim.control("remote off"), "ok");
+    let mut c = client(&sim, task_style());
+    c.until_link_up().await;
+    c.until_findings("local mode", |f| f == [RobotFinding::NotInRemoteControl])
+        .await;
+    // The operator switches the pendant to remote: the next 2 s query sees it, the dashboard
+    // and script sockets are reconnected, the finding clears.
+    assert_eq!(sim.control("remote on"), "ok");
+    c.until_findings("cleared", |f| f.is_empty()).await;
+    assert_eq!(
+        c.stats
+            .mode_changes
+            .load(std::sync::atomic::Ordering::Relaxed),
+        1
+    );
+    // The reconnected script socket carries programs.
+    c.command(RobotCommand::Resume).await;
+    let (s, ok) = sim
+        .wait_for(WAIT, |s| s.program.as_deref() == Some("cellguard_task"))
+        .await;
+    assert!(ok, "program after the mode change: {s:?}");
 }

@@ -320,6 +320,16 @@ impl Control {
         }
     }
 
+    /// The remote-control mode as last queried: local mode is a finding while it lasts.
+    pub fn set_local_mode(&mut self, local: bool) {
+        if local && !self.local_mode {
+            tracing::error!(
+                "robot in local control: the dashboard and script ports refuse cellguard's stops; holding the robot stopped"
+            );
+        }
+        self.local_mode = local;
+    }
+
     /// The controller refused a dashboard command: a fault whose cause carries the reply.
     /// Held until the core has been told and the arm is seen standing still.
     pub fn refused(&mut self, command: &str, reply: &str) {
