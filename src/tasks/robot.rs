@@ -561,6 +561,8 @@ struct Link {
     /// The last `is in remote control` answer (`None`: the controller has no such mode).
     remote: Option<bool>,
     next_remote_check: Instant,
+    /// What the identity check at connect found.
+    identity: Vec<RobotFinding>,
 }
 
 impl RobotTask {
@@ -658,9 +660,36 @@ impl RobotTask {
             dashboard,
             remote: None,
             next_remote_check: Instant::now() + REMOTE_CHECK_INTERVAL,
+            identity: Vec::new(),
         };
         link.remote = self.query_remote(&mut link).await?;
+        link.identity = self.check_model(&mut link).await?;
         Ok(link)
+    }
+
+    /// Robot identity at connect: `get robot model` against `[robot] model`. UR answers the
+    /// family without the e-Series suffix (`UR10` for ur10 and ur10e), so the generation is
+    /// not told apart here. A reply that is not a model name (an old controller) is logged
+    /// and not compared.
+    async fn check_model(&self, link: &mut Link) -> Result<Vec<RobotFinding>, RobotLinkError> {
+        let Some(d) = link.dashboard.as_mut() else {
+            return Ok(Vec::new());
+        };
+        let reply = d.command(&DashboardCommand::GetRobotModel).await?;
+        let expected = self.config.model.trim_end_matches('e').to_uppercase();
+        if !reply.starts_with("UR") {
+            tracing::warn!(%reply, "get robot model: no model name in the reply; not compared");
+            return Ok(Vec::new());
+        }
+        if reply == expected {
+            return Ok(Vec::new());
+        }
+        tracing::error!(config = %self.config.model, robot = %reply, "robot model mismatch");
+        Ok(vec![RobotFinding::Mismatch {
+            what: "model".to_owned(),
+            config: self.config.model.clone(),
+            robot: reply,
+        }])
     }
 
     /// The dashboard connection: required in supervise style (its stop and resume channel);
@@ -779,6 +808,7 @@ impl RobotTask {
         let mut findings_sent: Vec<RobotFinding> = Vec::new();
         control.session_started(link.rtde.frequency_hz);
         control.set_local_mode(link.remote == Some(false));
+        control.identity = link.identity.clone();
         if control.needs_pendant_slider() {
             // The operator's slider, before cellguard takes the mask (the cap).
             match tokio::time::timeout(self.config.link_timeout, link.rtde.next_sample()).await {

@@ -1198,3 +1198,26 @@ async fn local_control_is_a_finding_until_remote_control_returns() {
         .await;
     assert!(ok, "program after the mode change: {s:?}");
 }
+
+#[tokio::test]
+async fn a_robot_of_another_model_is_robot_mismatch_with_both_names() {
+    let sim = SimRobot::start(SimRobotOptions {
+        model: "ur5e".into(),
+        ..SimRobotOptions::default()
+    })
+    .unwrap();
+    // The config says ur10.
+    let mut c = client(&sim, task_style());
+    c.until_link_up().await;
+    let f = c
+        .until_findings("with the mismatch", |f| !f.is_empty())
+        .await;
+    assert_eq!(
+        f,
+        vec![RobotFinding::Mismatch {
+            what: "model".into(),
+            config: "ur10".into(),
+            robot: "UR5".into(),
+        }]
+    );
+}
