@@ -147,14 +147,25 @@ struct Shared {
     stats: Arc<SensorStats>,
     origin: tokio::time::Instant,
     depth: Option<Arc<dyn DepthProcessor>>,
-    slots: Mutex<BTreeMap<(String, bool), (Time, Input)>>,
+    /// Everything the connections share and write, behind one lock (mini-redis's `Db` shape):
+    /// every critical section is a map lookup or insert, nothing is awaited while it is held,
+    /// and no other lock is taken inside it except the stats' own.
+    state: Mutex<State>,
     notify: Notify,
     connections: Arc<Semaphore>,
-    log_limit: Mutex<BTreeMap<(String, RejectReason), (Time, u64)>>,
+}
+
+/// The sensors' shared mutable state ([`Shared::state`]).
+#[derive(Debug, Default)]
+struct State {
+    /// Latest-wins slot per (camera, depth stream): receive time and the accepted input.
+    slots: BTreeMap<(String, bool), (Time, Input)>,
+    /// Reject-log rate limit per (camera, reason): last logged time, suppressed since.
+    log_limit: BTreeMap<(String, RejectReason), (Time, u64)>,
     /// Frozen-tracker state per camera (skeleton frames only).
-    freeze: Mutex<BTreeMap<String, FreezeDetector>>,
+    freeze: BTreeMap<String, FreezeDetector>,
     /// Last sequence epoch handed out per (camera, depth stream).
-    epochs: Mutex<BTreeMap<(String, bool), u64>>,
+    epochs: BTreeMap<(String, bool), u64>,
 }
 
 impl Sensors {
@@ -186,11 +197,8 @@ impl Sensors {
             stats,
             origin: options.origin,
             depth: depth_processor,
-            slots: Mutex::new(BTreeMap::new()),
+            state: Mutex::new(State::default()),
             notify: Notify::new(),
-            log_limit: Mutex::new(BTreeMap::new()),
-            freeze: Mutex::new(BTreeMap::new()),
-            epochs: Mutex::new(BTreeMap::new()),
         });
         Ok(Sensors {
             skeleton,
@@ -283,8 +291,9 @@ impl Shared {
             UNKNOWN_CAMERA
         };
         let now = self.now();
-        let mut limits = self.log_limit.lock().unwrap_or_else(|p| p.into_inner());
-        let entry = limits
+        let mut state = self.state.lock().unwrap_or_else(|p| p.into_inner());
+        let entry = state
+            .log_limit
             .entry((label.to_owned(), error.reason))
             .or_insert((Time::ZERO, 0));
         let due = entry.0 == Time::ZERO
@@ -310,8 +319,11 @@ impl Shared {
         camera: &CameraConfig,
         bodies: &[crate::core::Body],
     ) -> Result<(), DecodeError> {
-        let mut detectors = self.freeze.lock().unwrap_or_else(|p| p.into_inner());
-        let verdict = detectors
+        let verdict = self
+            .state
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .freeze
             .entry(camera.id.clone())
             .or_default()
             .observe(bodies, camera.max_identical_frames);
@@ -330,8 +342,8 @@ impl Shared {
 
     /// The next sequence epoch of a camera's skeleton or depth stream (see `Connection::epoch`).
     fn next_epoch(&self, camera: &str, depth: bool) -> u64 {
-        let mut epochs = self.epochs.lock().unwrap_or_else(|p| p.into_inner());
-        let e = epochs.entry((camera.to_owned(), depth)).or_insert(0);
+        let mut state = self.state.lock().unwrap_or_else(|p| p.into_inner());
+        let e = state.epochs.entry((camera.to_owned(), depth)).or_insert(0);
         *e += 1;
         *e
     }
@@ -347,14 +359,15 @@ impl Shared {
 
     /// Puts an accepted input in its latest-wins slot.
     fn deliver(&self, camera: &str, depth: bool, now: Time, input: Input) {
-        let mut slots = self.slots.lock().unwrap_or_else(|p| p.into_inner());
-        if slots
+        let mut state = self.state.lock().unwrap_or_else(|p| p.into_inner());
+        if state
+            .slots
             .insert((camera.to_owned(), depth), (now, input))
             .is_some()
         {
             self.stats.superseded(camera);
         }
-        drop(slots);
+        drop(state);
         self.notify.notify_one();
     }
 }
@@ -368,8 +381,8 @@ where
         shared.notify.notified().await;
         loop {
             let taken = {
-                let mut slots = shared.slots.lock().unwrap_or_else(|p| p.into_inner());
-                slots.pop_first()
+                let mut state = shared.state.lock().unwrap_or_else(|p| p.into_inner());
+                state.slots.pop_first()
             };
             let Some((_, (time, input))) = taken else {
                 break;
