@@ -220,7 +220,9 @@ fn calibrate_live_against_the_simulated_robot() {
         [-30.0, -70.0, 120.0, -120.0, -90.0, 0.0],
     ];
     let mut seq = 0;
-    for deg in poses {
+    // Everything calibrate said so far (the reader thread forwards its stderr lines).
+    let mut said = String::new();
+    for (i, deg) in poses.into_iter().enumerate() {
         let q = deg.map(f64::to_radians);
         let program = format!(
             "def calib_pose():\n  movej([{}], a=8.0, v=3.0)\nend\n",
@@ -229,20 +231,35 @@ fn calibrate_live_against_the_simulated_robot() {
         let mut script = std::net::TcpStream::connect(("127.0.0.1", base + 2)).unwrap();
         script.write_all(program.as_bytes()).unwrap();
         drop(script);
-        // The bridge reports the marker ten times a second; calibrate takes one once the robot
-        // is at rest at the new pose.
+        // The bridge reports the marker ten times a second until calibrate has taken this
+        // pose (it takes one once the robot is at rest at the new pose). Waiting for its word
+        // instead of a fixed number of reports: on a loaded machine the move can outlast any
+        // fixed count, and calibrate would then wait for a sixth pose forever.
         let t = model.fk_flange(&q).translation.vector;
         let c = pose.to_camera([t.x, t.y, t.z]);
-        for _ in 0..25 {
+        let taken = format!("calibrate: pose {} ", i + 1);
+        let deadline = Instant::now() + Duration::from_secs(60);
+        loop {
             seq += 1;
             let line = format!(
                 "{{\"v\":1,\"type\":\"calib\",\"camera_id\":\"cam0\",\"seq\":{seq},\"t_capture_ns\":1,\"marker\":[{},{},{}]}}\n",
                 c[0], c[1], c[2]
             );
-            if bridge.write_all(line.as_bytes()).is_err() {
+            let _ = bridge.write_all(line.as_bytes());
+            std::thread::sleep(Duration::from_millis(100));
+            let mut done = false;
+            while let Ok(l) = rx.try_recv() {
+                done |= l.starts_with(&taken);
+                said.push_str(&l);
+                said.push('\n');
+            }
+            if done {
                 break;
             }
-            std::thread::sleep(Duration::from_millis(100));
+            if Instant::now() > deadline {
+                let _ = calib.kill();
+                panic!("calibrate never took pose {}; it said:\n{said}", i + 1);
+            }
         }
     }
     let out = calib.wait_with_output().unwrap();
