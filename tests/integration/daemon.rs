@@ -6,8 +6,8 @@
 //! sleeps standing in for an assertion; where a property must hold for a while (a latched
 //! stop) it is watched continuously over that while.
 
-use std::io::{BufRead, BufReader, Read, Write};
-use std::net::{SocketAddr, TcpStream};
+use std::io::{BufRead, BufReader};
+use std::net::SocketAddr;
 use std::path::Path;
 use std::process::{Child, Command as Process, Stdio};
 use std::sync::Arc;
@@ -26,7 +26,7 @@ use cellguard::sim::robot::{SimPorts, SimRobot, SimRobotHandle, SimRobotOptions,
 use cellguard::tasks::http::{StateEvent, Status};
 use cellguard::telemetry::LogHandle;
 
-use crate::util::temp_dir;
+use crate::util::{http, temp_dir};
 
 /// Deadline for any one awaited condition.
 const WAIT: Duration = Duration::from_secs(40);
@@ -333,33 +333,6 @@ impl Cell {
 }
 
 // ---- a tiny HTTP/1.1 client (blocking, run off the runtime) -------------------------------
-
-fn http(addr: SocketAddr, method: &str, path: &str, headers: &[(&str, &str)]) -> (u16, String) {
-    let mut stream = TcpStream::connect(addr).expect("connect http");
-    stream
-        .set_read_timeout(Some(Duration::from_secs(10)))
-        .expect("timeout");
-    let mut request = format!(
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Length: 0\r\n"
-    );
-    for (k, v) in headers {
-        request.push_str(&format!("{k}: {v}\r\n"));
-    }
-    request.push_str("\r\n");
-    stream.write_all(request.as_bytes()).expect("write request");
-    let mut response = String::new();
-    stream.read_to_string(&mut response).expect("read response");
-    let code = response
-        .split_whitespace()
-        .nth(1)
-        .and_then(|c| c.parse().ok())
-        .unwrap_or(0);
-    let body = response
-        .split_once("\r\n\r\n")
-        .map(|(_, b)| b.to_owned())
-        .unwrap_or_default();
-    (code, body)
-}
 
 async fn http_async(
     addr: SocketAddr,

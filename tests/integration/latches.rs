@@ -8,8 +8,8 @@
 //! the whole span (any motion changes them), not by sampling speeds now and then. Deadlines
 //! are generous (a loaded 2-core machine runs every integration test at once).
 
-use std::io::{BufRead, BufReader, Read, Write};
-use std::net::{SocketAddr, TcpStream};
+use std::io::{BufRead, BufReader};
+use std::net::SocketAddr;
 use std::path::Path;
 use std::process::{Child, Command as Process, Stdio};
 use std::sync::{Arc, Mutex};
@@ -23,7 +23,7 @@ use cellguard::sim::robot::{InputBank, SimRobot, SimRobotHandle, SimRobotOptions
 use cellguard::telemetry::LogHandle;
 use serde_json::Value as Json;
 
-use crate::util::temp_dir;
+use crate::util::{http, temp_dir};
 
 /// Deadline for any one awaited condition.
 const WAIT: Duration = Duration::from_secs(40);
@@ -165,33 +165,6 @@ async fn set_button(sim: &SimRobotHandle, on: bool) {
 }
 
 // ---- status and metrics over HTTP -----------------------------------------------------------
-
-fn http(addr: SocketAddr, method: &str, path: &str, headers: &[(&str, &str)]) -> (u16, String) {
-    let mut stream = TcpStream::connect(addr).expect("connect http");
-    stream
-        .set_read_timeout(Some(Duration::from_secs(10)))
-        .expect("timeout");
-    let mut request = format!(
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Length: 0\r\n"
-    );
-    for (k, v) in headers {
-        request.push_str(&format!("{k}: {v}\r\n"));
-    }
-    request.push_str("\r\n");
-    stream.write_all(request.as_bytes()).expect("write request");
-    let mut response = String::new();
-    stream.read_to_string(&mut response).expect("read response");
-    let code = response
-        .split_whitespace()
-        .nth(1)
-        .and_then(|c| c.parse().ok())
-        .unwrap_or(0);
-    let body = response
-        .split_once("\r\n\r\n")
-        .map(|(_, b)| b.to_owned())
-        .unwrap_or_default();
-    (code, body)
-}
 
 async fn get(addr: SocketAddr, path: &'static str) -> String {
     let (code, body) = tokio::task::spawn_blocking(move || http(addr, "GET", path, &[]))
