@@ -26,7 +26,7 @@ use cellguard::sim::robot::{SimPorts, SimRobot, SimRobotHandle, SimRobotOptions,
 use cellguard::tasks::http::{StateEvent, Status};
 use cellguard::telemetry::LogHandle;
 
-use crate::util::{http, temp_dir};
+use crate::util::{http, start_daemon_with_camera, temp_dir};
 
 /// Deadline for any one awaited condition.
 const WAIT: Duration = Duration::from_secs(40);
@@ -287,26 +287,7 @@ async fn start_cell_on(
     edit: impl FnOnce(String) -> String,
 ) -> Cell {
     let text = config_text(&scenario, &sim.ports(), edit);
-    let config =
-        Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{}", e.problem_lines().join("\n")));
-    let token = config.sensors.token.clone();
-    let daemon = Daemon::start(DaemonOptions {
-        config,
-        config_path: None,
-        http_listen: None,
-        log: LogHandle::inert(),
-        systemd_watchdog: false,
-    })
-    .await
-    .expect("daemon starts");
-    let camera = SimCamera::start(SimCameraOptions {
-        scenario,
-        connect: daemon.skeleton_addr,
-        depth: None,
-        camera_id: None,
-        token,
-    })
-    .expect("sim camera starts");
+    let (daemon, camera) = start_daemon_with_camera(&text, scenario).await;
     Cell {
         sim,
         daemon,

@@ -15,15 +15,13 @@ use std::process::{Child, Command as Process, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use cellguard::app::{Daemon, DaemonOptions};
-use cellguard::config::Config;
+use cellguard::app::Daemon;
 use cellguard::demo::{DEMO_CONFIG, sim_config_text};
 use cellguard::sim::camera::{Scenario, SimCamera, SimCameraHandle, SimCameraOptions};
 use cellguard::sim::robot::{InputBank, SimRobot, SimRobotHandle, SimRobotOptions, SimState};
-use cellguard::telemetry::LogHandle;
 use serde_json::Value as Json;
 
-use crate::util::{http, temp_dir};
+use crate::util::{http, start_daemon_with_camera, temp_dir};
 
 /// Deadline for any one awaited condition.
 const WAIT: Duration = Duration::from_secs(40);
@@ -295,26 +293,7 @@ async fn start_cell(
 ) -> Cell {
     let dir = temp_dir(tag);
     let text = config_text(&sim, &scenario, &dir.join("state"), edit);
-    let config =
-        Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{}", e.problem_lines().join("\n")));
-    let token = config.sensors.token.clone();
-    let daemon = Daemon::start(DaemonOptions {
-        config,
-        config_path: None,
-        http_listen: None,
-        log: LogHandle::inert(),
-        systemd_watchdog: false,
-    })
-    .await
-    .expect("daemon starts");
-    let camera = SimCamera::start(SimCameraOptions {
-        scenario,
-        connect: daemon.skeleton_addr,
-        depth: None,
-        camera_id: None,
-        token,
-    })
-    .expect("sim camera starts");
+    let (daemon, camera) = start_daemon_with_camera(&text, scenario).await;
     Cell {
         sim,
         daemon,

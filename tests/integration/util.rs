@@ -1,10 +1,16 @@
 //! Helpers shared by the integration test modules: the repository root, per-test temporary
-//! directories and a tiny blocking HTTP/1.1 client.
+//! directories, a tiny blocking HTTP/1.1 client and an in-process daemon with its simulated
+//! camera.
 
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::path::PathBuf;
 use std::time::Duration;
+
+use cellguard::app::{Daemon, DaemonOptions};
+use cellguard::config::Config;
+use cellguard::sim::camera::{Scenario, SimCamera, SimCameraHandle, SimCameraOptions};
+use cellguard::telemetry::LogHandle;
 
 /// The repository root (where `Cargo.toml`, `config/` and `docs/` are).
 pub(crate) fn root() -> PathBuf {
@@ -50,4 +56,33 @@ pub(crate) fn http(
         .map(|(_, b)| b.to_owned())
         .unwrap_or_default();
     (code, body)
+}
+
+/// Starts the daemon in-process from a config text (logs discarded, no systemd watchdog) and a
+/// simulated camera playing `scenario` into its skeleton port, with the config's token.
+pub(crate) async fn start_daemon_with_camera(
+    text: &str,
+    scenario: Scenario,
+) -> (Daemon, SimCameraHandle) {
+    let config =
+        Config::from_toml_str(text).unwrap_or_else(|e| panic!("{}", e.problem_lines().join("\n")));
+    let token = config.sensors.token.clone();
+    let daemon = Daemon::start(DaemonOptions {
+        config,
+        config_path: None,
+        http_listen: None,
+        log: LogHandle::inert(),
+        systemd_watchdog: false,
+    })
+    .await
+    .expect("daemon starts");
+    let camera = SimCamera::start(SimCameraOptions {
+        scenario,
+        connect: daemon.skeleton_addr,
+        depth: None,
+        camera_id: None,
+        token,
+    })
+    .expect("sim camera starts");
+    (daemon, camera)
 }
