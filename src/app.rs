@@ -29,17 +29,19 @@ use tracing::Instrument as _;
 use crate::cli::{Outcome, RunArgs};
 use crate::config::Config;
 use crate::core::config::ResetPolicy;
-use crate::core::{Controller, PersistedLatch, Time};
-use crate::metrics::{Metrics, ReloadResult};
+use crate::core::{Controller, PersistedLatch};
+use crate::metrics::{Metrics, RealtimeLabels, ReloadResult};
 use crate::tasks::controller::{
-    Clock, Command, ControllerTask, FlightRecorder, Liveness, Request, Stamped, StatusSource,
+    Clock, Command, ControllerTask, FlightRecorder, Liveness, Request, Stamped,
 };
-use crate::tasks::http::{self, ConfigStatus, HttpState, Status, ZonesStatus};
+use crate::tasks::http::{self, HttpState};
 use crate::tasks::latch_store::{self, LatchStore, Restored};
 use crate::tasks::reaction::ReactionCheck;
+use crate::tasks::realtime::{self, Applied, LinkEnd, LinkThread};
 use crate::tasks::reload::{self, ConfigState, ReloadTriggers, Reloader};
 use crate::tasks::robot::{RobotLinkStats, RobotTask};
-use crate::tasks::sensors::{self, SensorStats, Sensors, SensorsOptions, SensorsReconfigure};
+use crate::tasks::sensors::{self, Sensors, SensorsOptions, SensorsReconfigure};
+use crate::tasks::status::{Status, StatusBuilder};
 use crate::tasks::systemd::{self, Watchdog};
 use crate::telemetry::{self, LogHandle};
 
@@ -151,6 +153,9 @@ impl Daemon {
         })
         .await
         .context("binding the sensor listeners")?;
+        // Here, before the controller's and the robot task's values exist: they would otherwise
+        // be held across this await and grow every caller's future.
+        let link_thread = start_realtime(&config, &metrics).await?;
         let skeleton_addr = sensors.skeleton_addr();
         let depth_addr = sensors.depth_addr();
         let sensor_stats = sensors.stats();
@@ -162,15 +167,8 @@ impl Daemon {
             None => None,
         };
 
-        let initial = Status::initial(
-            status_config(&config_rx.borrow()),
-            ZonesStatus {
-                law: config.safety.law.name().to_owned(),
-                stop_distance_m: None,
-                slow_distance_m: None,
-                resume_hysteresis_m: Some(config.safety.resume_hysteresis_m),
-            },
-        );
+        let status = StatusBuilder::new(Some(Arc::clone(&sensor_stats)));
+        let initial = status.initial(&config_rx.borrow());
         let (status_tx, status_rx) = watch::channel(Arc::new(initial));
 
         // Latch state: restore what the last run latched (F5), before the core sees any input.
@@ -224,9 +222,7 @@ impl Daemon {
             commands_tx,
             status_tx,
             metrics: Arc::clone(&metrics),
-            extra: Some(Arc::new(SensorStatus {
-                stats: Arc::clone(&sensor_stats),
-            })),
+            status,
             recorder: config.recording.enabled.then(|| {
                 let mut recorder = FlightRecorder::new(config.recording.clone(), &config.source);
                 // A recording made before the first reset must hold the restored latches too.
@@ -277,6 +273,7 @@ impl Daemon {
             latches_rx,
             controller,
             robot,
+            link_thread,
             liveness,
             robot_stats,
         })
@@ -309,6 +306,7 @@ pub struct Bound {
     latches_rx: watch::Receiver<Vec<PersistedLatch>>,
     controller: ControllerTask,
     robot: RobotTask,
+    link_thread: LinkThread,
     liveness: Liveness,
     robot_stats: Arc<RobotLinkStats>,
 }
@@ -352,6 +350,7 @@ impl Bound {
             latches_rx,
             controller,
             robot,
+            link_thread,
             liveness,
             robot_stats,
         } = self;
@@ -373,10 +372,19 @@ impl Bound {
                 .instrument(tracing::info_span!("controller"))
         });
 
-        // Robot link: not cancelled; it ends when the controller drops the command sender.
-        spawn(&tracker, &exit_tx, "robot", {
+        // Robot link: not cancelled; it ends when the controller drops the command sender. It
+        // runs on its own thread ([realtime] may raise that thread's scheduling) and is
+        // reported to the supervisor like every other task, a panic included.
+        let link = link_thread.run(Box::pin(
             async move { robot.run().await.map_err(anyhow::Error::from) }
-                .instrument(tracing::info_span!("robot", host = %config.robot.host))
+                .instrument(tracing::info_span!("robot", host = %config.robot.host)),
+        ));
+        report(&tracker, &exit_tx, "robot", async move {
+            match link.await {
+                Ok(result) => result,
+                Err(LinkEnd::Join(err)) => joined(Err(err)),
+                Err(LinkEnd::Gone) => Err(anyhow::anyhow!("its thread ended without a result")),
+            }
         });
 
         // Sensors.
@@ -537,22 +545,82 @@ fn spawn<F>(
 ) where
     F: std::future::Future<Output = anyhow::Result<()>> + Send + 'static,
 {
-    let exit_tx = exit_tx.clone();
     // The task runs in a task of its own so that its panic ends up in a `JoinError` here
     // instead of unwinding past the exit report: with `panic = "unwind"` (debug builds, the
     // tests, `cargo run`) a panicked task is then still a task exit, and the supervisor stops
     // the robot and ends the daemon exactly as in release builds (`panic = "abort"`).
+    let task = tokio::spawn(future);
+    report(tracker, exit_tx, name, async move { joined(task.await) });
+}
+
+/// Tracks `ended` (a task's end, already turned into its result) and sends the supervisor its
+/// exit report.
+fn report<F>(
+    tracker: &TaskTracker,
+    exit_tx: &mpsc::UnboundedSender<TaskExit>,
+    name: &'static str,
+    ended: F,
+) where
+    F: std::future::Future<Output = anyhow::Result<()>> + Send + 'static,
+{
+    let exit_tx = exit_tx.clone();
     tracker.spawn(async move {
-        let result = match tokio::spawn(future).await {
-            Ok(result) => result,
-            Err(err) if err.is_panic() => Err(anyhow::anyhow!(
-                "panicked: {}",
-                panic_message(err.into_panic().as_ref())
-            )),
-            Err(err) => Err(anyhow::anyhow!("was cancelled: {err}")),
-        };
+        let result = ended.await;
         let _ = exit_tx.send(TaskExit { name, result });
     });
+}
+
+/// A task's result from its join: a panic or a cancellation becomes an error with its message.
+fn joined(result: Result<anyhow::Result<()>, tokio::task::JoinError>) -> anyhow::Result<()> {
+    match result {
+        Ok(result) => result,
+        Err(err) if err.is_panic() => Err(anyhow::anyhow!(
+            "panicked: {}",
+            panic_message(err.into_panic().as_ref())
+        )),
+        Err(err) => Err(anyhow::anyhow!("was cancelled: {err}")),
+    }
+}
+
+/// Applies `[realtime]`: locks memory when asked, starts the robot link's thread (with
+/// `SCHED_FIFO` when asked) and reports each option asked for on `cellguard_realtime{option}`
+/// and in the log. A refused option is a warning, or with `required = true` an error that
+/// ends the start before any task runs.
+async fn start_realtime(config: &Config, metrics: &Metrics) -> anyhow::Result<LinkThread> {
+    let options = config.realtime;
+    let memory_lock = if options.lock_memory {
+        realtime::lock_memory()
+    } else {
+        Applied::NotRequested
+    };
+    let (link_thread, link_fifo) = LinkThread::start(options.link_fifo_priority).await?;
+    for (option, applied) in [("link_fifo", &link_fifo), ("memory_lock", &memory_lock)] {
+        if let Some(value) = applied.gauge() {
+            metrics
+                .realtime
+                .get_or_create(&RealtimeLabels {
+                    option: option.to_owned(),
+                })
+                .set(value);
+        }
+        match applied {
+            Applied::NotRequested => {}
+            Applied::Applied => tracing::info!(
+                option,
+                link_fifo_priority = options.link_fifo_priority,
+                "real-time option in effect"
+            ),
+            Applied::Refused(reason) if options.required => anyhow::bail!(
+                "[realtime] {option} was refused by the host and required = true: {reason}"
+            ),
+            Applied::Refused(reason) => tracing::warn!(
+                option,
+                reason = %reason,
+                "real-time option asked for in [realtime] was refused by the host; running without it (cellguard_realtime{{option}} = 0)"
+            ),
+        }
+    }
+    Ok(link_thread)
 }
 
 /// The text of a panic payload (`panic!` with a literal or a format string), else a placeholder.
@@ -618,17 +686,6 @@ async fn supervise(
     }
 }
 
-fn status_config(state: &ConfigState) -> ConfigStatus {
-    ConfigStatus {
-        sha256: state.config.sha256.clone(),
-        loaded_at: state.loaded_at.clone(),
-        path: state.path.display().to_string(),
-        last_reload_successful: state.last_reload_successful,
-        last_reload_problems: state.last_problems.clone(),
-        restart_required: state.restart_required.clone(),
-    }
-}
-
 /// The config fan-out task: hands each newly applied camera table to the sensors (keeping the
 /// restart-only keys they started with); the core gets its config from the controller task.
 async fn fan_out_cameras(
@@ -671,24 +728,6 @@ async fn reload_disabled(
     token.cancelled().await;
     drop((config_tx, token_tx));
     Ok(())
-}
-
-/// Camera connection, rate and reject figures from the sensors task.
-#[derive(Debug)]
-struct SensorStatus {
-    stats: Arc<SensorStats>,
-}
-
-impl StatusSource for SensorStatus {
-    fn complete(&self, status: &mut Status, now: Time) {
-        for camera in &mut status.cameras {
-            if let Some(stats) = self.stats.camera(&camera.id, now) {
-                camera.connected = stats.connections > 0;
-                camera.fps = stats.fps.unwrap_or(0.0);
-                camera.rejects_total = stats.rejects_total;
-            }
-        }
-    }
 }
 
 /// Builds the daemon's tokio runtime: two workers (the machine has few cores and the control

@@ -22,6 +22,7 @@ use crate::config_problem::seconds_in;
 use crate::core::{CoreConfig, SafetyConfig, SafetyConfigRaw};
 use crate::geometry::{GeometryConfig, GeometryConfigRaw};
 use crate::kinematics::RobotModel;
+use crate::tasks::realtime::{RealtimeConfig, RealtimeRaw};
 use crate::tasks::robot::{RobotLinkConfig, RobotLinkConfigRaw};
 use crate::tasks::sensors::{CameraConfig, CameraConfigRaw, SensorsConfig, SensorsConfigRaw};
 
@@ -86,6 +87,8 @@ pub struct Config {
     pub logging: LoggingConfig,
     /// `[cell]`: which cell of the fleet this daemon guards.
     pub cell: CellConfig,
+    /// `[realtime]`: the robot link thread's scheduling and memory locking.
+    pub realtime: RealtimeConfig,
     /// `config_version` as written (1 when absent, the first versioned format).
     pub config_version: u32,
     /// sha256 of the source text, hex.
@@ -245,6 +248,7 @@ const SECTIONS: &[(&str, bool)] = &[
     ("state", false),
     ("logging", false),
     ("cell", false),
+    ("realtime", false),
 ];
 
 /// Top-level keys that are plain values rather than sections.
@@ -315,6 +319,9 @@ impl Config {
         let logging = logging_raw.and_then(|raw| validate_logging(&raw, "logging", &mut problems));
         let cell_raw: Option<CellRaw> = section(&table, "cell", &mut problems);
         let cell = cell_raw.and_then(|raw| validate_cell(&raw, "cell", &mut problems));
+        let realtime_raw: Option<RealtimeRaw> = section(&table, "realtime", &mut problems);
+        let realtime = realtime_raw
+            .and_then(|raw| crate::tasks::realtime::validate(&raw, "realtime", &mut problems));
         if let Some(version) = config_version {
             check_key_versions(
                 &table,
@@ -339,6 +346,7 @@ impl Config {
             state,
             logging,
             cell,
+            realtime,
             config_version,
         ) {
             (
@@ -353,6 +361,7 @@ impl Config {
                 Some(state),
                 Some(logging),
                 Some(cell),
+                Some(realtime),
                 Some(config_version),
             ) if problems.is_empty() => Ok(Config {
                 core: CoreConfig::compose(
@@ -377,6 +386,7 @@ impl Config {
                 state,
                 logging,
                 cell,
+                realtime,
                 config_version,
                 sha256: sha256_hex(text.as_bytes()),
                 source: text.to_owned(),
@@ -456,6 +466,22 @@ impl Config {
                 old_robot.reset_input != new_robot.reset_input,
             ),
             (
+                "robot.controller_major",
+                old_robot.controller_major != new_robot.controller_major,
+            ),
+            (
+                "robot.tcp_offset_m",
+                old_robot.tcp_offset_m != new_robot.tcp_offset_m,
+            ),
+            (
+                "robot.permit_output / permit_pulse_hz",
+                old_robot.permit_output != new_robot.permit_output,
+            ),
+            (
+                "robot.stop_escalation",
+                old_robot.stop_escalation != new_robot.stop_escalation,
+            ),
+            (
                 "robot.connect_timeout_ms / link_timeout_ms / reconnect_backoff_max_ms",
                 old_robot.connect_timeout != new_robot.connect_timeout
                     || old_robot.link_timeout != new_robot.link_timeout
@@ -493,6 +519,10 @@ impl Config {
         // The cell identity is on cellguard_build_info, an info metric fixed at start.
         if self.cell != new.cell {
             changed.push("cell".to_owned());
+        }
+        // Thread scheduling and memory locking are set up once, at start.
+        if self.realtime != new.realtime {
+            changed.push("realtime".to_owned());
         }
         changed
     }

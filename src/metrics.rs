@@ -85,6 +85,13 @@ pub struct CauseLabels {
     pub cause: String,
 }
 
+/// Label set `{option}` of `cellguard_realtime`: `link_fifo` or `memory_lock`.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct RealtimeLabels {
+    /// The real-time option (`[realtime]`).
+    pub option: String,
+}
+
 /// Outcome of a config reload.
 #[derive(Debug, Clone, Copy, Hash, PartialEq, Eq)]
 pub enum ReloadResult {
@@ -170,6 +177,9 @@ pub struct Metrics {
     reaction_window: std::sync::Mutex<crate::tasks::reaction::ReactionWindow>,
     /// `cellguard_robot_connected`: 1 while the robot link is up.
     pub robot_connected: Gauge,
+    /// `cellguard_realtime{option}`: 1 when a real-time option asked for in `[realtime]` is in
+    /// effect, 0 when the host refused it; absent for options not asked for.
+    pub realtime: Family<RealtimeLabels, Gauge>,
     /// `cellguard_robot_state_age_seconds`: age of the newest robot state sample.
     pub robot_state_age_seconds: GaugeF64,
     /// `cellguard_robot_commands_total`: commands written to the robot.
@@ -328,6 +338,12 @@ impl Metrics {
             "1 while the robot link is up",
             robot_connected.clone(),
         );
+        let realtime = Family::<RealtimeLabels, Gauge>::default();
+        registry.register(
+            "realtime",
+            "1 when a real-time option asked for in [realtime] is in effect, 0 when the host refused it",
+            realtime.clone(),
+        );
         let robot_state_age_seconds = GaugeF64::default();
         robot_state_age_seconds.set(f64::NAN);
         registry.register(
@@ -463,6 +479,7 @@ impl Metrics {
             reaction_time_alarms,
             reaction_window: std::sync::Mutex::default(),
             robot_connected,
+            realtime,
             robot_state_age_seconds,
             robot_commands,
             robot_speed_scaling,

@@ -159,6 +159,10 @@ class StreamClient:
             return False
         assert self.sock is not None
         try:
+            if self._peer_closed():
+                # cellguard closed (a restart): this frame would vanish into a dead socket,
+                # since TCP accepts one write after the peer's FIN. Count it and reconnect.
+                raise ConnectionResetError("cellguard closed the connection")
             self.sock.sendall(data)
             return True
         except OSError as e:
@@ -166,6 +170,14 @@ class StreamClient:
             self.close()
             self.next_attempt = self.now() + self.backoff_s
             self.dropped_while_down += 1
+            return False
+
+    def _peer_closed(self) -> bool:
+        """True when cellguard has closed its end: a non-blocking peek reads end-of-stream."""
+        assert self.sock is not None
+        try:
+            return self.sock.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT) == b""
+        except (BlockingIOError, InterruptedError):
             return False
 
     def close(self) -> None:

@@ -150,8 +150,10 @@ def test_cellguard_restarting_means_reconnect_new_hello_and_seq_keeps_rising(lis
     assert second[0]["type"] == "hello"
     seqs = [m["seq"] for m in skeletons(listener.messages())]
     assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
-    # Frames produced while the link was down were dropped, not replayed later.
-    assert len(seqs) + r.skeleton.dropped_while_down >= 20 - 1
+    # Frames produced while the link was down were dropped, not replayed later. Every frame is
+    # either received or counted as dropped, except at most one: a frame that was still unread
+    # in the listener's socket when it closed (the sender saw it accepted by TCP).
+    assert len(seqs) + r.skeleton.dropped_while_down >= 20 - 1 - 1
     assert "connection to cellguard lost" in caplog.text
     r.close()
 

@@ -161,3 +161,32 @@ tests:
           - exp_labels: {severity: info, job: cellguard, instance: "a:9100"}
             exp_annotations:
               summary: "a:9100: many stops; check the zone sizes and the cell layout"
+
+  - name: reaction time above the configured T_r
+    interval: 10s
+    input_series:
+      - series: 'cellguard_build_info{job="cellguard",instance="a:9100",cell="press-1",version="0.2.0",git_commit="x"}'
+        values: '1x60'
+      - series: 'cellguard_build_info{job="cellguard",instance="b:9100",cell="press-2",version="0.2.0",git_commit="x"}'
+        values: '1x60'
+      # a exceeds from 2 min to 6 min; b blips for 30 s (shorter than the rule's 1 min).
+      - series: 'cellguard_reaction_time_exceeded{job="cellguard",instance="a:9100"}'
+        values: '0x11 1x24 0x24'
+      - series: 'cellguard_reaction_time_exceeded{job="cellguard",instance="b:9100"}'
+        values: '0x5 1x2 0x52'
+    alert_rule_test:
+      - eval_time: 1m30s
+        alertname: CellguardReactionTimeExceeded
+        exp_alerts: []
+      - eval_time: 2m30s
+        alertname: CellguardReactionTimeExceeded
+        exp_alerts: []
+      - eval_time: 4m
+        alertname: CellguardReactionTimeExceeded
+        exp_alerts:
+          - exp_labels: {severity: critical, job: cellguard, instance: "a:9100", cell: press-1}
+            exp_annotations:
+              summary: "cell press-1: configured reaction_time_ms is below the measured p99 reaction time"
+      - eval_time: 8m
+        alertname: CellguardReactionTimeExceeded
+        exp_alerts: []

@@ -53,6 +53,19 @@ groups:
         annotations:
           summary: "{{ $labels.instance }}: more than 1 % of decisions slower than the 2 ms budget"
 
+      - alert: CellguardReactionTimeExceeded
+        # The ISO law's configured reaction_time_ms (T_r) is below cellguard's own measured p99
+        # of capture -> command written over the last minute: the protective separation
+        # distance is computed with a T_r the cell does not achieve. The robot keeps running,
+        # so someone must raise reaction_time_ms or find the slow part (camera, host, network).
+        expr: |
+          (max by (instance, job) (cellguard_reaction_time_exceeded) == 1)
+            * on (instance, job) group_left (cell) cellguard_build_info
+        for: 1m
+        labels: {severity: critical}
+        annotations:
+          summary: "cell {{ $labels.cell }}: configured reaction_time_ms is below the measured p99 reaction time"
+
       - alert: CellguardStopNotEffective
         # The robot kept moving after cellguard commanded a stop (closed-loop check): escalated,
         # needs a person at the cell now.

@@ -3,7 +3,9 @@
 //! in `step`, once per input or timeout (the "cycle"), in a fixed order:
 //!
 //! 1. a deferred config change applies, if it may (`reconfig.rs`);
-//! 2. the fault condition of the inputs (`faults.rs`);
+//! 2. stop supervision: while stopped, the robot's latest report (judged at the moment it
+//!    describes) must stay inside the stop's envelope (`supervise.rs`), then the fault
+//!    condition of the inputs, a stop that is not effective first (`faults.rs`);
 //! 3. the separation law over the fresh data (`eval.rs`, `fusion.rs`, `law.rs`);
 //! 4. the latches advance with this cycle's evidence (`latch.rs`): fault, separation, pose
 //!    (raised hands: `pose.rs`);
@@ -643,7 +645,13 @@ impl Controller {
             .is_fresh(now, self.cfg.safety.robot_state_timeout)
             .then(|| self.robot.status.as_ref().map(|(s, _)| s))
             .flatten();
-        let not_effective = !self.state.is_moving() && self.stop_supervisor.observe(now, fresh);
+        let not_effective = !self.state.is_moving()
+            && self.stop_supervisor.observe(
+                now,
+                fresh,
+                &self.robot.clock,
+                self.cfg.safety.robot_state_timeout,
+            );
         let fault = faults::condition(
             &self.cfg,
             &self.cameras,
@@ -666,7 +674,7 @@ impl Controller {
             now,
             release,
         );
-        let fault_evidence = fault.map_or(Evidence::Clear, Evidence::Active);
+        let fault_evidence = self.fault_evidence(fault);
         let release = self.release(LatchKind::Fault);
         Latch::observe(
             &mut self.latches.fault,
@@ -706,8 +714,7 @@ impl Controller {
         self.transition(now, next);
         self.update_speed(now);
         self.announce_latches();
-        // Stop supervision (issue 10) plugs in here: this cycle's commands are decided, and
-        // the robot's latest report is in `self.robot`.
+        // The protective distance follows this cycle's commanded speed (the ramp's output).
         let commanded = self.ramp.commanded();
         if let Some(e) = &mut self.eval {
             e.refresh_protective(&self.cfg.safety.law, commanded);
@@ -758,6 +765,24 @@ impl Controller {
             Some(e) if e.stop => Evidence::Active(cause),
             Some(e) if e.clear && evidence => Evidence::Clear,
             _ => Evidence::Unknown,
+        }
+    }
+
+    /// The fault latch's evidence this cycle. A fault latch follows its current cause, except
+    /// that one held for a cause that needs an operator reset keeps that cause while a later
+    /// one would be released automatically: a stop that did not bite, followed by the robot
+    /// state going stale, must not become a fault that clears by itself once the data is back
+    /// (no latched stop is released by a timeout).
+    fn fault_evidence(&self, fault: Option<Cause>) -> Evidence {
+        let policy = &self.cfg.safety.restart;
+        match (&self.latches.fault, fault) {
+            (Some(held), Some(new))
+                if policy.for_cause(&held.cause) == ResetPolicy::Manual
+                    && policy.for_cause(&new) == ResetPolicy::Auto =>
+            {
+                Evidence::Active(held.cause.clone())
+            }
+            (_, fault) => fault.map_or(Evidence::Clear, Evidence::Active),
         }
     }
 

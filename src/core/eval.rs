@@ -74,17 +74,20 @@ fn protective(
     pairs: &[LinkPair],
     commanded: f64,
 ) -> (Option<f64>, Option<f64>) {
+    // T_s depends on the fraction only: once, not once per pair (the same arithmetic as
+    // `law::pair_protective_distance`, so the same values to the bit).
+    let t_s = law::arm_stopping_time(iso, arm, commanded);
+    let s_p =
+        |v: f64| t_s.and_then(|t_s| law::pair_protective_distance_with(iso, t_s, v, commanded));
     let critical = pairs
         .iter()
         .filter_map(|p| {
-            let sp = law::pair_protective_distance(iso, arm, p.v_full, commanded)?;
+            let sp = s_p(p.v_full)?;
             Some((p.separation_m - sp, sp))
         })
         .min_by(|a, b| a.0.total_cmp(&b.0));
     (
-        critical
-            .map(|(_, sp)| sp)
-            .or_else(|| law::pair_protective_distance(iso, arm, 0.0, commanded)),
+        critical.map(|(_, sp)| sp).or_else(|| s_p(0.0)),
         critical.map(|(m, _)| m),
     )
 }
@@ -151,7 +154,7 @@ pub fn evaluate(
     };
     // Hazard: one camera occluded while another sees the person. The minimum over every fresh
     // camera and every body is the only safe fusion.
-    let (best, _) = fusion::scan(now, cameras, caps, false);
+    let best = fusion::scan(now, cameras, caps);
     if let Some(hit) = best
         && let Some(c) = fusion::resolve(now, cameras, caps, &hit)
     {
@@ -167,14 +170,13 @@ pub fn evaluate(
     }
     // Hazard: a person the tracker lost is still there. A ghost counts like a person.
     if !ghosts.is_empty() {
-        let caps_list: Vec<BodyCapsules> = ghosts.iter().map(|g| g.capsules.clone()).collect();
-        if let Some(c) = geometry::min_separation(caps, &caps_list) {
-            let camera = ghosts
-                .iter()
-                .find(|g| g.capsules.body_id == c.body_id)
-                .map_or_else(String::new, |g| g.camera_id.clone());
+        let bodies: Vec<(&BodyCapsules, Option<&fusion::Bound>)> = ghosts
+            .iter()
+            .map(|g| (&g.capsules, g.bound.as_ref()))
+            .collect();
+        if let Some((gi, c)) = fusion::nearest(caps, &bodies) {
             consider(ClosestPair {
-                camera,
+                camera: ghosts[gi].camera_id.clone(),
                 link: c.link.as_str().to_string(),
                 body_id: c.body_id,
                 part: format!("ghost {}", c.part),
@@ -283,6 +285,22 @@ fn norm(v: [f64; 3]) -> f64 {
     dot(v, v).sqrt()
 }
 
+/// Midpoint and half length of the segment `a`-`b`: every point of it is within the half
+/// length of the midpoint.
+fn sphere(a: [f64; 3], b: [f64; 3]) -> ([f64; 3], f64) {
+    let m = [
+        0.5 * (a[0] + b[0]),
+        0.5 * (a[1] + b[1]),
+        0.5 * (a[2] + b[2]),
+    ];
+    (m, 0.5 * norm(sub(b, a)))
+}
+
+/// How far above the search threshold a sphere bound must be before a pair is skipped
+/// without its exact distance (m): far beyond the rounding of metre-scale arithmetic, far
+/// below anything the law resolves.
+const BOUND_SLACK_M: f64 = 1e-9;
+
 /// The speed at full slider of a capsule's axis point `rp` toward the human point `hp`.
 /// Hazard: the robot's own motion toward the person. Only the component toward the person
 /// counts in S_r and S_s (T_s is the whole arm's); when the points coincide every direction is
@@ -356,11 +374,16 @@ pub struct IsoInputs<'a> {
 /// a pair whose separation is at least S_p at the current best fraction with that end speed
 /// cannot lower the best fraction and is skipped; bodies are skipped by their bounding capsule
 /// the same way. (`props::iso_pruned_search_equals_brute_force` checks it.)
+///
+/// `start` is where the best fraction starts (1, or an upper bound of the answer known from
+/// another search: the search with the hysteresis margin starts from the one without it, since
+/// less separation never allows more); the result is the same, only fewer pairs are visited.
 pub fn iso_search(
     inputs: &IsoInputs<'_>,
     skeletons: &[(&BodyCapsules, Option<&fusion::Bound>)],
     clouds: &[Vec<[f64; 3]>],
     margin_m: f64,
+    start: f64,
 ) -> IsoSearch {
     let IsoInputs {
         iso,
@@ -368,18 +391,24 @@ pub fn iso_search(
         robot: (caps, vel),
         to_full,
     } = *inputs;
-    let mut best = 1.0_f64;
+    let mut best = start.min(1.0);
     let mut stop = false;
-    let mut pairs = Vec::new();
+    let mut pairs = Vec::with_capacity(64);
+    // T_s at `best`: it depends on the fraction only, so it is computed once per change of
+    // `best` instead of once per pair (the same arithmetic as `pair_protective_distance`).
+    let mut t_s_best = law::arm_stopping_time(iso, &arm, best);
     for (li, (link, lv)) in caps.links.iter().zip(vel).enumerate() {
         let v_max = norm(lv.a).max(norm(lv.b)) * to_full;
+        let s_p = |t_s: Option<f64>, v: f64, f: f64| {
+            t_s.and_then(|t_s| law::pair_protective_distance_with(iso, t_s, v, f))
+        };
         // Separation (after the margin) at or beyond which no pair of this link can lower
         // `best`: S_p at `best` with the link's fastest point speed.
-        let threshold = |best: f64| {
-            law::pair_protective_distance(iso, &arm, v_max, best).map_or(f64::INFINITY, |s| s)
-                + margin_m
+        let threshold = |t_s: Option<f64>, best: f64| {
+            s_p(t_s, v_max, best).map_or(f64::INFINITY, |s| s) + margin_m
         };
-        let mut thr = threshold(best);
+        let mut thr = threshold(t_s_best, best);
+        let (lm, lh) = sphere(link.a, link.b);
         let mut consider = |gap: f64, rp: [f64; 3], hp: [f64; 3], thr: &mut f64| {
             let d = gap.max(0.0);
             let v = toward_full(link, lv, rp, hp, to_full);
@@ -388,6 +417,12 @@ pub fn iso_search(
                 separation_m: d,
                 v_full: v,
             });
+            // A pair that keeps S_p at the current best fraction cannot lower it (S_p is
+            // non-decreasing in f, so its largest fraction is at least `best`): one S_p
+            // instead of the bisection's thirty.
+            if s_p(t_s_best, v, best).is_some_and(|s| s <= d - margin_m) {
+                return;
+            }
             // `None`: even standing still does not keep S_p; the robot must stop. The search
             // goes on at f = 0 so every violated pair is exported.
             let f = law::max_fraction(iso, &arm, v, d - margin_m);
@@ -397,7 +432,8 @@ pub fn iso_search(
             let f = f.unwrap_or(0.0);
             if f < best {
                 best = f;
-                *thr = threshold(best);
+                t_s_best = law::arm_stopping_time(iso, &arm, best);
+                *thr = threshold(t_s_best, best);
             }
         };
         for (body, bound) in skeletons {
@@ -407,6 +443,14 @@ pub fn iso_search(
                 continue;
             }
             for part in &body.parts {
+                // Cheap lower bound first: the segments lie in spheres around their midpoints,
+                // so the gap is at least the centre distance less both half lengths and radii.
+                // The slack keeps a pair within rounding of `thr` on the exact path, so the
+                // bound never changes which pairs are considered.
+                let (pm, ph) = sphere(part.a, part.b);
+                if norm(sub(lm, pm)) - lh - ph - link.radius - part.radius >= thr + BOUND_SLACK_M {
+                    continue;
+                }
                 let (cr, ch, d2) =
                     geometry::closest_points_segments(link.a, link.b, part.a, part.b);
                 let gap = d2.sqrt() - link.radius - part.radius;
@@ -472,13 +516,16 @@ fn iso_evaluation(
     let mut bodies = fresh_bodies(now, cameras);
     bodies.extend(ghosts.iter().map(|g| (&g.capsules, g.bound.as_ref())));
     let clouds = filtered_clouds(now, cameras, &robot.0, cloud_margin_m);
-    let search = iso_search(&inputs, &bodies, &clouds, 0.0);
+    let search = iso_search(&inputs, &bodies, &clouds, 0.0, 1.0);
     // Hazard: a floor speed that is still too fast. When the law allows less than the floor
     // the robot must stop, not creep at the floor.
     let stop = search.allowed.is_none_or(|f| f < floor);
     // Hazard: chattering stop/go at the boundary: resume only with the hysteresis margin.
     let with_margin = (!stop)
-        .then(|| iso_search(&inputs, &bodies, &clouds, cfg.resume_hysteresis_m).allowed)
+        .then(|| {
+            let start = search.allowed.unwrap_or(1.0);
+            iso_search(&inputs, &bodies, &clouds, cfg.resume_hysteresis_m, start).allowed
+        })
         .flatten();
     let clear = with_margin.is_some_and(|f| f >= floor);
     // Hazard: chattering normal/reduced_speed. Once slowed, every pair's separation counts
@@ -616,7 +663,24 @@ mod tests {
             .zip(&bounds)
             .map(|(b, o)| (b, o.as_ref()))
             .collect();
-        iso_search(inputs, &refs, clouds, margin).allowed
+        iso_search(inputs, &refs, clouds, margin, 1.0).allowed
+    }
+
+    /// Ghosts as the controller makes them: `lost` bodies seen at 0 ms, gone at 0 ms, held
+    /// with the reach of `lost_ms` at 1.6 m/s.
+    fn ghosts_at(lost: &[(f64, f64)], lost_ms: u64) -> Vec<GhostBody> {
+        let cfg = crate::core::config::Persistence {
+            human_speed_mps: 1.6,
+            exit_areas: Vec::new(),
+        };
+        let mut bodies = bodies_at(lost);
+        for b in &mut bodies {
+            b.body_id += 100;
+        }
+        let mut g = super::super::ghosts::Ghosts::default();
+        g.on_frame("cam0", Time::ZERO, &bodies, &cfg);
+        g.on_frame("cam0", Time::ZERO, &[], &cfg);
+        g.bodies(Time::from_millis(lost_ms), &cfg)
     }
 
     fn spot() -> impl Strategy<Value = (f64, f64)> {
@@ -658,6 +722,69 @@ mod tests {
             let pruned = search(&inputs, &bodies, &clouds, margin);
             let exact = brute_force(&inputs, &bodies, &clouds, margin);
             prop_assert_eq!(pruned, exact);
+        }
+
+        /// The controller's two searches (without and with the hysteresis margin, the second
+        /// starting from the first's answer) over tracked bodies and ghosts (inflated by their
+        /// reach, with the grown bound the ghosts keep) equal brute force over every pair.
+        #[test]
+        fn iso_pruned_search_with_ghosts_equals_brute_force(
+            (q, qd) in joints(),
+            slider in 0.05f64..1.0,
+            spots in prop::collection::vec(spot(), 0..6),
+            lost in prop::collection::vec(spot(), 0..6),
+            lost_ms in 0u64..1500,
+            assumed in prop::sample::select(vec![0.0, 0.5]),
+            margin in prop::sample::select(vec![0.05, 0.2]),
+        ) {
+            let (st, track) = robot_at(q, qd, slider);
+            let Some(robot) = track.capsules.as_ref() else {
+                return Ok(());
+            };
+            let iso = iso(assumed, 2.0);
+            let inputs = IsoInputs {
+                iso: &iso,
+                arm: arm_motion(&robot.1, &st, 3.0),
+                robot,
+                to_full: 1.0 / effective_slider(&st),
+            };
+            let tracked = bodies_at(&spots);
+            let bounds: Vec<Option<fusion::Bound>> =
+                tracked.iter().map(fusion::body_bound).collect();
+            let ghosts = ghosts_at(&lost, lost_ms);
+            prop_assert_eq!(ghosts.len(), lost.len());
+            let mut refs: Vec<(&BodyCapsules, Option<&fusion::Bound>)> =
+                tracked.iter().zip(&bounds).map(|(b, o)| (b, o.as_ref())).collect();
+            refs.extend(ghosts.iter().map(|g| (&g.capsules, g.bound.as_ref())));
+            let mut all = tracked.clone();
+            all.extend(ghosts.iter().map(|g| g.capsules.clone()));
+            let first = iso_search(&inputs, &refs, &[], 0.0, 1.0).allowed;
+            prop_assert_eq!(first, brute_force(&inputs, &all, &[], 0.0));
+            let second = iso_search(&inputs, &refs, &[], margin, first.unwrap_or(1.0)).allowed;
+            prop_assert_eq!(second, brute_force(&inputs, &all, &[], margin));
+        }
+
+        /// The pruned nearest pair (used for the ghosts) is exactly `min_separation`'s answer.
+        #[test]
+        fn pruned_nearest_equals_min_separation(
+            (q, qd) in joints(),
+            lost in prop::collection::vec(spot(), 1..7),
+            lost_ms in 0u64..1500,
+        ) {
+            let (_, track) = robot_at(q, qd, 1.0);
+            let Some(robot) = track.capsules.as_ref() else {
+                return Ok(());
+            };
+            let ghosts = ghosts_at(&lost, lost_ms);
+            let refs: Vec<(&BodyCapsules, Option<&fusion::Bound>)> =
+                ghosts.iter().map(|g| (&g.capsules, g.bound.as_ref())).collect();
+            let all: Vec<BodyCapsules> = ghosts.iter().map(|g| g.capsules.clone()).collect();
+            let pruned = fusion::nearest(&robot.0, &refs);
+            let exact = geometry::min_separation(&robot.0, &all);
+            prop_assert_eq!(pruned.as_ref().map(|(_, c)| c), exact.as_ref());
+            if let Some((gi, c)) = pruned {
+                prop_assert_eq!(ghosts[gi].capsules.body_id, c.body_id);
+            }
         }
 
         #[test]

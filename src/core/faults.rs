@@ -42,8 +42,14 @@ pub fn condition(
     reset_input_stuck: bool,
     now: Time,
 ) -> Option<Cause> {
-    // Hazard: the robot moves while the core holds a stop (also during startup, a stop too).
-    if stop_not_effective {
+    // Hazard: the robot moves while the core holds a stop (also during startup, a stop too):
+    // seen by the core's supervisor, or by the link (a program cellguard did not start).
+    if stop_not_effective
+        || robot
+            .findings
+            .iter()
+            .any(|f| f.cause() == Cause::StopNotEffective)
+    {
         return Some(Cause::StopNotEffective);
     }
     // Hazard: a reset channel that can no longer give a deliberate reset (stuck, or wired to

@@ -1,10 +1,14 @@
-//! Fusion search: the closest robot-link / body pair over every fresh camera, overall and per
-//! link, with bounding-sphere pruning so that six people cost little more than one.
+//! Fusion search: the closest robot-link / body pair over every fresh camera (and over the
+//! ghosts), with bounding-capsule pruning so that twelve bodies cost little more than one.
 //!
-//! The pruning is exact: a body is skipped for a link only when a lower bound of their gap
-//! (distance from the link segment to the body's bounding-sphere centre, minus both radii) is
-//! already no better than the best pair found. The witness points of the winners come from
-//! `geometry::min_separation` on that one link and body, so they are the geometry module's.
+//! The pruning is exact: every (link, body) pair is ranked by a lower bound of its gap (the
+//! distance from the link segment to the body's bounding capsule, minus both radii) and visited
+//! best-first, until no remaining bound can beat the best pair found. The witness points of the
+//! winners come from the geometry module (`min_separation` on that one link and body, or
+//! `closest_of_pair`).
+
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
 
 use crate::geometry::{self, BodyCapsules, LinkCapsule, RobotCapsules};
 
@@ -21,11 +25,6 @@ pub struct Bound {
     pub b: [f64; 3],
     /// Radius including the capsule radii (m).
     pub radius: f64,
-}
-
-fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
-    let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
-    (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
 }
 
 /// The bounding capsule of a body, or `None` for a body without parts.
@@ -56,14 +55,21 @@ pub fn body_bound(b: &BodyCapsules) -> Option<Bound> {
     let (mut a, mut bb) = (center, center);
     a[k] = lo[k];
     bb[k] = hi[k];
+    // The axis runs along coordinate `k` over the whole box, so every end point's nearest
+    // axis point differs from it only in the other two coordinates (no segment projection).
+    let off_axis = |p: [f64; 3]| {
+        let mut d2 = 0.0;
+        for j in 0..3 {
+            if j != k {
+                d2 += (p[j] - center[j]) * (p[j] - center[j]);
+            }
+        }
+        d2
+    };
     let radius = b
         .parts
         .iter()
-        .map(|p| {
-            let da = dist(p.a, geometry::closest_point_segment(a, bb, p.a));
-            let db = dist(p.b, geometry::closest_point_segment(a, bb, p.b));
-            da.max(db) + p.radius
-        })
+        .map(|p| off_axis(p.a).max(off_axis(p.b)).sqrt() + p.radius)
         .fold(0.0, f64::max);
     Some(Bound { a, b: bb, radius })
 }
@@ -89,78 +95,119 @@ pub fn lower_bound(link: &LinkCapsule, b: &Bound) -> f64 {
     d2.sqrt() - link.radius - b.radius
 }
 
-/// Searches every fresh skeleton. Returns the overall best pair and, when `per_link`, the best
-/// pair of each link (pruning then uses each link's own best).
-pub fn scan(
-    now: Time,
-    cameras: &[CameraTrack],
-    caps: &RobotCapsules,
-    per_link: bool,
-) -> (Option<Hit>, Vec<Option<Hit>>) {
-    let mut best: Option<Hit> = None;
-    let mut links: Vec<Option<Hit>> = if per_link {
-        vec![None; caps.links.len()]
-    } else {
-        Vec::new()
-    };
-    // Visit bodies nearest-first (by lower bound) so the best pair is found early and the
-    // others are pruned; ties keep camera and body order, so the search is deterministic.
-    let mut order: Vec<(f64, usize, usize)> = Vec::new();
+/// Searches every fresh skeleton for the closest (link, body part) pair. The answer is the
+/// exhaustive minimum; among equal gaps, the first body in nearest-first order (by its bound;
+/// ties in camera and body order), then link, then part order, so the search is
+/// deterministic.
+pub fn scan(now: Time, cameras: &[CameraTrack], caps: &RobotCapsules) -> Option<Hit> {
+    // Every (body, link) lower bound, once: the body's rank takes their minimum and the
+    // best-first order takes them all (the same values `best_first` would compute).
+    let mut lbs: Vec<f64> = Vec::new();
+    let mut bodies: Vec<(f64, usize, usize, &BodyCapsules, &Bound, usize)> = Vec::new();
     for (ci, cam) in cameras.iter().enumerate() {
         let Some(f) = cam.fresh_skeleton(now) else {
             continue;
         };
-        for (bi, bound) in f.bounds.iter().enumerate() {
+        for (bi, (body, bound)) in f.capsules.iter().zip(&f.bounds).enumerate() {
             if let Some(bound) = bound {
-                let lb = caps
-                    .links
-                    .iter()
-                    .map(|l| lower_bound(l, bound))
-                    .fold(f64::INFINITY, f64::min);
-                order.push((lb, ci, bi));
+                let row = lbs.len();
+                lbs.extend(caps.links.iter().map(|l| lower_bound(l, bound)));
+                let lb = lbs[row..].iter().copied().fold(f64::INFINITY, f64::min);
+                bodies.push((lb, ci, bi, body, bound, row));
             }
         }
     }
-    order.sort_by(|x, y| x.0.total_cmp(&y.0).then((x.1, x.2).cmp(&(y.1, y.2))));
-    for (lb_body, ci, bi) in order {
-        if !per_link && best.is_some_and(|h| lb_body >= h.gap) {
+    bodies.sort_by(|x, y| x.0.total_cmp(&y.0).then((x.1, x.2).cmp(&(y.1, y.2))));
+    let ranked: Vec<(&BodyCapsules, &Bound)> = bodies.iter().map(|b| (b.3, b.4)).collect();
+    let (rank, link, part, gap) = best_first(
+        caps,
+        &ranked,
+        |rank, li| {
+            lbs.get(bodies[rank].5 + li)
+                .copied()
+                .unwrap_or(f64::NEG_INFINITY)
+        },
+        |rank, li, pi| (rank, li, pi),
+    )?;
+    let (_, camera, body, _, _, _) = bodies[rank];
+    Some(Hit {
+        camera,
+        body,
+        link,
+        part,
+        gap,
+    })
+}
+
+/// A (body, link) pair in the best-first order: `(lower bound, body, link)`. The heap pops the
+/// greatest, so the order is reversed: the least bound first, ties by body, then link.
+struct Ranked(f64, usize, usize);
+
+impl Ord for Ranked {
+    fn cmp(&self, other: &Self) -> Ordering {
+        other
+            .0
+            .total_cmp(&self.0)
+            .then((other.1, other.2).cmp(&(self.1, self.2)))
+    }
+}
+
+impl PartialOrd for Ranked {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl PartialEq for Ranked {
+    fn eq(&self, other: &Self) -> bool {
+        self.cmp(other) == Ordering::Equal
+    }
+}
+
+impl Eq for Ranked {}
+
+/// The closest (link, part) pair over `bodies`: `(body index, link, part, gap)`. Every
+/// (body, link) pair is ranked by the lower bound of its gap and visited best-first, until no
+/// bound can beat the best gap found (with a slack for rounding): exact, and for people at
+/// similar distances far cheaper than visiting whole bodies. Among equal gaps the smallest
+/// `key(body, link, part)` wins. `lb(body, link)` is [`lower_bound`] of that link and the
+/// body's bound (a caller that has them already passes them instead of computing them again).
+fn best_first<K: Ord>(
+    caps: &RobotCapsules,
+    bodies: &[(&BodyCapsules, &Bound)],
+    lb: impl Fn(usize, usize) -> f64,
+    key: impl Fn(usize, usize, usize) -> K,
+) -> Option<(usize, usize, usize, f64)> {
+    let mut order: Vec<Ranked> = Vec::with_capacity(bodies.len() * caps.links.len());
+    for bi in 0..bodies.len() {
+        for li in 0..caps.links.len() {
+            order.push(Ranked(lb(bi, li), bi, li));
+        }
+    }
+    // A heap, not a sort: the search usually stops after a few pairs, and the keys are unique
+    // (body, link), so it pops exactly the sorted order.
+    let mut order = BinaryHeap::from(order);
+    let mut best: Option<(f64, K, (usize, usize, usize))> = None;
+    while let Some(Ranked(lb, bi, li)) = order.pop() {
+        if best
+            .as_ref()
+            .is_some_and(|(g, _, _)| lb - BOUND_SLACK_M > *g)
+        {
             break;
         }
-        let Some(f) = cameras[ci].fresh_skeleton(now) else {
-            continue;
-        };
-        let (Some(body), Some(Some(bound))) = (f.capsules.get(bi), f.bounds.get(bi)) else {
-            continue;
-        };
-        for (li, link) in caps.links.iter().enumerate() {
-            let threshold = if per_link {
-                links[li].map_or(f64::INFINITY, |h| h.gap)
-            } else {
-                best.map_or(f64::INFINITY, |h| h.gap)
-            };
-            if lower_bound(link, bound) >= threshold {
-                continue;
-            }
-            for (pi, part) in body.parts.iter().enumerate() {
-                let (_, _, d2) = geometry::closest_points_segments(link.a, link.b, part.a, part.b);
-                let gap = d2.sqrt() - link.radius - part.radius;
-                let hit = Hit {
-                    camera: ci,
-                    body: bi,
-                    link: li,
-                    part: pi,
-                    gap,
-                };
-                if per_link && links[li].is_none_or(|h| gap < h.gap) {
-                    links[li] = Some(hit);
-                }
-                if best.is_none_or(|h| gap < h.gap) {
-                    best = Some(hit);
-                }
+        let link = &caps.links[li];
+        for (pi, part) in bodies[bi].0.parts.iter().enumerate() {
+            let (_, _, d2) = geometry::closest_points_segments(link.a, link.b, part.a, part.b);
+            let gap = d2.sqrt() - link.radius - part.radius;
+            let beats = best
+                .as_ref()
+                .is_none_or(|(g, k, _)| gap < *g || (gap == *g && key(bi, li, pi) < *k));
+            if beats {
+                best = Some((gap, key(bi, li, pi), (bi, li, pi)));
             }
         }
     }
-    (best, links)
+    best.map(|(gap, _, (bi, li, pi))| (bi, li, pi, gap))
 }
 
 /// The axis points of a hit's link and part: `(gap, point on the link axis, point on the part
@@ -190,4 +237,36 @@ pub fn resolve(
         links: vec![*caps.links.get(hit.link)?],
     };
     geometry::min_separation(&single, std::slice::from_ref(f.capsules.get(hit.body)?))
+}
+
+/// Slack on the bound test of [`nearest`]: the lower bound and a pair's gap are computed with
+/// different roundings, so a body is skipped only when its bound beats the best by more than
+/// any rounding can make up.
+const BOUND_SLACK_M: f64 = 1e-9;
+
+/// The closest (robot capsule, body part) pair over `bodies`, each with its bounding capsule:
+/// the body index and exactly what `geometry::min_separation` returns for those bodies (the
+/// same pair, ties included: the first in body, part, link order). Bodies are visited
+/// nearest-first by their bound, and a (body, link) pair whose bound cannot beat the best gap
+/// so far is skipped: with ghosts (bodies that count like people) the exhaustive search was
+/// the core step's largest cost.
+pub fn nearest(
+    caps: &RobotCapsules,
+    bodies: &[(&BodyCapsules, Option<&Bound>)],
+) -> Option<(usize, geometry::Closest)> {
+    // A body without a bound has no parts, hence no pair.
+    let (index, bounded): (Vec<usize>, Vec<(&BodyCapsules, &Bound)>) = bodies
+        .iter()
+        .enumerate()
+        .filter_map(|(i, (b, bound))| Some((i, (*b, (*bound)?))))
+        .unzip();
+    // `min_separation`'s tie order: body, part, link (in the caller's body order).
+    let (k, li, pi, _) = best_first(
+        caps,
+        &bounded,
+        |k, li| lower_bound(&caps.links[li], bounded[k].1),
+        |k, li, pi| (index[k], pi, li),
+    )?;
+    let closest = geometry::closest_of_pair(caps, bounded[k].0, li, pi)?;
+    Some((index[k], closest))
 }

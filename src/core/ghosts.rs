@@ -56,6 +56,8 @@ pub struct Ghost {
     pub centroid: [f64; 3],
     /// Capture time of the last frame that showed it.
     pub last_seen: Time,
+    /// Bounding capsule of `capsules` (the inflated bound is this one grown by the reach).
+    bound: Option<Bound>,
     /// Bodies tracked when it was made: they are other people and cannot claim it.
     known: BTreeSet<(String, u64)>,
 }
@@ -73,7 +75,12 @@ impl Ghost {
         for p in &mut caps.parts {
             p.radius += reach;
         }
-        let bound = body_bound(&caps);
+        // Every part grows by the same reach, so the bound grows by it too (no new search of
+        // the parts each cycle).
+        let bound = self.bound.map(|b| Bound {
+            radius: b.radius + reach,
+            ..b
+        });
         (caps, bound)
     }
 }
@@ -241,6 +248,7 @@ impl Ghosts {
         self.ghosts.push(Ghost {
             camera_id: camera.to_owned(),
             body_id: lost.id,
+            bound: body_bound(&lost.capsules),
             capsules: lost.capsules,
             centroid: lost.centroid,
             last_seen: lost.t,

@@ -126,6 +126,24 @@ pub enum RobotFinding {
         /// The program's name.
         program: String,
     },
+    /// A program cellguard sent was not seen running by its deadline (RTDE `runtime_state`
+    /// or the script socket's robot state), or the controller reported a runtime exception.
+    ProgramNotRunning {
+        /// The program's name.
+        program: String,
+        /// What was (not) seen.
+        reason: String,
+    },
+    /// While the core holds a stop and the stop had taken effect (the arm seen still with no
+    /// program playing), the robot moves or a program plays that is not cellguard's own stop
+    /// program: a pendant `play`, a second client's program, hand guiding. The link's ladder
+    /// stops it at once; the core faults with `stop_not_effective` all the same (issue 10).
+    ForeignMotion {
+        /// The program's name where the protocol gives it; RTDE gives none, so this says so.
+        program: String,
+        /// What was seen (`runtime_state PLAYING`, `joint motion`).
+        seen: String,
+    },
     /// Model, controller generation or TCP differ from the config.
     Mismatch {
         /// `model`, `controller` or `tcp`.
@@ -154,6 +172,10 @@ impl RobotFinding {
             }
             RobotFinding::NotInRemoteControl => Cause::RobotNotInRemoteControl,
             RobotFinding::ProgramEnded { program } => Cause::RobotProgramEnded { program },
+            RobotFinding::ProgramNotRunning { program, reason } => {
+                Cause::ProgramNotEffective { program, reason }
+            }
+            RobotFinding::ForeignMotion { .. } => Cause::StopNotEffective,
             RobotFinding::Mismatch {
                 what,
                 config,

@@ -145,8 +145,19 @@ pub fn pair_protective_distance(
     v_toward_full: f64,
     f: f64,
 ) -> Option<f64> {
+    pair_protective_distance_with(iso, arm_stopping_time(iso, arm, f)?, v_toward_full, f)
+}
+
+/// [`pair_protective_distance`] with the whole-arm stopping time `t_s` =
+/// [`arm_stopping_time`]`(f)` already known: it depends on `f` only, so a search over many
+/// pairs at one fraction computes it once. The same arithmetic, so the same result to the bit.
+pub fn pair_protective_distance_with(
+    iso: &Iso15066,
+    t_s: f64,
+    v_toward_full: f64,
+    f: f64,
+) -> Option<f64> {
     let t_r = iso.reaction_time_s;
-    let t_s = arm_stopping_time(iso, arm, f)?;
     let v_d = f * v_toward_full.max(iso.assumed_robot_speed_mps);
     let v_plus = reach(iso, v_d);
     let s_r = v_d * t_r + 0.5 * iso.robot_acceleration_mps2 * t_r * t_r;

@@ -106,6 +106,7 @@ impl RestartClass {
             | Cause::CommandRefused { .. }
             | Cause::RobotNotInRemoteControl
             | Cause::RobotProgramEnded { .. }
+            | Cause::ProgramNotEffective { .. }
             | Cause::RobotMismatch { .. } => RestartClass::RobotFault,
             Cause::ImplausibleCamera { .. } | Cause::ImplausibleRobot { .. } => {
                 RestartClass::ImplausibleData

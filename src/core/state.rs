@@ -80,6 +80,14 @@ pub enum Cause {
         /// The program's name.
         program: String,
     },
+    /// A program cellguard sent was not seen running by its deadline, or the controller
+    /// reported a runtime exception for it: the command did not take effect.
+    ProgramNotEffective {
+        /// The program's name.
+        program: String,
+        /// What was (not) seen.
+        reason: String,
+    },
     /// The robot is not the one the config describes (model, controller generation, TCP).
     RobotMismatch {
         /// What differs (`model`, `controller`, `tcp`).
@@ -156,6 +164,7 @@ impl Cause {
             Cause::CommandRefused { .. } => "command_refused",
             Cause::RobotNotInRemoteControl => "robot_not_in_remote_control",
             Cause::RobotProgramEnded { .. } => "robot_program_ended",
+            Cause::ProgramNotEffective { .. } => "program_not_effective",
             Cause::RobotMismatch { .. } => "robot_mismatch",
             Cause::Shutdown => "shutdown",
             Cause::LatchStateLost => "latch_state_lost",
@@ -185,6 +194,7 @@ impl fmt::Display for Cause {
             } => write!(f, "(commanded {commanded}, robot {reported})"),
             Cause::CommandRefused { command, reply } => write!(f, "({command}: {reply:?})"),
             Cause::RobotProgramEnded { program } => write!(f, "({program})"),
+            Cause::ProgramNotEffective { program, reason } => write!(f, "({program}: {reason})"),
             Cause::RobotMismatch {
                 what,
                 config,

@@ -307,3 +307,169 @@ fn a_robot_finding_faults_with_its_details_until_cleared_for_the_resume_delay() 
     c.handle_input(Time::from_millis(730), Input::RobotLinkDown);
     assert_eq!(c.snapshot().cause.as_deref(), Some("robot_link_down"));
 }
+
+/// Issue 12: an operator reset clears the persons the tracker lost only with the cell in view
+/// (every required camera fresh); with the camera stale the ghost stays.
+#[test]
+fn an_operator_reset_clears_ghosts_only_with_the_cell_in_view() {
+    let mut c = Controller::new(core_config(SAFETY_TOML), Time::ZERO);
+    c.handle_input(Time::from_millis(10), robot());
+    c.handle_input(
+        Time::from_millis(20),
+        frame(1, Time::from_millis(20), vec![standing(1, 1.5, 0.0, false)]),
+    );
+    c.handle_input(
+        Time::from_millis(40),
+        frame(2, Time::from_millis(40), vec![]),
+    );
+    assert_eq!(c.snapshot().ghosts.len(), 1, "the lost body is a ghost");
+    // The camera is stale (timeout 100 ms): the cell is not in view, the ghost stays.
+    c.handle_input(Time::from_millis(300), robot());
+    c.handle_input(Time::from_millis(300), Input::OperatorReset);
+    assert_eq!(
+        c.snapshot().ghosts.len(),
+        1,
+        "a reset without the cell in view cleared a ghost"
+    );
+    // Fresh again and still empty: the reset now clears it.
+    c.handle_input(
+        Time::from_millis(320),
+        frame(3, Time::from_millis(320), vec![]),
+    );
+    assert_eq!(
+        c.snapshot().ghosts.len(),
+        1,
+        "an empty frame is no evidence"
+    );
+    c.handle_input(Time::from_millis(330), Input::OperatorReset);
+    assert!(
+        c.snapshot().ghosts.is_empty(),
+        "a reset with the cell in view kept a ghost"
+    );
+    drain(&mut c);
+}
+
+/// A robot report at `t` ms (controller time = core time) with joint 0 at `qd0` rad/s.
+fn robot_at(t: u64, qd0: f64) -> Input {
+    let Input::RobotStatus(mut s) = robot() else {
+        unreachable!("robot() is a status")
+    };
+    s.qd[0] = qd0;
+    s.controller_time_s = t as f64 / 1e3;
+    Input::RobotStatus(s)
+}
+
+/// A stop that did not bite needs an operator (`stop_not_effective = "manual"`), also when the
+/// robot state goes stale after it: the fault latch keeps the cause that needs the reset instead
+/// of following the later, automatically released one, so fresh data alone never restarts it.
+#[test]
+fn a_stop_not_effective_latch_stays_manual_when_a_later_cause_is_automatic() {
+    let mut c = Controller::new(core_config(SAFETY_TOML), Time::ZERO);
+    let person = || vec![standing(1, 0.5, 0.0, false)];
+    c.handle_input(Time::from_millis(10), robot_at(10, 0.0));
+    c.handle_input(
+        Time::from_millis(20),
+        frame(1, Time::from_millis(20), vec![]),
+    );
+    assert_eq!(c.state().name(), "normal");
+    let mut seq = 1;
+    let mut feed = |c: &mut Controller, t: u64, qd0: Option<f64>, bodies: Vec<Body>| {
+        seq += 1;
+        if let Some(v) = qd0 {
+            c.handle_input(Time::from_millis(t), robot_at(t, v));
+        }
+        c.handle_input(
+            Time::from_millis(t),
+            frame(seq, Time::from_millis(t), bodies),
+        );
+    };
+    // Someone close: monitored_stop, the arm standing still.
+    for t in (40..=440).step_by(20) {
+        feed(&mut c, t, Some(0.0), person());
+    }
+    assert_eq!(c.state().name(), "monitored_stop");
+    // They leave; the arm moves while the stop is held: the stop is not effective.
+    feed(&mut c, 460, Some(1.0), vec![]);
+    assert_eq!(c.snapshot().cause.as_deref(), Some("stop_not_effective"));
+    // It stands still again, then its reports stop coming for 300 ms (robot state stale).
+    feed(&mut c, 480, Some(0.0), vec![]);
+    for t in (500..=780).step_by(20) {
+        feed(&mut c, t, None, vec![]);
+    }
+    assert_eq!(c.state().name(), "fault");
+    // Everything fresh and clear for far longer than the resume delay: still latched.
+    for t in (800..=3000).step_by(20) {
+        feed(&mut c, t, Some(0.0), vec![]);
+    }
+    assert_eq!(c.state().name(), "fault");
+    assert_eq!(c.snapshot().cause.as_deref(), Some("stop_not_effective"));
+    // The operator's reset releases it.
+    c.handle_input(Time::from_millis(3010), Input::OperatorReset);
+    for t in (3020..=3700).step_by(20) {
+        feed(&mut c, t, Some(0.0), vec![]);
+    }
+    assert_eq!(c.state().name(), "normal");
+}
+
+#[test]
+fn a_foreign_motion_the_link_finds_while_stopped_is_stop_not_effective_until_a_reset() {
+    use super::input::RobotFinding;
+    use super::output::Alarm;
+    use super::state::Cause;
+    let mut c = Controller::new(core_config(SAFETY_TOML), Time::ZERO);
+    c.handle_input(Time::from_millis(10), robot());
+    c.handle_input(
+        Time::from_millis(20),
+        frame(1, Time::from_millis(20), vec![standing(1, 0.3, 0.0, false)]),
+    );
+    assert_eq!(c.state().name(), "monitored_stop");
+    drain(&mut c);
+    // The link saw a program play after the stop had taken effect; listed after another
+    // finding, it still names the cause (the hazard first).
+    let foreign = RobotFinding::ForeignMotion {
+        program: "unknown (RTDE reports no program name)".into(),
+        seen: "runtime_state PLAYING".into(),
+    };
+    let mismatch = RobotFinding::Mismatch {
+        what: "model".into(),
+        config: "ur10".into(),
+        robot: "UR5".into(),
+    };
+    c.handle_input(
+        Time::from_millis(30),
+        Input::RobotFindings(vec![mismatch, foreign]),
+    );
+    assert_eq!(c.state().name(), "fault");
+    assert_eq!(c.snapshot().cause.as_deref(), Some("stop_not_effective"));
+    let out = drain(&mut c);
+    assert!(
+        out.contains(&Output::Alarm(Alarm::Fault(Cause::StopNotEffective))),
+        "{out:?}"
+    );
+    // The ladder stopped it and the finding clears; the person left: the fault holds
+    // (stop_not_effective is manual only) until an operator reset.
+    c.handle_input(Time::from_millis(40), Input::RobotFindings(vec![]));
+    let mut t = 40;
+    let mut seq = 1;
+    while t < 1500 {
+        t += 20;
+        seq += 1;
+        c.handle_input(Time::from_millis(t), robot());
+        c.handle_input(
+            Time::from_millis(t),
+            frame(seq, Time::from_millis(t), vec![]),
+        );
+        assert_eq!(c.state().name(), "fault", "at {t} ms");
+    }
+    assert!(
+        !drain(&mut c).contains(&Output::Robot(RobotCommand::Resume)),
+        "resumed without a reset"
+    );
+    c.handle_input(Time::from_millis(t), Input::OperatorReset);
+    c.handle_input(Time::from_millis(t + 20), robot());
+    c.handle_input(
+        Time::from_millis(t + 20),
+        frame(seq + 1, Time::from_millis(t + 20), vec![]),
+    );
+    assert_ne!(c.state().name(), "fault", "a reset releases it");
+}

@@ -350,6 +350,52 @@ pub struct RobotTrack {
     pub implausible: Option<Implausible>,
     /// What the link last found wrong (`Input::RobotFindings`), in the link's order.
     pub findings: Vec<RobotFinding>,
+    /// The controller's clock against the core's, from the reports' own timestamps.
+    pub clock: ControllerClock,
+}
+
+/// How fast the clock offset estimate may rise (s per s of controller time): far above any
+/// crystal's drift (tens of ppm), far below a queue filling up, so a report delayed on the
+/// network does not move the estimate while drift is still followed.
+pub const CLOCK_OFFSET_RISE_PER_S: f64 = 1e-3;
+
+/// The robot controller's clock as the core's clock (pure): the offset of the least-delayed
+/// report seen (receive time minus the controller's `timestamp`), allowed to rise slowly so
+/// that drift is followed. A report that sat in a queue (a saturated link, a TCP
+/// retransmission) arrives later than its timestamp says, so with this offset the core can tell
+/// *when* a report describes the arm, not only when it arrived: the stop supervision judges a
+/// late report at the moment it describes (bounded by the robot state timeout), instead of
+/// mistaking an old picture of a decelerating arm for one that does not stop.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ControllerClock {
+    /// Estimated core time minus controller time (s), and the controller time it was last
+    /// updated at.
+    offset: Option<(f64, f64)>,
+}
+
+impl ControllerClock {
+    /// A report with controller time `controller_s` arrived at `received`. A controller clock
+    /// that went back (a restarted controller) starts the estimate over.
+    pub fn observe(&mut self, controller_s: f64, received: Time) {
+        if !controller_s.is_finite() {
+            return;
+        }
+        let sample = received.as_secs_f64() - controller_s;
+        self.offset = Some(match self.offset {
+            Some((prev, at)) if controller_s >= at => {
+                let risen = prev + (controller_s - at) * CLOCK_OFFSET_RISE_PER_S;
+                (sample.min(risen), controller_s)
+            }
+            _ => (sample, controller_s),
+        });
+    }
+
+    /// The core time (s) a report with controller time `controller_s` describes, once any
+    /// report has been seen.
+    pub fn describes(&self, controller_s: f64) -> Option<f64> {
+        let (offset, _) = self.offset?;
+        controller_s.is_finite().then_some(controller_s + offset)
+    }
 }
 
 /// Time step of the forward-kinematics central difference for link velocities (s).
@@ -440,6 +486,7 @@ impl RobotTrack {
         let caps = geometry::robot_capsules(model, geom, &st.q);
         let vel = link_velocities(model, geom, &st.q, &st.qd);
         self.capsules = Some((caps, vel));
+        self.clock.observe(st.controller_time_s, now);
         self.status = Some((st, now));
         self.implausible = None;
         Ok(())
@@ -463,6 +510,8 @@ impl RobotTrack {
         self.status = None;
         self.capsules = None;
         self.findings.clear();
+        // The next session may be another controller, or this one restarted.
+        self.clock = ControllerClock::default();
     }
 
     /// Stale at or after this time.
@@ -479,6 +528,36 @@ impl RobotTrack {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_controller_clock_keeps_the_least_delayed_offset_and_follows_drift_slowly() {
+        let mut c = ControllerClock::default();
+        assert_eq!(c.describes(5.0), None);
+        // Controller time = core time + 100 s, reports 2 ms in flight.
+        c.observe(100.0, Time::from_millis(2));
+        assert!((c.describes(100.5).unwrap() - 0.502).abs() < 1e-9);
+        // A report that queued for 300 ms moves the estimate only by the allowed rise (1 ms in
+        // the 1 s of controller time since the last report), not by its 300 ms.
+        c.observe(101.0, Time::from_millis(1_300));
+        assert!((c.describes(101.0).unwrap() - 1.003).abs() < 1e-9);
+        // A faster one lowers it at once.
+        c.observe(102.0, Time::from_millis(2_001));
+        assert!((c.describes(102.0).unwrap() - 2.001).abs() < 1e-9);
+        // Drift: the offset rises by 0.5 ms over 10 s; the estimate rises with it (at most
+        // CLOCK_OFFSET_RISE_PER_S, i.e. 10 ms in 10 s).
+        c.observe(112.0, Time::from_nanos(12_001_500_000));
+        assert!((c.describes(112.0).unwrap() - 12.0015).abs() < 1e-9);
+        // A controller clock that went back (a restart) starts over.
+        c.observe(3.0, Time::from_millis(20_000));
+        assert!((c.describes(3.0).unwrap() - 20.0).abs() < 1e-9);
+        // A link loss forgets it.
+        let mut track = RobotTrack {
+            clock: c,
+            ..RobotTrack::default()
+        };
+        track.link_down();
+        assert_eq!(track.clock.describes(3.0), None);
+    }
 
     #[test]
     fn a_new_epoch_restarts_the_seq_check_but_never_the_clock() {

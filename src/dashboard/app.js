@@ -76,7 +76,7 @@
     banner: $('banner'), bannerTitle: $('banner-title'), bannerDetail: $('banner-detail'),
     stateCard: $('state-card'), state: $('state'), stateName: $('state-name'), cause: $('cause'), since: $('since'),
     speedFraction: $('speed-fraction'), speedScaling: $('speed-scaling'), minSep: $('min-sep'), protSep: $('prot-sep'),
-    latches: $('latches'), latchList: $('latch-list'),
+    latches: $('latches'), latchList: $('latch-list'), ghosts: $('ghosts'), ghostList: $('ghost-list'),
     resetBtn: $('reset-btn'), tokenForm: $('token-form'), tokenInput: $('token-input'),
     tokenLabel: $('token-label'), tokenCancel: $('token-cancel'), resetResult: $('reset-result'),
     plot: $('plot'), topView: $('top-view'), sideView: $('side-view'), sideCaption: $('side-caption'),
@@ -360,6 +360,23 @@
     setValue(el.minSep, fmtMetres(s.min_separation_m), noneSep);
     setValue(el.protSep, fmtMetres(s.protective_separation_m), '–');
     renderLatches(s);
+    renderGhosts(s);
+  }
+
+  // Persons the tracker lost (issue 12): counted by the law like a person until evidence
+  // drops them, so the operator sees why the robot stays stopped with nobody drawn.
+  function validGhosts(s) {
+    return arr(s.ghosts).filter((g) => g && isVec3(g.last_position) && isNum(g.reach_m));
+  }
+
+  function renderGhosts(s) {
+    const items = validGhosts(s).map((g) =>
+      '<li data-camera="' + esc(g.camera) + '" data-body="' + esc(g.body_id) + '">person ' + esc(g.body_id ?? '?') +
+      ' · ' + esc(g.camera ?? '?') + ': lost ' + (isNum(g.lost_ms) ? (g.lost_ms / 1000).toFixed(1) + ' s ago' : '–') +
+      ' at (' + g.last_position.slice(0, 2).map((v) => v.toFixed(2)).join(', ') + ') m, may be within ' +
+      g.reach_m.toFixed(2) + ' m of it</li>');
+    el.ghosts.hidden = items.length === 0;
+    setHtml(el.ghostList, items.join(''));
   }
 
   // The latches (also those restored from the state file after a restart), the start
@@ -583,6 +600,7 @@
     const capsules = arr(g.robot_capsules).filter((c) => c && isVec3(c.a) && isVec3(c.b) && isNum(c.radius));
     const cams = arr(g.cameras).filter((c) => c && isVec3(c.position));
     const bodies = arr(g.bodies).filter((b) => b && Array.isArray(b.joints));
+    const ghosts = validGhosts(s);
     const outer = (radii.slow ?? radii.stop ?? 0);
 
     // Fit the content; grow at once, shrink slowly so the view does not jitter.
@@ -595,6 +613,8 @@
     }
     for (const c of cams) { grow(c.position, 0.3); lowest = Math.min(lowest, P(c.position)[1] - 0.3); }
     for (const body of bodies) for (const j of body.joints) { const jp = jointPos(j); if (jp) { grow(jp.p, 0.2); lowest = Math.min(lowest, P(jp.p)[1] - 0.2); } }
+    // A ghost's reach grows without bound: fit its position and a little of the reach only.
+    for (const gh of ghosts) grow(gh.last_position, Math.min(gh.reach_m, 1) + 0.2);
     if (!Number.isFinite(b[0])) b = [-2, -2, 2, 2];
     if (plane !== 'xy') b[1] = Math.min(Number.isFinite(lowest) ? lowest : 0, -0.2);
     const minSpan = 2;
@@ -726,6 +746,28 @@
         ctx.fillText('person ' + (body.id ?? '?') + (body.camera ? ' · ' + body.camera : ''), top[0] + 6, top[1] - 6);
       }
     });
+
+    // Ghosts: a dashed circle of their reach around the last position, a cross there, and a
+    // label; drawn in violet so they never read as a tracked person.
+    ctx.globalAlpha = stale ? 0.35 : 1;
+    ctx.strokeStyle = '#8250df';
+    ctx.fillStyle = '#8250df';
+    for (const gh of ghosts) {
+      const c = S(gh.last_position);
+      const r = Math.max(4, gh.reach_m * scale);
+      ctx.lineWidth = 2;
+      ctx.setLineDash([5, 4]);
+      ctx.beginPath(); ctx.arc(c[0], c[1], r, 0, 2 * Math.PI); ctx.stroke();
+      ctx.setLineDash([]);
+      ctx.beginPath();
+      ctx.moveTo(c[0] - 5, c[1] - 5); ctx.lineTo(c[0] + 5, c[1] + 5);
+      ctx.moveTo(c[0] + 5, c[1] - 5); ctx.lineTo(c[0] - 5, c[1] + 5);
+      ctx.stroke();
+      ctx.font = '11px system-ui, sans-serif';
+      ctx.fillText('lost person ' + (gh.body_id ?? '?') + (gh.camera ? ' · ' + gh.camera : ''), c[0] + 8, c[1] - 8);
+    }
+    canvas.dataset.ghostsDrawn = String(ghosts.length);
+    ctx.globalAlpha = 1;
 
     // The closest pair.
     const cl = obj(s.closest);

@@ -60,6 +60,7 @@ fn axpy(p: [f64; 3], t: f64, d: [f64; 3]) -> [f64; 3] {
 
 /// The closest points of segments `p1 q1` and `p2 q2`: `(c1, c2, squared distance)`.
 /// Degenerate segments (points) are handled; the result is finite for finite input.
+#[inline]
 pub fn closest_points_segments(
     p1: [f64; 3],
     q1: [f64; 3],
@@ -150,7 +151,7 @@ type Candidate = (f64, usize, usize, usize, [f64; 3], [f64; 3]);
 /// The minimum surface-to-surface separation between the robot and every body, with the
 /// closest pair. `None` when there is nothing to compare (no robot capsule or no body part at
 /// all): the caller must treat that as "unknown", not as "nobody there". Ties keep the first
-/// pair in robot-link, body, part order, so the result is deterministic. Parts whose
+/// pair in body, part, robot-link order, so the result is deterministic. Parts whose
 /// coordinates are not finite are never in a body (see `body_capsules`).
 pub fn min_separation(robot: &RobotCapsules, bodies: &[BodyCapsules]) -> Option<Closest> {
     // Track the best pair by index and centre-line distance; build the answer once at the end.
@@ -167,9 +168,21 @@ pub fn min_separation(robot: &RobotCapsules, bodies: &[BodyCapsules]) -> Option<
         }
     }
     let (_, li, bi, pi, cr, ch) = best?;
-    let link = &robot.links[li];
-    let body = &bodies[bi];
-    let part = &body.parts[pi];
+    pair_closest(robot, &bodies[bi], li, pi, cr, ch)
+}
+
+/// The [`Closest`] answer of one (robot capsule `li`, part `pi` of `body`) pair, from the axis
+/// points `cr` and `ch` that `closest_points_segments` gave for it.
+fn pair_closest(
+    robot: &RobotCapsules,
+    body: &BodyCapsules,
+    li: usize,
+    pi: usize,
+    cr: [f64; 3],
+    ch: [f64; 3],
+) -> Option<Closest> {
+    let link = robot.links.get(li)?;
+    let part = body.parts.get(pi)?;
     let d = sub(cr, ch);
     let (distance_m, robot_point, human_point) =
         surface_pair(cr, link.radius, ch, part.radius, dot(d, d));
@@ -182,6 +195,21 @@ pub fn min_separation(robot: &RobotCapsules, bodies: &[BodyCapsules]) -> Option<
         human_point,
         low_confidence: part.low_confidence,
     })
+}
+
+/// The [`Closest`] answer of one (robot capsule `li`, part `pi` of `body`) pair: what
+/// [`min_separation`] returns when that pair is the minimum (for pruned searches that found the
+/// pair by other means). `None` when an index is out of range.
+pub fn closest_of_pair(
+    robot: &RobotCapsules,
+    body: &BodyCapsules,
+    li: usize,
+    pi: usize,
+) -> Option<Closest> {
+    let link = robot.links.get(li)?;
+    let part = body.parts.get(pi)?;
+    let (cr, ch, _) = closest_points_segments(link.a, link.b, part.a, part.b);
+    pair_closest(robot, body, li, pi, cr, ch)
 }
 
 /// The point closest to the robot's surface, for point clouds. Non-finite points are skipped;

@@ -15,8 +15,8 @@ pub mod parry;
 mod robot;
 
 pub use distance::{
-    Closest, ClosestPoint, closest_point_segment, closest_points_segments, min_separation,
-    points_separation,
+    Closest, ClosestPoint, closest_of_pair, closest_point_segment, closest_points_segments,
+    min_separation, points_separation,
 };
 pub use human::{
     BodyCapsules, BodyPart, COCO_JOINTS, HumanModel, HumanModelRaw, K4ABT_JOINTS, KINECT_V2_JOINTS,

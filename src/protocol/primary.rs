@@ -5,6 +5,11 @@
 //! Framing: `int32 length` (including itself) + `int8 type` + body. Unknown package types and
 //! unknown sub-packages are kept as raw bytes rather than rejected, as URCL's parser does, so a
 //! newer controller never breaks the decoder. Decoding never panics.
+//!
+//! The robot-state sub-packages changed with the controller version ([`Layout`]): clients such
+//! as python-urx tell the version from the `RobotModeData` length, so an encoder must write the
+//! layout of the version it claims. [`Package::decode`] and [`Package::encode`] use the 3.5+
+//! layout (every e-Series); [`Package::decode_with`] and [`Package::encode_with`] take one.
 
 /// Package type `ROBOT_STATE`.
 pub const ROBOT_STATE: i8 = 16;
@@ -34,7 +39,73 @@ pub enum DecodeError {
     Truncated(&'static str),
 }
 
-/// `RobotModeData` (sub-package 0), 3.5+ layout (47 bytes with the header).
+/// Which robot-state sub-package layout a controller version writes (ur_modern_driver's
+/// `RobotModeData_V3_0__1`/`_V3_2`/`_V3_5`; python-urx 0.11 `ursecmon.py` reads the first two
+/// by their length). `JointData` is the same in all of them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Layout {
+    /// 3.0-3.1: `RobotModeData` 38 bytes (no `target_speed_fraction_limit`), `CartesianInfo`
+    /// 53 bytes (no TCP offset).
+    V3_0,
+    /// 3.2-3.4: `RobotModeData` 46 bytes (adds `target_speed_fraction_limit`), `CartesianInfo`
+    /// 101 bytes (adds the TCP offset).
+    V3_2,
+    /// 3.5 and later, every 5.x: `RobotModeData` 47 bytes (adds one reserved byte).
+    #[default]
+    V3_5,
+}
+
+impl Layout {
+    /// Every layout, oldest first.
+    pub const ALL: [Layout; 3] = [Layout::V3_0, Layout::V3_2, Layout::V3_5];
+
+    /// The layout of a controller version; `None` before 3.0 (CB2, a different protocol).
+    pub fn for_version(major: u32, minor: u32) -> Option<Layout> {
+        Some(match (major, minor) {
+            (3, 0..=1) => Layout::V3_0,
+            (3, 2..=4) => Layout::V3_2,
+            (3, 5..) | (4.., _) => Layout::V3_5,
+            _ => return None,
+        })
+    }
+
+    /// The `RobotModeData` sub-package length, header included.
+    pub const fn robot_mode_len(self) -> usize {
+        match self {
+            Layout::V3_0 => 38,
+            Layout::V3_2 => 46,
+            Layout::V3_5 => 47,
+        }
+    }
+
+    /// The `CartesianInfo` sub-package length, header included.
+    pub const fn cartesian_len(self) -> usize {
+        match self {
+            Layout::V3_0 => 53,
+            Layout::V3_2 | Layout::V3_5 => 101,
+        }
+    }
+
+    /// The `MasterBoardData` sub-package length, header included, without the Euromap67/IMMI
+    /// block (ur_modern_driver's `MasterBoardData_V3_0__1`/`_V3_2`; URCL's for 3.5+, which ends
+    /// in one more reserved byte).
+    pub const fn master_board_len(self) -> usize {
+        match self {
+            Layout::V3_0 => 72,
+            Layout::V3_2 => 74,
+            Layout::V3_5 => 75,
+        }
+    }
+
+    /// The layout whose `RobotModeData` sub-package has this length (header included), as
+    /// python-urx tells versions apart.
+    pub fn from_robot_mode_len(len: usize) -> Option<Layout> {
+        Layout::ALL.into_iter().find(|l| l.robot_mode_len() == len)
+    }
+}
+
+/// `RobotModeData` (sub-package 0). Controllers before 3.2 do not send
+/// `target_speed_fraction_limit`: it decodes as 1.0 there (no limit reported).
 #[derive(Debug, Clone, PartialEq, Default)]
 #[allow(missing_docs)]
 pub struct RobotModeData {
@@ -74,6 +145,106 @@ pub struct CartesianInfo {
     pub tcp: [f64; 6],
     /// TCP offset from the flange.
     pub tcp_offset: [f64; 6],
+}
+
+/// `MasterBoardData` (sub-package 3), the fields cellguard's simulator fills. It travels as a
+/// [`SubPackage::Unknown`] with subtype 3 ([`MasterBoardData::to_sub_package`],
+/// [`MasterBoardData::decode`]): the daemon does not read it, and python-urx does (its digital
+/// I/O getters). Analog I/O, the IMMI (Euromap67) block and the reserved fields are zero.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MasterBoardData {
+    /// Digital inputs: bits 0-7 standard, 8-15 configurable, 16-17 tool.
+    pub digital_input_bits: u32,
+    /// Digital outputs, the same bit layout.
+    pub digital_output_bits: u32,
+    /// Master board temperature, °C.
+    pub temperature: f32,
+    /// Robot voltage, V.
+    pub robot_voltage_48v: f32,
+    /// Robot current, A.
+    pub robot_current: f32,
+    /// Safety mode (the RTDE `safety_mode` values).
+    pub safety_mode: u8,
+    /// Reduced mode active.
+    pub in_reduced_mode: bool,
+}
+
+/// `MasterBoardData`'s sub-package type.
+pub const MASTER_BOARD_DATA: u8 = 3;
+
+impl MasterBoardData {
+    /// The sub-package in `layout`.
+    pub fn to_sub_package(&self, layout: Layout) -> SubPackage {
+        let mut d = Vec::with_capacity(layout.master_board_len() - 5);
+        d.extend_from_slice(&self.digital_input_bits.to_be_bytes());
+        d.extend_from_slice(&self.digital_output_bits.to_be_bytes());
+        // Analog input ranges 0/1, inputs 0/1, output domains 0/1, outputs 0/1.
+        d.extend_from_slice(&[0, 0]);
+        d.extend_from_slice(&[0; 16]);
+        d.extend_from_slice(&[0, 0]);
+        d.extend_from_slice(&[0; 16]);
+        for v in [
+            self.temperature,
+            self.robot_voltage_48v,
+            self.robot_current,
+            0.0, // master I/O current
+        ] {
+            d.extend_from_slice(&v.to_be_bytes());
+        }
+        d.push(self.safety_mode);
+        d.push(u8::from(self.in_reduced_mode));
+        d.push(0); // no IMMI (Euromap67) interface, so its block is absent
+        d.extend_from_slice(&[0; 4]); // reserved (UR internal)
+        if layout != Layout::V3_0 {
+            // Operational mode selector and three-position enabling device inputs.
+            d.extend_from_slice(&[0, 0]);
+        }
+        if layout == Layout::V3_5 {
+            d.push(0); // reserved
+        }
+        SubPackage::Unknown {
+            subtype: MASTER_BOARD_DATA,
+            data: d,
+        }
+    }
+
+    /// Reads the data of a subtype-3 sub-package (the bytes after its header) in `layout`; a
+    /// present IMMI block is skipped.
+    pub fn decode(data: &[u8], layout: Layout) -> Result<MasterBoardData, DecodeError> {
+        let mut r = Reader {
+            buf: data,
+            pos: 0,
+            what: "master board data",
+        };
+        let digital_input_bits = r.u32()?;
+        let digital_output_bits = r.u32()?;
+        r.bytes(2 + 16 + 2 + 16)?;
+        let temperature = r.f32()?;
+        let robot_voltage_48v = r.f32()?;
+        let robot_current = r.f32()?;
+        r.f32()?;
+        let safety_mode = r.u8()?;
+        let in_reduced_mode = r.bool()?;
+        if r.bool()? {
+            r.bytes(16)?;
+        }
+        r.bytes(4)?;
+        // The mode selector and enabling device inputs (3.2+), a reserved byte (3.5+).
+        r.bytes(match layout {
+            Layout::V3_0 => 0,
+            Layout::V3_2 => 2,
+            Layout::V3_5 => 3,
+        })?;
+        Ok(MasterBoardData {
+            digital_input_bits,
+            digital_output_bits,
+            temperature,
+            robot_voltage_48v,
+            robot_current,
+            safety_mode,
+            in_reduced_mode,
+        })
+    }
 }
 
 /// A robot-state sub-package.
@@ -238,8 +409,19 @@ impl<'a> Reader<'a> {
 }
 
 impl Package {
-    /// Splits one package off `buf`: `Ok(None)` when more bytes are needed.
+    /// Splits one package off `buf` (3.5+ layout, every e-Series): `Ok(None)` when more bytes
+    /// are needed.
     pub fn decode(buf: &[u8]) -> Result<Option<(Package, usize)>, DecodeError> {
+        Package::decode_with(buf, Layout::V3_5)
+    }
+
+    /// Splits one package off `buf`, reading robot-state sub-packages in `layout`: `Ok(None)`
+    /// when more bytes are needed. A sub-package shorter than the layout's is an error; a
+    /// longer one is read as far as the layout goes (a newer controller may append fields).
+    pub fn decode_with(
+        buf: &[u8],
+        layout: Layout,
+    ) -> Result<Option<(Package, usize)>, DecodeError> {
         let (Some(len), Some(&kind)) = (buf.get(..4), buf.get(4)) else {
             return Ok(None);
         };
@@ -253,7 +435,7 @@ impl Package {
         };
         let kind = kind as i8;
         let package = match kind {
-            ROBOT_STATE => Package::RobotState(decode_state(body)?),
+            ROBOT_STATE => Package::RobotState(decode_state(body, layout)?),
             ROBOT_MESSAGE => Package::RobotMessage(decode_message(body)?),
             _ => Package::Other {
                 kind,
@@ -263,14 +445,20 @@ impl Package {
         Ok(Some((package, ulen)))
     }
 
-    /// Appends the encoded package.
+    /// Appends the encoded package (3.5+ layout).
     pub fn encode(&self, out: &mut Vec<u8>) {
+        self.encode_with(Layout::V3_5, out);
+    }
+
+    /// Appends the encoded package, robot-state sub-packages in `layout` (fields the layout
+    /// lacks are left out).
+    pub fn encode_with(&self, layout: Layout, out: &mut Vec<u8>) {
         let start = out.len();
         out.extend_from_slice(&[0; 4]);
         match self {
             Package::RobotState(subs) => {
                 out.push(ROBOT_STATE as u8);
-                subs.iter().for_each(|s| encode_sub(s, out));
+                subs.iter().for_each(|s| encode_sub(s, layout, out));
             }
             Package::RobotMessage(m) => {
                 out.push(ROBOT_MESSAGE as u8);
@@ -286,7 +474,7 @@ impl Package {
     }
 }
 
-fn decode_state(body: &[u8]) -> Result<Vec<SubPackage>, DecodeError> {
+fn decode_state(body: &[u8], layout: Layout) -> Result<Vec<SubPackage>, DecodeError> {
     let mut subs = Vec::new();
     let mut rest = body;
     while !rest.is_empty() {
@@ -301,7 +489,7 @@ fn decode_state(body: &[u8]) -> Result<Vec<SubPackage>, DecodeError> {
         let data = &rest[5..ulen];
         // Known sub-packages may carry extra trailing bytes in newer versions: read what we know.
         subs.push(match subtype {
-            0 => SubPackage::RobotMode(decode_mode(data)?),
+            0 => SubPackage::RobotMode(decode_mode(data, layout)?),
             1 => SubPackage::Joint(decode_joints(data)?),
             4 => {
                 let mut r = Reader {
@@ -311,7 +499,10 @@ fn decode_state(body: &[u8]) -> Result<Vec<SubPackage>, DecodeError> {
                 };
                 let tcp = r.v6()?;
                 // The TCP offset exists from 3.2 on; older controllers end here.
-                let tcp_offset = if r.buf.len() >= 96 { r.v6()? } else { [0.0; 6] };
+                let tcp_offset = match layout {
+                    Layout::V3_0 => [0.0; 6],
+                    Layout::V3_2 | Layout::V3_5 => r.v6()?,
+                };
                 SubPackage::Cartesian(CartesianInfo { tcp, tcp_offset })
             }
             _ => SubPackage::Unknown {
@@ -324,13 +515,13 @@ fn decode_state(body: &[u8]) -> Result<Vec<SubPackage>, DecodeError> {
     Ok(subs)
 }
 
-fn decode_mode(data: &[u8]) -> Result<RobotModeData, DecodeError> {
+fn decode_mode(data: &[u8], layout: Layout) -> Result<RobotModeData, DecodeError> {
     let mut r = Reader {
         buf: data,
         pos: 0,
         what: "robot mode data",
     };
-    Ok(RobotModeData {
+    let mode = RobotModeData {
         timestamp: r.u64()?,
         real_robot_connected: r.bool()?,
         real_robot_enabled: r.bool()?,
@@ -343,8 +534,16 @@ fn decode_mode(data: &[u8]) -> Result<RobotModeData, DecodeError> {
         control_mode: r.u8()?,
         target_speed_fraction: r.f64()?,
         speed_scaling: r.f64()?,
-        target_speed_fraction_limit: r.f64()?,
-    })
+        target_speed_fraction_limit: match layout {
+            Layout::V3_0 => 1.0,
+            Layout::V3_2 | Layout::V3_5 => r.f64()?,
+        },
+    };
+    if layout == Layout::V3_5 {
+        // The reserved byte: without it this is not the 3.5+ layout.
+        r.u8()?;
+    }
+    Ok(mode)
 }
 
 fn decode_joints(data: &[u8]) -> Result<[JointState; 6], DecodeError> {
@@ -415,7 +614,7 @@ fn decode_message(body: &[u8]) -> Result<RobotMessage, DecodeError> {
     })
 }
 
-fn encode_sub(sub: &SubPackage, out: &mut Vec<u8>) {
+fn encode_sub(sub: &SubPackage, layout: Layout, out: &mut Vec<u8>) {
     let start = out.len();
     out.extend_from_slice(&[0; 4]);
     match sub {
@@ -435,15 +634,16 @@ fn encode_sub(sub: &SubPackage, out: &mut Vec<u8>) {
             }
             out.push(m.robot_mode as u8);
             out.push(m.control_mode);
-            for v in [
-                m.target_speed_fraction,
-                m.speed_scaling,
-                m.target_speed_fraction_limit,
-            ] {
+            for v in [m.target_speed_fraction, m.speed_scaling] {
                 out.extend_from_slice(&v.to_be_bytes());
             }
-            // The reserved byte of the 3.5+ layout (47 bytes in all).
-            out.push(0);
+            if layout != Layout::V3_0 {
+                out.extend_from_slice(&m.target_speed_fraction_limit.to_be_bytes());
+            }
+            if layout == Layout::V3_5 {
+                // The reserved byte of the 3.5+ layout (47 bytes in all).
+                out.push(0);
+            }
         }
         SubPackage::Joint(joints) => {
             out.push(1);
@@ -459,7 +659,11 @@ fn encode_sub(sub: &SubPackage, out: &mut Vec<u8>) {
         }
         SubPackage::Cartesian(c) => {
             out.push(4);
-            for v in c.tcp.iter().chain(&c.tcp_offset) {
+            let offset: &[f64] = match layout {
+                Layout::V3_0 => &[],
+                Layout::V3_2 | Layout::V3_5 => &c.tcp_offset,
+            };
+            for v in c.tcp.iter().chain(offset) {
                 out.extend_from_slice(&v.to_be_bytes());
             }
         }
@@ -583,6 +787,153 @@ mod tests {
         );
     }
 
+    fn state(limit: f64, tcp_offset: [f64; 6]) -> Package {
+        Package::RobotState(vec![
+            SubPackage::RobotMode(RobotModeData {
+                timestamp: 123_456,
+                real_robot_connected: true,
+                real_robot_enabled: true,
+                robot_power_on: true,
+                program_running: true,
+                robot_mode: 7,
+                control_mode: 1,
+                target_speed_fraction: 0.25,
+                speed_scaling: 0.5,
+                target_speed_fraction_limit: limit,
+                ..Default::default()
+            }),
+            SubPackage::Cartesian(CartesianInfo {
+                tcp: [0.1, 0.2, 0.3, 0.0, 3.0, 0.0],
+                tcp_offset,
+            }),
+        ])
+    }
+
+    #[test]
+    fn each_layout_has_its_sizes_and_round_trips() {
+        let offset = [0.0, 0.0, 0.15, 0.0, 0.0, 0.0];
+        for (layout, mode_len, cart_len) in [
+            (Layout::V3_0, 38, 53),
+            (Layout::V3_2, 46, 101),
+            (Layout::V3_5, 47, 101),
+        ] {
+            assert_eq!(layout.robot_mode_len(), mode_len);
+            assert_eq!(layout.cartesian_len(), cart_len);
+            assert_eq!(Layout::from_robot_mode_len(mode_len), Some(layout));
+            // 3.0-3.1 carry neither the limit nor the TCP offset: they decode as 1.0 and zero.
+            let p = if layout == Layout::V3_0 {
+                state(1.0, [0.0; 6])
+            } else {
+                state(0.75, offset)
+            };
+            let mut out = Vec::new();
+            p.encode_with(layout, &mut out);
+            assert_eq!(out.len(), 5 + mode_len + cart_len, "{layout:?}");
+            assert_eq!(&out[5..10], &[0, 0, 0, mode_len as u8, 0], "{layout:?}");
+            assert_eq!(
+                &out[5 + mode_len..10 + mode_len],
+                &[0, 0, 0, cart_len as u8, 4],
+                "{layout:?}"
+            );
+            // program_running, the sixth flag after the timestamp.
+            assert_eq!(out[5 + 5 + 8 + 5], 1, "{layout:?}");
+            let (back, used) = Package::decode_with(&out, layout).unwrap().unwrap();
+            assert_eq!(used, out.len());
+            assert_eq!(back, p, "{layout:?}");
+        }
+        assert_eq!(Layout::from_robot_mode_len(41), None);
+    }
+
+    #[test]
+    fn master_board_data_has_each_layouts_length_and_round_trips() {
+        let m = MasterBoardData {
+            digital_input_bits: 0b10_0000_0001_0000_1000,
+            digital_output_bits: 0b101,
+            temperature: 35.0,
+            robot_voltage_48v: 48.0,
+            robot_current: 1.5,
+            safety_mode: 1,
+            in_reduced_mode: true,
+        };
+        for layout in Layout::ALL {
+            let sub = m.to_sub_package(layout);
+            let p = Package::RobotState(vec![sub.clone()]);
+            let mut out = Vec::new();
+            p.encode_with(layout, &mut out);
+            assert_eq!(out.len(), 5 + layout.master_board_len(), "{layout:?}");
+            // python-urx reads the two words as big-endian int32 right after the header.
+            assert_eq!(&out[10..14], &m.digital_input_bits.to_be_bytes());
+            let (back, _) = Package::decode_with(&out, layout).unwrap().unwrap();
+            assert_eq!(back, p);
+            let SubPackage::Unknown { subtype: 3, data } = sub else {
+                panic!("not a raw subtype 3");
+            };
+            assert_eq!(MasterBoardData::decode(&data, layout), Ok(m), "{layout:?}");
+            if layout != Layout::V3_0 {
+                assert!(MasterBoardData::decode(&data[..data.len() - 1], layout).is_err());
+            }
+        }
+    }
+
+    #[test]
+    fn layouts_follow_the_controller_version() {
+        for ((major, minor), layout) in [
+            ((3, 0), Some(Layout::V3_0)),
+            ((3, 1), Some(Layout::V3_0)),
+            ((3, 2), Some(Layout::V3_2)),
+            ((3, 4), Some(Layout::V3_2)),
+            ((3, 5), Some(Layout::V3_5)),
+            ((3, 15), Some(Layout::V3_5)),
+            ((5, 0), Some(Layout::V3_5)),
+            ((5, 11), Some(Layout::V3_5)),
+            ((10, 1), Some(Layout::V3_5)),
+            ((1, 8), None),
+            ((2, 0), None),
+        ] {
+            assert_eq!(Layout::for_version(major, minor), layout, "{major}.{minor}");
+        }
+    }
+
+    #[test]
+    fn an_older_layout_is_truncated_for_a_newer_decoder_and_a_newer_one_reads_as_older() {
+        let p = state(1.0, [0.0; 6]);
+        let mut v30 = Vec::new();
+        p.encode_with(Layout::V3_0, &mut v30);
+        for newer in [Layout::V3_2, Layout::V3_5] {
+            assert_eq!(
+                Package::decode_with(&v30, newer),
+                Err(DecodeError::Truncated("robot mode data")),
+                "{newer:?}"
+            );
+        }
+        // The default decoder is the 3.5+ one, as before layouts existed.
+        assert!(Package::decode(&v30).is_err());
+        let mut v32 = Vec::new();
+        p.encode_with(Layout::V3_2, &mut v32);
+        assert_eq!(
+            Package::decode(&v32),
+            Err(DecodeError::Truncated("robot mode data")),
+            "46 bytes lack the 3.5+ reserved byte"
+        );
+        // Extra trailing bytes (a newer controller's fields) are skipped, not an error.
+        let p = state(0.5, [0.0, 0.0, 0.1, 0.0, 0.0, 0.0]);
+        let mut v35 = Vec::new();
+        p.encode_with(Layout::V3_5, &mut v35);
+        let Package::RobotState(subs) =
+            Package::decode_with(&v35, Layout::V3_0).unwrap().unwrap().0
+        else {
+            panic!("not a robot state");
+        };
+        let SubPackage::RobotMode(m) = &subs[0] else {
+            panic!("no robot mode");
+        };
+        assert_eq!((m.speed_scaling, m.target_speed_fraction_limit), (0.5, 1.0));
+        assert_eq!(
+            Package::decode_with(&v35, Layout::V3_2).unwrap().unwrap().0,
+            p
+        );
+    }
+
     #[test]
     fn messages_round_trip() {
         round_trip(&Package::RobotMessage(RobotMessage::Version {
@@ -632,8 +983,43 @@ mod tests {
             framed.push(16);
             framed.extend_from_slice(&bytes);
             let _ = Package::decode(&framed);
+            for layout in Layout::ALL {
+                let _ = Package::decode_with(&framed, layout);
+            }
             framed[4] = 20;
             let _ = Package::decode(&framed);
+            for layout in Layout::ALL {
+                let _ = MasterBoardData::decode(&bytes, layout);
+            }
+        }
+
+        #[test]
+        fn every_layout_round_trips(
+            running in any::<bool>(),
+            mode in -1i8..=9,
+            fraction in 0.0f64..=1.0,
+            limit in 0.0f64..=1.0,
+            tcp in proptest::array::uniform6(-2.0f64..2.0),
+            offset in proptest::array::uniform6(-0.5f64..0.5),
+            layout in proptest::sample::select(Layout::ALL.to_vec()),
+        ) {
+            let (limit, offset) = if layout == Layout::V3_0 { (1.0, [0.0; 6]) } else { (limit, offset) };
+            let p = Package::RobotState(vec![
+                SubPackage::RobotMode(RobotModeData {
+                    program_running: running,
+                    robot_mode: mode,
+                    target_speed_fraction: fraction,
+                    target_speed_fraction_limit: limit,
+                    ..Default::default()
+                }),
+                SubPackage::Cartesian(CartesianInfo { tcp, tcp_offset: offset }),
+            ]);
+            let mut out = Vec::new();
+            p.encode_with(layout, &mut out);
+            prop_assert_eq!(out.len(), 5 + layout.robot_mode_len() + layout.cartesian_len());
+            let (back, used) = Package::decode_with(&out, layout).unwrap().unwrap();
+            prop_assert_eq!(used, out.len());
+            prop_assert_eq!(back, p);
         }
     }
 }

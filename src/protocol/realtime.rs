@@ -1,5 +1,6 @@
-//! Realtime interface codec (TCP 30003): the fixed-layout state packet in its 1108, 1116, 1140
-//! and 1220-byte versions (`ur-protocols.md` §3.4).
+//! Realtime interface codec (TCP 30003): the fixed-layout state packet in its 1044, 1060, 1108,
+//! 1116, 1140 and 1220-byte versions (`ur-protocols.md` §3.4). Each layout is the one before it
+//! with slots appended, so one slot table serves them all.
 //!
 //! The packet is `int32 message_size` followed by big-endian 8-byte slots. All slots are
 //! doubles except the two digital I/O words, which carry the raw `u64` bit pattern (as
@@ -8,6 +9,10 @@
 /// The packet layouts by controller software version.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Layout {
+    /// 3.0–3.1: 1044 bytes (up to `v_actual` and the slots after it).
+    V1044,
+    /// 3.2–3.4: 1060 bytes (digital outputs and program state added).
+    V1060,
     /// 3.5–3.9, 5.0–5.3: 1108 bytes (elbow position and velocity added).
     V1108,
     /// 3.10–3.13, 5.4–5.8: 1116 bytes (safety status added).
@@ -31,6 +36,8 @@ impl Layout {
 
     fn slots(self) -> usize {
         match self {
+            Layout::V1044 => 130,
+            Layout::V1060 => 132,
             Layout::V1108 => 138,
             Layout::V1116 => 139,
             Layout::V1140 => 142,
@@ -38,9 +45,11 @@ impl Layout {
         }
     }
 
-    /// The layout a controller of this version sends; `None` before 3.5.
+    /// The layout a controller of this version sends; `None` before 3.0.
     pub fn for_version(major: u32, minor: u32) -> Option<Layout> {
         Some(match (major, minor) {
+            (3, 0..=1) => Layout::V1044,
+            (3, 2..=4) => Layout::V1060,
             (3, 5..=9) | (5, 0..=3) => Layout::V1108,
             (3, 10..=13) | (5, 4..=8) => Layout::V1116,
             (3, 14..) | (5, 9) => Layout::V1140,
@@ -51,10 +60,18 @@ impl Layout {
 
     /// The layout with this total length.
     pub fn from_len(len: usize) -> Option<Layout> {
-        [Layout::V1108, Layout::V1116, Layout::V1140, Layout::V1220]
-            .into_iter()
-            .find(|l| l.len() == len)
+        Layout::ALL.into_iter().find(|l| l.len() == len)
     }
+
+    /// Every layout, oldest first.
+    pub const ALL: [Layout; 6] = [
+        Layout::V1044,
+        Layout::V1060,
+        Layout::V1108,
+        Layout::V1116,
+        Layout::V1140,
+        Layout::V1220,
+    ];
 }
 
 /// Why bytes are not a realtime packet.
@@ -268,6 +285,8 @@ mod tests {
     #[test]
     fn sizes_and_slot_positions() {
         for (layout, len) in [
+            (Layout::V1044, 1044),
+            (Layout::V1060, 1060),
             (Layout::V1108, 1108),
             (Layout::V1116, 1116),
             (Layout::V1140, 1140),
@@ -293,17 +312,30 @@ mod tests {
         assert_eq!(Layout::for_version(5, 11), Some(Layout::V1220));
         assert_eq!(Layout::for_version(3, 13), Some(Layout::V1116));
         assert_eq!(Layout::for_version(5, 2), Some(Layout::V1108));
+        assert_eq!(Layout::for_version(3, 5), Some(Layout::V1108));
+        assert_eq!(Layout::for_version(3, 4), Some(Layout::V1060));
+        assert_eq!(Layout::for_version(3, 2), Some(Layout::V1060));
+        assert_eq!(Layout::for_version(3, 1), Some(Layout::V1044));
+        assert_eq!(Layout::for_version(3, 0), Some(Layout::V1044));
+        assert_eq!(Layout::for_version(1, 8), None);
     }
 
     #[test]
     fn round_trip_keeps_what_the_layout_holds() {
-        for layout in [Layout::V1108, Layout::V1116, Layout::V1140, Layout::V1220] {
+        for layout in Layout::ALL {
             let mut out = Vec::new();
             sample().encode(layout, &mut out);
             out.extend_from_slice(&[1, 2]);
             let (back, l, used) = RealtimeState::decode(&out).unwrap().unwrap();
             assert_eq!((l, used), (layout, layout.len()));
             let mut expected = sample();
+            if layout < Layout::V1060 {
+                expected.digital_outputs = 0;
+                expected.program_state = 0.0;
+            }
+            if layout < Layout::V1108 {
+                expected.elbow_position = [0.0; 3];
+            }
             if layout < Layout::V1116 {
                 expected.safety_status = 0.0;
             }

@@ -261,7 +261,13 @@ impl Player {
         let scene_t = self
             .active_event(t, |k| k == EventKind::Freeze)
             .map_or(t, |e| e.from_s);
-        let frame = skeleton_frame(&self.scenario, &self.camera, scene_t, seq, wall_ns());
+        let mut frame = skeleton_frame(&self.scenario, &self.camera, scene_t, seq, wall_ns());
+        if self
+            .active_event(t, |k| k == EventKind::LosePeople)
+            .is_some()
+        {
+            frame.bodies.clear();
+        }
         if let Some(e) = self.active_event(t, |k| matches!(k, EventKind::BadFrames(_)))
             && seq.is_multiple_of(u64::from(e.every_n))
             && let EventKind::BadFrames(bad) = e.kind
@@ -569,7 +575,10 @@ pub fn scenario_recording(
             let mut world_camera = camera.clone();
             world_camera.camera_frame = false;
             world_camera.millimetres = false;
-            let frame = skeleton_frame(scenario, &world_camera, scene_t, seq, 0);
+            let mut frame = skeleton_frame(scenario, &world_camera, scene_t, seq, 0);
+            if active(|k| k == EventKind::LosePeople).is_some() {
+                frame.bodies.clear();
+            }
             let bodies = validate_skeleton(&frame, &spec).map_err(|e| {
                 crate::recording::RecordingError::Config(format!("scenario frame: {e}"))
             })?;

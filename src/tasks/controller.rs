@@ -24,17 +24,13 @@ use tokio_util::sync::CancellationToken;
 use crate::config::RecordingConfig;
 use crate::core::config::Law;
 use crate::core::{
-    Alarm, ButtonEvent, Controller, CoreSnapshot, Input, Output, PersistedLatch, ResetSource,
-    RobotCommand, Time,
+    Alarm, ButtonEvent, Controller, Input, Output, PersistedLatch, ResetSource, RobotCommand, Time,
 };
 use crate::metrics::Metrics;
 use crate::recording::Recorder;
-use crate::tasks::http::{
-    BodyStatus, CameraPoseStatus, CameraStatus, CapsuleStatus, ClosestStatus, ConfigStatus,
-    GeometryStatus, RobotLinkStatus, StateEvent, Status, ZonesStatus,
-};
 use crate::tasks::reaction::{ReactionChange, ReactionCheck};
 use crate::tasks::reload::ConfigState;
+use crate::tasks::status::{Status, StatusBuilder};
 use crate::tasks::systemd::Watchdog;
 
 /// Interval of status publication and metric updates when nothing else wakes the loop.
@@ -172,12 +168,6 @@ pub enum ControllerError {
     RobotChannel,
 }
 
-/// Extra, non-core facts the status document carries (filled by the app).
-pub trait StatusSource: Send + Sync + std::fmt::Debug {
-    /// Completes `status` (camera connection counts, fps, rejects) at `now`.
-    fn complete(&self, status: &mut Status, now: Time);
-}
-
 /// Everything the controller task owns.
 #[derive(Debug)]
 pub struct ControllerTask {
@@ -197,8 +187,8 @@ pub struct ControllerTask {
     pub status_tx: watch::Sender<Arc<Status>>,
     /// Metrics.
     pub metrics: Arc<Metrics>,
-    /// Non-core status facts.
-    pub extra: Option<Arc<dyn StatusSource>>,
+    /// Builds the status document (the core's snapshot plus the sensors' counters).
+    pub status: StatusBuilder,
     /// The systemd watchdog.
     pub watchdog: Watchdog,
     /// The flight recorder, when `[recording] enabled`.
@@ -698,10 +688,7 @@ impl ControllerTask {
         let now = self.clock.now();
         self.check_reaction_time(now);
         let config = Arc::clone(&self.config_rx.borrow());
-        let mut status = build_status(&self.core.snapshot(), now, &config);
-        if let Some(extra) = &self.extra {
-            extra.complete(&mut status, now);
-        }
+        let status = self.status.build(&self.core.snapshot(), now, &config);
         self.metrics.speed_fraction.set(status.speed_fraction);
         self.metrics
             .min_separation_meters
@@ -743,122 +730,5 @@ fn held_ms(source: ResetSource) -> u64 {
     match source {
         ResetSource::Button { held_ms } => held_ms,
         ResetSource::Request => 0,
-    }
-}
-
-/// The status document from the core's snapshot plus the shell's facts.
-pub fn build_status(snapshot: &CoreSnapshot, now: Time, config: &ConfigState) -> Status {
-    let robot = &snapshot.robot;
-    let latest = robot.status.as_ref();
-    Status {
-        latches: snapshot.latches.clone(),
-        reset_required: snapshot.awaiting_operator_start
-            || snapshot.latches.iter().any(|l| l.manual),
-        awaiting_operator_start: snapshot.awaiting_operator_start,
-        ghosts: snapshot.ghosts.clone(),
-        config_deferred: snapshot.config_pending,
-        state: snapshot.state.clone(),
-        cause: snapshot.cause.clone(),
-        since_ms: snapshot.since_ms,
-        now_ms: now.as_nanos() / 1_000_000,
-        speed_fraction: snapshot.speed_fraction,
-        min_separation_m: snapshot.min_separation_m,
-        protective_separation_m: snapshot.protective_separation_m,
-        closest: snapshot.closest.as_ref().map(|c| ClosestStatus {
-            link: c.link.clone(),
-            body_id: c.body_id,
-            part: c.part.clone(),
-            robot_point: c.robot_point,
-            human_point: c.human_point,
-            distance_m: c.distance_m,
-        }),
-        cameras: snapshot
-            .cameras
-            .iter()
-            .map(|c| CameraStatus {
-                id: c.id.clone(),
-                required: c.required,
-                // Refined by the sensors' connection count when available.
-                connected: c.fresh,
-                fresh: c.fresh,
-                age_ms: c.age_ms.map(|ms| ms as f64),
-                bodies: c.bodies,
-                fps: 0.0,
-                rejects_total: 0,
-            })
-            .collect(),
-        robot: RobotLinkStatus {
-            connected: robot.connected,
-            age_ms: robot.age_ms.map(|ms| ms as f64),
-            q: latest.map(|s| s.q),
-            tcp_pose: latest.map(|s| s.tcp_pose),
-            speed_scaling: latest.map(|s| s.speed_scaling),
-            target_speed_fraction: latest.map(|s| s.target_speed_fraction),
-            robot_mode: latest.map(|s| s.robot_mode),
-            safety_mode: latest.map(|s| s.safety_mode),
-            runtime_state: latest.map(|s| s.runtime_state),
-        },
-        config: ConfigStatus {
-            sha256: config.config.sha256.clone(),
-            loaded_at: config.loaded_at.clone(),
-            path: config.path.display().to_string(),
-            last_reload_successful: config.last_reload_successful,
-            last_reload_problems: config.last_problems.clone(),
-            restart_required: config.restart_required.clone(),
-        },
-        geometry: GeometryStatus {
-            robot_capsules: snapshot
-                .robot_capsules
-                .iter()
-                .map(|c| CapsuleStatus {
-                    link: c.link.clone(),
-                    a: c.a,
-                    b: c.b,
-                    radius: c.radius,
-                })
-                .collect(),
-            bodies: snapshot
-                .bodies
-                .iter()
-                .map(|b| BodyStatus {
-                    camera: b.camera.clone(),
-                    id: b.id,
-                    joint_set: b.joint_set.clone(),
-                    joints: b.joints.clone(),
-                })
-                .collect(),
-            cameras: config
-                .config
-                .cameras
-                .iter()
-                .map(|c| {
-                    let pose = c.spec.extrinsics.camera_to_world;
-                    let t = pose.translation.vector;
-                    // Depth cameras look along their optical z axis.
-                    let forward = pose.rotation * nalgebra::Vector3::z();
-                    CameraPoseStatus {
-                        id: c.id.clone(),
-                        position: [t.x, t.y, t.z],
-                        forward: [forward.x, forward.y, forward.z],
-                        fov_deg: c.fov_deg,
-                    }
-                })
-                .collect(),
-        },
-        zones: ZonesStatus {
-            law: snapshot.zones.law.clone(),
-            stop_distance_m: snapshot.zones.stop_distance_m,
-            slow_distance_m: snapshot.zones.slow_distance_m,
-            resume_hysteresis_m: Some(snapshot.zones.resume_hysteresis_m),
-        },
-        events: snapshot
-            .events
-            .iter()
-            .map(|e| StateEvent {
-                t_ms: e.t_ms,
-                state: e.state.clone(),
-                cause: e.cause.clone(),
-            })
-            .collect(),
     }
 }

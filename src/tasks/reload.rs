@@ -152,8 +152,15 @@ impl Reloader {
             Ok(new)
         });
         match loaded {
-            Ok(new) => {
+            Ok(mut new) => {
                 let restart_required = running.config.restart_only_changes(&new);
+                // Every reader of the published config (the sensors, the core's camera views
+                // for the field-of-view rule, the dashboard's camera poses) sees the running
+                // cameras' restart-only keys, not the file's pending ones.
+                new.cameras = crate::tasks::sensors::config::keep_restart_only(
+                    &running.config.cameras,
+                    &new.cameras,
+                );
                 let sha256 = new.sha256.clone();
                 let config_version = new.config_version;
                 let level = new.logging.level.clone();

@@ -17,6 +17,8 @@
 pub mod config;
 pub mod control;
 pub mod dashboard;
+pub mod identity;
+pub mod secondary;
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -29,11 +31,13 @@ use tokio::sync::mpsc;
 use tokio::time::Instant;
 
 pub use config::{
-    ControlStyle, DigitalInputBank, ResetInput, RobotLinkConfig, RobotLinkConfigRaw, SuperviseStop,
-    TaskConfig, TaskConfigRaw, WatchdogAction, validate,
+    ControlStyle, DEFAULT_ESCALATION_LADDER, DigitalInputBank, Escalation, PermitOutput,
+    ResetInput, RobotLinkConfig, RobotLinkConfigRaw, SuperviseStop, TaskConfig, TaskConfigRaw,
+    WatchdogAction, validate,
 };
-pub use control::{Action, Control, ESCALATION_LADDER, Escalation, Sample};
+pub use control::{Action, Control, Sample};
 pub use dashboard::DashboardClient;
+pub use secondary::SecondaryStream;
 
 use crate::core::{Input, RobotFinding, RobotStatus};
 use crate::metrics::Metrics;
@@ -119,7 +123,9 @@ pub enum RobotLinkError {
     #[error("output recipe refused: {0}")]
     OutputsRefused(String),
     /// The input recipe was refused.
-    #[error("input recipe refused: {0} (IN_USE: another RTDE client or a fieldbus owns it)")]
+    #[error(
+        "input recipe refused: {0} (IN_USE: another RTDE client or a fieldbus owns it; next to the UR ROS 2 driver, drop speed_slider_mask and speed_slider_fraction from a copy of its input recipe and set its input_recipe_filename to the copy: docs/operations.md)"
+    )]
     InputsRefused(String),
     /// START refused.
     #[error("the controller refused to start RTDE output")]
@@ -171,6 +177,10 @@ pub struct RobotLinkStats {
     pub heartbeats_withheld: AtomicU64,
     /// Remote/local control mode changes seen (each reconnects the dashboard and script).
     pub mode_changes: AtomicU64,
+    /// Robot state packages decoded from the script socket (the secondary or primary stream).
+    pub script_states: AtomicU64,
+    /// Packages on the script socket that did not decode (counted, skipped, logged).
+    pub script_decode_errors: AtomicU64,
 }
 
 impl RobotLinkStats {
@@ -554,6 +564,7 @@ enum SessionEnd {
     Failed(RobotLinkError),
 }
 
+/// The sockets of one connection.
 struct Link {
     rtde: RtdeSession,
     script: TcpStream,
@@ -565,6 +576,17 @@ struct Link {
     identity: Vec<RobotFinding>,
 }
 
+impl Link {
+    /// `is in remote control` (PolyScope 5.6+; `None` where the controller has no such mode
+    /// or no dashboard is connected).
+    async fn query_remote(&mut self) -> Result<Option<bool>, RobotLinkError> {
+        match self.dashboard.as_mut() {
+            Some(d) => d.is_in_remote_control().await,
+            None => Ok(None),
+        }
+    }
+}
+
 impl RobotTask {
     fn addr(&self, port: u16) -> String {
         format!("{}:{port}", self.config.host)
@@ -572,13 +594,20 @@ impl RobotTask {
 
     /// Runs until the command channel closes (after a final stop is written).
     pub async fn run(mut self) -> Result<(), RobotLinkError> {
+        // The command state outlives each connection: what the core last asked for is
+        // re-asserted on reconnect, the stop first.
         let mut control = Control::new(&self.config);
         let mut backoff = RECONNECT_BACKOFF_MIN;
-        let mut heartbeat: i32 = 0;
         loop {
-            let (end, was_up) = self
-                .session(&mut control, &mut heartbeat, &mut backoff)
-                .await;
+            let (end, was_up) = match self.open().await {
+                Ok(link) => {
+                    backoff = RECONNECT_BACKOFF_MIN;
+                    let (end, back) = Session::start(&mut self, link, control).drive().await;
+                    control = back;
+                    (end, true)
+                }
+                Err(e) => (SessionEnd::Failed(e), false),
+            };
             let err = match end {
                 SessionEnd::CommandsClosed => return Ok(()),
                 SessionEnd::Failed(err) => err,
@@ -648,7 +677,7 @@ impl RobotTask {
             timeout,
             self.config.rtde_frequency_hz,
             &self.config.heartbeat_input(),
-            self.config.stop_signal_output.is_some(),
+            self.config.stop_signal_output.is_some() || self.config.permit_output.is_some(),
             self.config.reset_input.is_some(),
         )
         .await?;
@@ -662,34 +691,35 @@ impl RobotTask {
             next_remote_check: Instant::now() + REMOTE_CHECK_INTERVAL,
             identity: Vec::new(),
         };
-        link.remote = self.query_remote(&mut link).await?;
-        link.identity = self.check_model(&mut link).await?;
+        link.remote = link.query_remote().await?;
+        link.identity = self.check_identity(&mut link).await?;
         Ok(link)
     }
 
-    /// Robot identity at connect: `get robot model` against `[robot] model`. UR answers the
-    /// family without the e-Series suffix (`UR10` for ur10 and ur10e), so the generation is
-    /// not told apart here. A reply that is not a model name (an old controller) is logged
-    /// and not compared.
-    async fn check_model(&self, link: &mut Link) -> Result<Vec<RobotFinding>, RobotLinkError> {
-        let Some(d) = link.dashboard.as_mut() else {
-            return Ok(Vec::new());
-        };
-        let reply = d.command(&DashboardCommand::GetRobotModel).await?;
-        let expected = self.config.model.trim_end_matches('e').to_uppercase();
-        if !reply.starts_with("UR") {
-            tracing::warn!(%reply, "get robot model: no model name in the reply; not compared");
-            return Ok(Vec::new());
+    /// Robot identity at connect ([`identity`]): `get robot model` against `[robot] model`
+    /// and the controller's major version against `controller_major`. The TCP is checked on
+    /// the session's first sample (`Control::on_sample`).
+    async fn check_identity(&self, link: &mut Link) -> Result<Vec<RobotFinding>, RobotLinkError> {
+        let mut found = Vec::new();
+        if let Some(d) = link.dashboard.as_mut() {
+            let reply = d.command(&DashboardCommand::GetRobotModel).await?;
+            if !reply.trim().starts_with("UR") {
+                tracing::warn!(%reply, "get robot model: no model name in the reply; not compared");
+            }
+            found.extend(identity::model_finding(&self.config.model, &reply));
         }
-        if reply == expected {
-            return Ok(Vec::new());
+        match identity::controller_finding(self.config.controller_major, &link.rtde.controller) {
+            Some(f) => found.push(f),
+            None if self.config.controller_major.is_none() => tracing::info!(
+                controller = %link.rtde.controller,
+                "controller version not compared (robot.controller_major is not set)"
+            ),
+            None => {}
         }
-        tracing::error!(config = %self.config.model, robot = %reply, "robot model mismatch");
-        Ok(vec![RobotFinding::Mismatch {
-            what: "model".to_owned(),
-            config: self.config.model.clone(),
-            robot: reply,
-        }])
+        for f in &found {
+            tracing::error!(finding = ?f, "the robot is not the one the config describes");
+        }
+        Ok(found)
     }
 
     /// The dashboard connection: required in supervise style (its stop and resume channel);
@@ -709,239 +739,372 @@ impl RobotTask {
             }
         }
     }
+}
 
-    /// `is in remote control` (PolyScope 5.6+; `None` where the controller has no such mode
-    /// or no dashboard is connected).
-    async fn query_remote(&self, link: &mut Link) -> Result<Option<bool>, RobotLinkError> {
-        match link.dashboard.as_mut() {
-            Some(d) => d.is_in_remote_control().await,
-            None => Ok(None),
+/// What woke the session loop.
+enum Event {
+    Command(Option<Command>),
+    Rtde(std::io::Result<usize>),
+    Script(std::io::Result<usize>),
+    LinkTimeout,
+    RemoteCheck,
+}
+
+/// One connection's loop state: the sockets, the command state (handed back when the
+/// session ends, so the next one re-asserts it) and what the receive loop keeps between
+/// wake-ups.
+struct Session<'t> {
+    task: &'t mut RobotTask,
+    link: Link,
+    control: Control,
+    /// RTDE period of this session.
+    period: Duration,
+    /// The newest sample (what a `Resume` is judged against).
+    latest: Option<Sample>,
+    /// The newest sample not yet taken by the controller (latest wins).
+    pending: Option<Stamped>,
+    /// When the last data package arrived (the link timeout runs from here).
+    last_data: Instant,
+    last_heartbeat: Instant,
+    /// Controller timestamp of the last sample (missed-package count).
+    last_timestamp: Option<f64>,
+    /// Samples decoded from one read (reused).
+    samples: Vec<Sample>,
+    script_chunk: Vec<u8>,
+    rtde_chunk: Vec<u8>,
+    /// The script socket's stream decoder (`None` for a controller before 3.0).
+    secondary: Option<SecondaryStream>,
+    /// What the core has been told the link finds wrong (a link loss cleared it).
+    findings_sent: Vec<RobotFinding>,
+}
+
+impl<'t> Session<'t> {
+    /// A session on a freshly opened link; tells the controller the link is up when driven.
+    fn start(task: &'t mut RobotTask, link: Link, control: Control) -> Session<'t> {
+        let period = Duration::from_secs_f64(1.0 / link.rtde.frequency_hz.max(1.0));
+        let now = Instant::now();
+        let version = link.rtde.controller;
+        let secondary = SecondaryStream::new(version.major, version.minor);
+        if secondary.is_none() {
+            tracing::warn!(controller = %version, "no robot state decoder for this controller: programs are checked on RTDE alone");
+        }
+        Session {
+            task,
+            link,
+            control,
+            period,
+            latest: None,
+            pending: None,
+            last_data: now,
+            last_heartbeat: now - HEARTBEAT_SPACING,
+            last_timestamp: None,
+            samples: Vec::new(),
+            script_chunk: vec![0u8; 4096],
+            rtde_chunk: vec![0u8; 64 * 1024],
+            secondary,
+            findings_sent: Vec::new(),
+        }
+    }
+
+    /// Runs the session until the link fails or the commands end; hands the command state
+    /// back either way.
+    async fn drive(mut self) -> (SessionEnd, Control) {
+        let end = self.run().await;
+        (end, self.control)
+    }
+
+    async fn run(&mut self) -> SessionEnd {
+        let stats = &self.task.stats;
+        stats.connects.fetch_add(1, Ordering::Relaxed);
+        stats
+            .frequency_hz_bits
+            .store(self.link.rtde.frequency_hz.to_bits(), Ordering::Relaxed);
+        tracing::info!(
+            controller = %self.link.rtde.controller,
+            protocol = self.link.rtde.protocol,
+            frequency_hz = self.link.rtde.frequency_hz,
+            "robot link up"
+        );
+        self.task.deliver_event(Input::RobotLinkUp).await;
+        if let Err(e) = self.begin().await {
+            return SessionEnd::Failed(e);
+        }
+        loop {
+            let event = self.next_event().await;
+            let mut actions = Vec::new();
+            let mut decided_from = None;
+            match event {
+                Event::Command(Some(cmd)) => {
+                    decided_from = cmd.decided_from;
+                    actions = self.control.on_command(&cmd.command, self.latest.as_ref());
+                }
+                Event::Command(None) => {
+                    self.final_stop().await;
+                    return SessionEnd::CommandsClosed;
+                }
+                Event::Rtde(n) => match self.on_rtde(n) {
+                    Ok(Some(a)) => actions = a,
+                    Ok(None) => continue,
+                    Err(e) => return SessionEnd::Failed(e),
+                },
+                // The secondary port streams robot state at 10 Hz: the program check reads it.
+                Event::Script(Ok(0)) => {
+                    return SessionEnd::Failed(RobotLinkError::Closed("script"));
+                }
+                Event::Script(Ok(n)) => {
+                    if let Err(e) = self.on_script_bytes(n).await {
+                        return SessionEnd::Failed(e);
+                    }
+                }
+                Event::Script(Err(e)) => return SessionEnd::Failed(e.into()),
+                Event::LinkTimeout => {
+                    return SessionEnd::Failed(RobotLinkError::LinkTimeout(
+                        self.task.config.link_timeout,
+                    ));
+                }
+                Event::RemoteCheck => {
+                    if let Err(e) = self.check_remote().await {
+                        return SessionEnd::Failed(e);
+                    }
+                }
+            }
+            self.deliver_pending();
+            if let Err(e) = self.execute(actions, decided_from).await {
+                return SessionEnd::Failed(e);
+            }
+            self.task
+                .stats
+                .escalations
+                .store(self.control.escalations, Ordering::Relaxed);
+            self.deliver_findings();
+        }
+    }
+
+    /// The start of a session: the command state learns the link and what the core last
+    /// asked for is re-asserted at once, the stop first (a `Stop` that came while the link was
+    /// down, or the startup stop), before anything else; then the operator's slider is read if
+    /// the cap needs it (the stop leaves the slider alone), then the inputs (slider, outputs).
+    async fn begin(&mut self) -> Result<(), RobotLinkError> {
+        self.control.session_started(self.link.rtde.frequency_hz);
+        self.control.set_local_mode(self.link.remote == Some(false));
+        self.control.identity = self.link.identity.clone();
+        let (inputs, mut stop): (Vec<Action>, Vec<Action>) = self
+            .control
+            .on_connect()
+            .into_iter()
+            .partition(|a| *a == Action::WriteInputs);
+        if matches!(self.task.config.control, ControlStyle::Supervise { .. })
+            && stop.iter().any(|a| matches!(a, Action::Program(_)))
+            && let Some(d) = self.link.dashboard.as_mut()
+            && d.program_state().await?.0 != ProgramState::Playing
+        {
+            // Supervise style with `stopj`: the program is the operator's; one that is STOPPED
+            // or PAUSED stands still, and a `stopj` would only end it (the ladder still acts
+            // on any motion).
+            stop.clear();
+        }
+        self.execute(stop, None).await?;
+        if self.control.needs_pendant_slider() {
+            // The operator's slider, before cellguard takes the mask (the cap).
+            let timeout = self.task.config.link_timeout;
+            match tokio::time::timeout(timeout, self.link.rtde.next_sample()).await {
+                Ok(Ok(s)) => self.control.set_pendant_slider(s.target_speed_fraction),
+                Ok(Err(e)) => return Err(e),
+                Err(_) => return Err(RobotLinkError::LinkTimeout(timeout)),
+            }
+        }
+        self.execute(inputs, None).await
+    }
+
+    async fn next_event(&mut self) -> Event {
+        let timeout_at = self.last_data + self.task.config.link_timeout;
+        let remote_known = self.link.remote.is_some();
+        tokio::select! {
+            biased;
+            cmd = self.task.commands_rx.recv() => Event::Command(cmd),
+            n = self.link.rtde.reader.read(&mut self.rtde_chunk) => Event::Rtde(n),
+            n = self.link.script.read(&mut self.script_chunk) => Event::Script(n),
+            _ = tokio::time::sleep_until(timeout_at) => Event::LinkTimeout,
+            _ = tokio::time::sleep_until(self.link.next_remote_check), if remote_known => Event::RemoteCheck,
+        }
+    }
+
+    /// The commands ended: a last stop, then the script socket is closed.
+    async fn final_stop(&mut self) {
+        let actions = self.control.final_stop();
+        if let Err(e) = self.execute(actions, None).await {
+            tracing::error!(error = %e, "final stop could not be written");
+        }
+        let _ = self.link.script.flush().await;
+        let _ = self.link.script.shutdown().await;
+    }
+
+    /// Bytes on the RTDE socket: the samples in them feed the command state and the newest
+    /// waits for the controller. `None` when no complete sample arrived.
+    fn on_rtde(
+        &mut self,
+        n: std::io::Result<usize>,
+    ) -> Result<Option<Vec<Action>>, RobotLinkError> {
+        let n = match n {
+            Ok(0) => return Err(RobotLinkError::Closed("RTDE")),
+            Ok(n) => n,
+            Err(e) => return Err(e.into()),
+        };
+        let now = Instant::now();
+        self.link.rtde.buf.extend_from_slice(&self.rtde_chunk[..n]);
+        self.samples.clear();
+        self.link.rtde.drain_samples(&mut self.samples)?;
+        if self.samples.is_empty() {
+            return Ok(None);
+        }
+        let gap = now.saturating_duration_since(self.last_data);
+        self.last_data = now;
+        self.count(gap);
+        let mut actions = Vec::new();
+        for s in &self.samples {
+            actions.extend(self.control.on_sample(s));
+        }
+        let Some(newest) = self.samples.pop() else {
+            return Ok(None);
+        };
+        let stamped = Stamped {
+            received: self.task.clock.at(now),
+            input: Input::RobotStatus(newest.to_status(self.task.config.reset_input)),
+        };
+        self.latest = Some(newest);
+        if self.pending.replace(stamped).is_some() {
+            self.task.stats.superseded.fetch_add(1, Ordering::Relaxed);
+        }
+        if now.saturating_duration_since(self.last_heartbeat) >= HEARTBEAT_SPACING {
+            self.last_heartbeat = now;
+            actions.push(Action::WriteInputs);
+        }
+        Ok(Some(actions))
+    }
+
+    /// Bytes on the script socket: the robot state and messages the controller streams there
+    /// ([`secondary`]) feed the program check. Decode errors are counted and logged (the
+    /// first and then every power of two); a lost framing reconnects the socket.
+    async fn on_script_bytes(&mut self, n: usize) -> Result<(), RobotLinkError> {
+        let Some(stream) = self.secondary.as_mut() else {
+            return Ok(());
+        };
+        let fed = stream.feed(&self.script_chunk[..n]);
+        let stats = &self.task.stats;
+        for seen in &fed.seen {
+            if matches!(seen, secondary::Seen::ProgramRunning { .. }) {
+                stats.script_states.fetch_add(1, Ordering::Relaxed);
+            }
+            self.control.on_secondary(seen);
+        }
+        if fed.decode_errors > 0 {
+            let before = stats
+                .script_decode_errors
+                .fetch_add(fed.decode_errors, Ordering::Relaxed);
+            let after = before + fed.decode_errors;
+            if before == 0 || after.next_power_of_two() != before.next_power_of_two() {
+                tracing::warn!(
+                    errors = after,
+                    framing_lost = fed.framing_lost,
+                    "undecodable packages on the script socket"
+                );
+            }
+        }
+        if fed.framing_lost {
+            tracing::warn!("script socket framing lost: reconnecting it");
+            let _ = self.link.script.shutdown().await;
+            self.link.script = connect(
+                "script",
+                &self.task.addr(self.task.config.script_port),
+                self.task.config.connect_timeout,
+            )
+            .await?;
+            let v = self.link.rtde.controller;
+            self.secondary = SecondaryStream::new(v.major, v.minor);
+        }
+        Ok(())
+    }
+
+    /// Hands the newest sample to the controller if it has room (never blocks the link).
+    fn deliver_pending(&mut self) {
+        if let Some(stamped) = self.pending.take() {
+            match self.task.inputs_tx.try_send(stamped) {
+                Ok(()) => {}
+                Err(mpsc::error::TrySendError::Full(s)) => self.pending = Some(s),
+                // The controller is gone; keep holding the robot until our commands end.
+                Err(mpsc::error::TrySendError::Closed(_)) => {}
+            }
+        }
+    }
+
+    /// Tells the core when what the link finds wrong changed.
+    fn deliver_findings(&mut self) {
+        let findings = self.control.findings();
+        if findings == self.findings_sent {
+            return;
+        }
+        let stamped = Stamped {
+            received: self.task.clock.now(),
+            input: Input::RobotFindings(findings.clone()),
+        };
+        // Never blocks the link; a full channel retries on the next sample.
+        match self.task.inputs_tx.try_send(stamped) {
+            Ok(()) => {
+                self.findings_sent = findings;
+                self.control.findings_delivered();
+            }
+            Err(mpsc::error::TrySendError::Full(_)) => {}
+            Err(mpsc::error::TrySendError::Closed(_)) => {}
         }
     }
 
     /// Every [`REMOTE_CHECK_INTERVAL`]: the remote-control mode. Local mode is a finding (every
     /// stop channel but the RTDE slider needs remote control); a change of mode reconnects
     /// the dashboard and script sockets (UR: connections from before the switch stay refused).
-    async fn check_remote(
-        &self,
-        link: &mut Link,
-        control: &mut Control,
-    ) -> Result<(), RobotLinkError> {
-        link.next_remote_check = Instant::now() + REMOTE_CHECK_INTERVAL;
-        let now = self.query_remote(link).await?;
-        if let (Some(before), Some(after)) = (link.remote, now)
+    async fn check_remote(&mut self) -> Result<(), RobotLinkError> {
+        self.link.next_remote_check = Instant::now() + REMOTE_CHECK_INTERVAL;
+        let now = self.link.query_remote().await?;
+        if let (Some(before), Some(after)) = (self.link.remote, now)
             && before != after
         {
             tracing::warn!(
                 remote = after,
                 "remote control mode changed: reconnecting the dashboard and script sockets"
             );
-            self.stats.mode_changes.fetch_add(1, Ordering::Relaxed);
-            let _ = link.script.shutdown().await;
-            link.script = connect(
+            self.task.stats.mode_changes.fetch_add(1, Ordering::Relaxed);
+            let _ = self.link.script.shutdown().await;
+            self.link.script = connect(
                 "script",
-                &self.addr(self.config.script_port),
-                self.config.connect_timeout,
+                &self.task.addr(self.task.config.script_port),
+                self.task.config.connect_timeout,
             )
             .await?;
-            link.dashboard = self.open_dashboard().await?;
+            self.link.dashboard = self.task.open_dashboard().await?;
+            let v = self.link.rtde.controller;
+            self.secondary = SecondaryStream::new(v.major, v.minor);
         }
-        link.remote = now;
-        control.set_local_mode(now == Some(false));
+        self.link.remote = now;
+        self.control.set_local_mode(now == Some(false));
         Ok(())
     }
 
-    async fn session(
-        &mut self,
-        control: &mut Control,
-        heartbeat: &mut i32,
-        backoff: &mut Duration,
-    ) -> (SessionEnd, bool) {
-        let mut link = match self.open().await {
-            Ok(link) => link,
-            Err(e) => return (SessionEnd::Failed(e), false),
-        };
-        *backoff = RECONNECT_BACKOFF_MIN;
-        self.stats.connects.fetch_add(1, Ordering::Relaxed);
-        self.stats
-            .frequency_hz_bits
-            .store(link.rtde.frequency_hz.to_bits(), Ordering::Relaxed);
-        tracing::info!(
-            controller = %link.rtde.controller,
-            protocol = link.rtde.protocol,
-            frequency_hz = link.rtde.frequency_hz,
-            "robot link up"
-        );
-        self.deliver_event(Input::RobotLinkUp).await;
-        let result = self.drive(&mut link, control, heartbeat).await;
-        (result, true)
-    }
-
-    fn inputs(&self, control: &Control, heartbeat: i32) -> InputValues {
-        let digital = self
-            .config
-            .stop_signal_output
-            .map(|n| (1u8 << n, if control.stopped { 1u8 << n } else { 0 }));
+    fn inputs(&self, heartbeat: i32) -> InputValues {
         InputValues {
-            slider: control.slider,
+            slider: self.control.slider,
             heartbeat,
-            digital,
-        }
-    }
-
-    async fn drive(
-        &mut self,
-        link: &mut Link,
-        control: &mut Control,
-        heartbeat: &mut i32,
-    ) -> SessionEnd {
-        let period = Duration::from_secs_f64(1.0 / link.rtde.frequency_hz.max(1.0));
-        let mut latest: Option<Sample> = None;
-        let mut pending: Option<Stamped> = None;
-        let mut last_data = Instant::now();
-        let mut last_heartbeat = Instant::now() - HEARTBEAT_SPACING;
-        let mut last_timestamp: Option<f64> = None;
-        let mut samples = Vec::new();
-        let mut script_chunk = vec![0u8; 4096];
-        let mut rtde_chunk = vec![0u8; 64 * 1024];
-        // What the core has been told the link finds wrong (a link loss cleared it).
-        let mut findings_sent: Vec<RobotFinding> = Vec::new();
-        control.session_started(link.rtde.frequency_hz);
-        control.set_local_mode(link.remote == Some(false));
-        control.identity = link.identity.clone();
-        if control.needs_pendant_slider() {
-            // The operator's slider, before cellguard takes the mask (the cap).
-            match tokio::time::timeout(self.config.link_timeout, link.rtde.next_sample()).await {
-                Ok(Ok(s)) => control.set_pendant_slider(s.target_speed_fraction),
-                Ok(Err(e)) => return SessionEnd::Failed(e),
-                Err(_) => {
-                    return SessionEnd::Failed(RobotLinkError::LinkTimeout(
-                        self.config.link_timeout,
-                    ));
-                }
-            }
-        }
-        // Re-assert what the core last asked for (slider, stop signal) at once.
-        if let Err(e) = self.write_inputs(link, control, heartbeat).await {
-            return SessionEnd::Failed(e);
-        }
-        loop {
-            let timeout_at = last_data + self.config.link_timeout;
-            let mut actions = Vec::new();
-            let mut decided_from = None;
-            tokio::select! {
-                biased;
-                cmd = self.commands_rx.recv() => match cmd {
-                    Some(cmd) => {
-                        decided_from = cmd.decided_from;
-                        actions = control.on_command(&cmd.command, latest.as_ref());
-                    }
-                    None => {
-                        let actions = control.final_stop();
-                        if let Err(e) = self.execute(link, control, heartbeat, actions, None).await {
-                            tracing::error!(error = %e, "final stop could not be written");
-                        }
-                        let _ = link.script.flush().await;
-                        let _ = link.script.shutdown().await;
-                        return SessionEnd::CommandsClosed;
-                    }
-                },
-                n = link.rtde.reader.read(&mut rtde_chunk) => {
-                    let n = match n {
-                        Ok(0) => return SessionEnd::Failed(RobotLinkError::Closed("RTDE")),
-                        Ok(n) => n,
-                        Err(e) => return SessionEnd::Failed(e.into()),
-                    };
-                    let now = Instant::now();
-                    link.rtde.buf.extend_from_slice(&rtde_chunk[..n]);
-                    samples.clear();
-                    if let Err(e) = link.rtde.drain_samples(&mut samples) {
-                        return SessionEnd::Failed(e);
-                    }
-                    if samples.is_empty() {
-                        continue;
-                    }
-                    let gap = now.saturating_duration_since(last_data);
-                    last_data = now;
-                    self.count(&samples, gap, period, &mut last_timestamp);
-                    for s in &samples {
-                        actions.extend(control.on_sample(s));
-                    }
-                    let Some(newest) = samples.pop() else { continue };
-                    let stamped = Stamped { received: self.clock.at(now), input: Input::RobotStatus(newest.to_status(self.config.reset_input)) };
-                    latest = Some(newest);
-                    if pending.replace(stamped).is_some() {
-                        self.stats.superseded.fetch_add(1, Ordering::Relaxed);
-                    }
-                    if now.saturating_duration_since(last_heartbeat) >= HEARTBEAT_SPACING {
-                        last_heartbeat = now;
-                        actions.push(Action::WriteInputs);
-                    }
-                }
-                n = link.script.read(&mut script_chunk) => match n {
-                    // The secondary port streams robot state at 10 Hz; cellguard reads RTDE instead.
-                    Ok(0) => return SessionEnd::Failed(RobotLinkError::Closed("script")),
-                    Ok(_) => {}
-                    Err(e) => return SessionEnd::Failed(e.into()),
-                },
-                _ = tokio::time::sleep_until(timeout_at) => {
-                    return SessionEnd::Failed(RobotLinkError::LinkTimeout(self.config.link_timeout));
-                }
-                _ = tokio::time::sleep_until(link.next_remote_check), if link.remote.is_some() => {
-                    if let Err(e) = self.check_remote(link, control).await {
-                        return SessionEnd::Failed(e);
-                    }
-                }
-            }
-            if let Some(stamped) = pending.take() {
-                match self.inputs_tx.try_send(stamped) {
-                    Ok(()) => {}
-                    Err(mpsc::error::TrySendError::Full(s)) => pending = Some(s),
-                    // The controller is gone; keep holding the robot until our commands end.
-                    Err(mpsc::error::TrySendError::Closed(_)) => {}
-                }
-            }
-            if let Err(e) = self
-                .execute(link, control, heartbeat, actions, decided_from)
-                .await
-            {
-                return SessionEnd::Failed(e);
-            }
-            self.stats
-                .escalations
-                .store(control.escalations, Ordering::Relaxed);
-            let findings = control.findings();
-            if findings != findings_sent {
-                let stamped = Stamped {
-                    received: self.clock.now(),
-                    input: Input::RobotFindings(findings.clone()),
-                };
-                // Never blocks the link; a full channel retries on the next sample.
-                match self.inputs_tx.try_send(stamped) {
-                    Ok(()) => {
-                        findings_sent = findings;
-                        control.findings_delivered();
-                    }
-                    Err(mpsc::error::TrySendError::Full(_)) => {}
-                    Err(mpsc::error::TrySendError::Closed(_)) => {}
-                }
-            }
+            digital: self.control.digital_outputs(),
         }
     }
 
     /// Writes one input package with the next heartbeat, unless the controller task has not
     /// completed a cycle within [`LIVENESS_MAX_AGE`]: then nothing is written, so the robot's
     /// `rtde_set_watchdog` sees the heartbeat stop.
-    async fn write_inputs(
-        &self,
-        link: &mut Link,
-        control: &mut Control,
-        heartbeat: &mut i32,
-    ) -> Result<(), RobotLinkError> {
-        if let Some(liveness) = &self.liveness
-            && !liveness.is_fresh(self.clock.now(), LIVENESS_MAX_AGE)
+    async fn write_inputs(&mut self) -> Result<(), RobotLinkError> {
+        if let Some(liveness) = &self.task.liveness
+            && !liveness.is_fresh(self.task.clock.now(), LIVENESS_MAX_AGE)
         {
             let n = self
+                .task
                 .stats
                 .heartbeats_withheld
                 .fetch_add(1, Ordering::Relaxed);
@@ -953,53 +1116,44 @@ impl RobotTask {
             }
             return Ok(());
         }
-        *heartbeat = heartbeat.wrapping_add(1);
-        link.rtde
-            .write_inputs(&self.inputs(control, *heartbeat))
-            .await?;
-        control.wrote_inputs(*heartbeat);
+        let heartbeat = self.control.next_heartbeat();
+        let inputs = self.inputs(heartbeat);
+        self.link.rtde.write_inputs(&inputs).await?;
+        self.control.wrote_inputs(heartbeat);
         Ok(())
     }
 
-    fn count(
-        &self,
-        samples: &[Sample],
-        gap: Duration,
-        period: Duration,
-        last_timestamp: &mut Option<f64>,
-    ) {
-        let first_batch = last_timestamp.is_none();
-        self.stats
+    /// Counts packages, controller-timestamp gaps (missed) and receive gaps (late) of the
+    /// samples just decoded.
+    fn count(&mut self, gap: Duration) {
+        let stats = &self.task.stats;
+        let first_batch = self.last_timestamp.is_none();
+        stats
             .packets
-            .fetch_add(samples.len() as u64, Ordering::Relaxed);
+            .fetch_add(self.samples.len() as u64, Ordering::Relaxed);
         // Controller timestamps advance one period per package: a larger step means skipped packages.
-        let p = period.as_secs_f64();
-        for s in samples {
-            if let Some(prev) = *last_timestamp {
+        let p = self.period.as_secs_f64();
+        for s in &self.samples {
+            if let Some(prev) = self.last_timestamp {
                 let steps = ((s.timestamp - prev) / p).round();
                 if steps.is_finite() && steps > 1.0 {
-                    self.stats
-                        .missed
-                        .fetch_add(steps as u64 - 1, Ordering::Relaxed);
+                    stats.missed.fetch_add(steps as u64 - 1, Ordering::Relaxed);
                 }
             }
-            *last_timestamp = Some(s.timestamp);
+            self.last_timestamp = Some(s.timestamp);
         }
         if first_batch {
             return;
         }
-        if gap > period * 2 {
-            self.stats.late.fetch_add(1, Ordering::Relaxed);
+        if gap > self.period * 2 {
+            stats.late.fetch_add(1, Ordering::Relaxed);
         }
         let gap_us = u64::try_from(gap.as_micros()).unwrap_or(u64::MAX);
-        self.stats.max_gap_us.fetch_max(gap_us, Ordering::Relaxed);
+        stats.max_gap_us.fetch_max(gap_us, Ordering::Relaxed);
     }
 
     async fn execute(
-        &self,
-        link: &mut Link,
-        control: &mut Control,
-        heartbeat: &mut i32,
+        &mut self,
         actions: Vec<Action>,
         decided_from: Option<crate::tasks::controller::Origin>,
     ) -> Result<(), RobotLinkError> {
@@ -1013,27 +1167,29 @@ impl RobotTask {
         while let Some(action) = queue.pop_front() {
             match action {
                 Action::Program(program) => {
-                    link.script.write_all(program.as_bytes()).await?;
-                    link.script.flush().await?;
+                    self.link.script.write_all(program.as_bytes()).await?;
+                    self.link.script.flush().await?;
                 }
-                Action::DashboardStop if link.dashboard.is_none() => {
+                Action::DashboardStop if self.link.dashboard.is_none() => {
                     // No dashboard server (task style may run without): the ladder's last
                     // rung is the stopj program again.
-                    let a = control.last_deceleration();
-                    link.script
-                        .write_all(control.stop_program(a).as_bytes())
-                        .await?;
-                    link.script.flush().await?;
+                    let a = self.control.last_deceleration();
+                    let program = self.control.stop_program(a);
+                    self.link.script.write_all(program.as_bytes()).await?;
+                    self.link.script.flush().await?;
                 }
-                Action::WriteInputs => self.write_inputs(link, control, heartbeat).await?,
+                Action::WriteInputs => self.write_inputs().await?,
                 Action::DashboardPause | Action::DashboardStop => {
-                    let Some(d) = link.dashboard.as_mut() else {
+                    let Some(d) = self.link.dashboard.as_mut() else {
                         tracing::error!("dashboard action without a dashboard connection");
                         continue;
                     };
                     let before = d.program_state().await?;
-                    if before.0 == ProgramState::Stopped {
-                        // Nothing runs: nothing to pause or stop (UR refuses `pause` here).
+                    if before.0 == ProgramState::Stopped
+                        || (action == Action::DashboardPause && before.0 == ProgramState::Paused)
+                    {
+                        // Nothing runs: nothing to pause or stop (UR refuses `pause` here); a
+                        // paused program needs no second pause (a stop rung may still end it).
                         continue;
                     }
                     let cmd = if action == Action::DashboardPause {
@@ -1045,37 +1201,42 @@ impl RobotTask {
                         Ok(()) => {
                             if action == Action::DashboardPause && before.0 == ProgramState::Playing
                             {
-                                control.own_pause = Some(before.1);
+                                self.control.own_pause = Some(before.1);
                             }
                         }
                         Err(RobotLinkError::Refused { command, reply }) => {
                             tracing::error!(%command, %reply, "stop command refused; escalating");
-                            control.refused(&command, &reply);
-                            self.stats.refusals.fetch_add(1, Ordering::Relaxed);
+                            self.control.refused(&command, &reply);
+                            self.task.stats.refusals.fetch_add(1, Ordering::Relaxed);
                             refusals += 1;
-                            if refusals <= ESCALATION_LADDER.len() {
-                                queue.extend(control.escalate_after_refusal());
+                            if refusals <= self.control.ladder().len() {
+                                let refused = if cmd == DashboardCommand::Pause {
+                                    Action::DashboardPause
+                                } else {
+                                    Action::DashboardStop
+                                };
+                                queue.extend(self.control.escalate_after_refusal(&refused));
                             }
                         }
                         Err(e) => return Err(e),
                     }
                 }
                 Action::DashboardPlay => {
-                    let Some(d) = link.dashboard.as_mut() else {
+                    let Some(d) = self.link.dashboard.as_mut() else {
                         tracing::error!("dashboard action without a dashboard connection");
                         continue;
                     };
                     // Supervise style never starts a program: `play` only undoes cellguard's
                     // own pause, while the same program is still PAUSED.
                     let (state, program) = d.program_state().await?;
-                    match control.own_pause.take() {
+                    match self.control.own_pause.take() {
                         Some(own) if state == ProgramState::Paused && own == program => {
                             match d.expect_success(&DashboardCommand::Play).await {
                                 Ok(()) => {}
                                 Err(RobotLinkError::Refused { command, reply }) => {
                                     tracing::error!(%command, %reply, "play refused");
-                                    control.refused(&command, &reply);
-                                    self.stats.refusals.fetch_add(1, Ordering::Relaxed);
+                                    self.control.refused(&command, &reply);
+                                    self.task.stats.refusals.fetch_add(1, Ordering::Relaxed);
                                 }
                                 Err(e) => return Err(e),
                             }
@@ -1091,13 +1252,15 @@ impl RobotTask {
             }
         }
         if let Some(from) = decided_from {
-            let now = self.clock.now();
+            let now = self.task.clock.now();
             let latency = now.as_secs_f64() - from.received.as_secs_f64();
-            self.metrics
+            self.task
+                .metrics
                 .decision_latency_seconds
                 .observe(latency.max(0.0));
             // Capture latency + decision + command write: cellguard's part of T_r.
-            self.metrics
+            self.task
+                .metrics
                 .observe_reaction_time(now, now.saturating_duration_since(from.captured));
         }
         Ok(())

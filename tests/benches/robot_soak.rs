@@ -6,7 +6,13 @@
 //!
 //! With `CELLGUARD_SOAK_PORT_BASE=N` it connects to a `cellguard sim-robot --port-base N`
 //! running in its own process instead (the shape: simulator and link do not share a
-//! runtime); the real-time variant runs this under `chrt -f 50` (docs/reliability.md).
+//! runtime).
+//!
+//! The layout is the daemon's: the robot task on its own thread ([`LinkThread`], a
+//! current-thread runtime), the command sender and the input consumer on a two-worker
+//! multi-threaded runtime. `CELLGUARD_SOAK_FIFO=P` moves the link thread alone to
+//! `SCHED_FIFO` at priority P, as `[realtime] link_fifo_priority` does; the line printed says
+//! whether the host permitted it (docs/reliability.md).
 
 use std::io::Write as _;
 use std::sync::Arc;
@@ -17,6 +23,7 @@ use cellguard::core::RobotCommand;
 use cellguard::metrics::Metrics;
 use cellguard::sim::robot::{SimRobot, SimRobotOptions};
 use cellguard::tasks::controller::{Clock, Command};
+use cellguard::tasks::realtime::{Applied, LinkThread};
 use cellguard::tasks::robot::{
     ControlStyle, RobotLinkConfig, RobotLinkStats, RobotTask, TaskConfig,
 };
@@ -62,8 +69,12 @@ fn main() -> anyhow::Result<()> {
         }
         (None, None) => anyhow::bail!("no simulator"),
     }
+    let fifo: Option<u8> = std::env::var("CELLGUARD_SOAK_FIFO")
+        .ok()
+        .and_then(|s| s.parse().ok());
     let stats = Arc::new(RobotLinkStats::default());
-    // The daemon's layout: a multi-threaded runtime shared with the other tasks.
+    // The daemon's layout: a multi-threaded runtime for the other tasks, the link on its own
+    // thread.
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -80,7 +91,15 @@ fn main() -> anyhow::Result<()> {
             stats: stats.clone(),
         liveness: None,
     };
-        let link = tokio::spawn(task.run());
+        let (thread, applied) = LinkThread::start(fifo).await?;
+        let scheduling = match &applied {
+            Applied::NotRequested => "link thread, normal scheduler".to_owned(),
+            Applied::Applied => format!("link thread SCHED_FIFO {}", fifo.unwrap_or_default()),
+            Applied::Refused(reason) => format!("link thread, FIFO refused: {reason}"),
+        };
+        let link = thread.run(Box::pin(async move {
+            task.run().await.map_err(anyhow::Error::from)
+        }));
         let consumer = tokio::spawn(async move {
             let mut n = 0u64;
             while inputs_rx.recv().await.is_some() {
@@ -96,12 +115,13 @@ fn main() -> anyhow::Result<()> {
             commands_tx.send(Command { command: RobotCommand::SetSpeedFraction(f), decided_from: None }).await?;
         }
         drop(commands_tx);
-        link.await??;
+        link.await
+            .map_err(|end| anyhow::anyhow!("robot link ended abnormally: {end:?}"))??;
         let delivered = consumer.await?;
         let s = &stats;
         writeln!(
             std::io::stdout().lock(),
-            "robot link soak: {secs} s at {} Hz: packets {} (expected ~{}), delivered {delivered}, missed {}, late (>2 periods) {}, max gap {:.3} ms, reconnects {}",
+            "robot link soak ({scheduling}): {secs} s at {} Hz: packets {} (expected ~{}), delivered {delivered}, missed {}, late (>2 periods) {}, max gap {:.3} ms, reconnects {}",
             s.frequency_hz(),
             s.packets.load(Ordering::Relaxed),
             secs * 500,

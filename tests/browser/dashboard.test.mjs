@@ -149,6 +149,11 @@ async function partFake(context) {
     await waitFor(page, () => document.getElementById('state').dataset.stale === 'false', null, 10000, 'live data from the fake daemon');
     ok('fake: page loads and shows live data');
 
+    // A ghost (issue 12): listed with its camera and tracker id, and drawn in both views.
+    await waitFor(page, () => !document.getElementById('ghosts').hidden && /person 3 · cam0: lost .* s ago at \(1\.20, -0\.90\) m, may be within/.test(document.getElementById('ghost-list').textContent), null, 5000, 'the ghost listed');
+    await waitFor(page, () => document.getElementById('top-view').dataset.ghostsDrawn === '1' && document.getElementById('side-view').dataset.ghostsDrawn === '1', null, 5000, 'the ghost drawn in both views');
+    ok('fake: a ghost is listed and drawn');
+
     await ctl('mode?m=nulls');
     // (The fake also has nobody in view at the start of its loop: wait for the null-mode
     // snapshot itself, recognisable by its robot link being down.)
@@ -158,6 +163,7 @@ async function partFake(context) {
     const prot = await text(page, 'prot-sep');
     if (prot !== '–') fail('null protective separation shown as ' + JSON.stringify(prot));
     noPageErrors(page, 'null fields');
+    if (!(await page.evaluate(() => document.getElementById('ghosts').hidden))) fail('malformed ghosts shown');
     ok('fake: null and missing fields: "nobody seen", no script errors');
 
     await ctl('mode?m=garbage');

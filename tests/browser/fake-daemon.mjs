@@ -168,6 +168,9 @@ function snapshot() {
     },
     zones: { law: 'zones', stop_distance_m: STOP, slow_distance_m: SLOW, resume_hysteresis_m: 0.1 },
     events: events.slice(),
+    // A person cam0's tracker lost beside the robot, held as a ghost (its reach grows at
+    // 1.6 m/s from the loss, restarting every 4 s).
+    ghosts: [{ camera: 'cam0', body_id: 3, last_position: [1.2, -0.9, 0.9], lost_ms: nowMs % 4000, reach_m: 1.6 * (nowMs % 4000) / 1000 }],
   };
   if (mode === 'nulls') {
     s.min_separation_m = null;
@@ -177,6 +180,7 @@ function snapshot() {
     s.since_ms = null;
     delete s.geometry;
     delete s.zones;
+    s.ghosts = [null, { camera: 'cam0', body_id: 4, last_position: null, reach_m: 'x' }];
     s.robot = { connected: false, speed_scaling: null };
     s.events = [{ t_ms: null, state: 'fault' }, null, 7];
   }

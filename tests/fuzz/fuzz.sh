@@ -4,8 +4,11 @@
 #   tests/fuzz/fuzz.sh build                 instrumented build of every target (target/debug)
 #   tests/fuzz/fuzz.sh replay                every committed corpus input once (a regression run)
 #   tests/fuzz/fuzz.sh smoke [SECONDS]       each target fuzzes SECONDS (default 10) from its corpus
-#   tests/fuzz/fuzz.sh run TARGET [SECONDS]  the long run (default 3600 s), new inputs kept in
-#                                            target/fuzz/work/TARGET, final stats printed
+#   tests/fuzz/fuzz.sh run TARGET [SECONDS] [RUNS]
+#                                            the long run: until SECONDS (default 3600) or RUNS
+#                                            executions (default: no count), whichever comes
+#                                            first; new inputs kept in target/fuzz/work/TARGET,
+#                                            final stats printed
 #   tests/fuzz/fuzz.sh minimize TARGET       merges work/TARGET into a minimised corpus/TARGET
 #
 # Findings (crash-*, oom-*, timeout-*, leak-*) are written to target/fuzz/artifacts/TARGET/;
@@ -84,8 +87,10 @@ case "$cmd" in
   run)
     t="${2:?target}"
     secs="${3:-3600}"
+    runs="${4:--1}"
     mkdir -p "$out/work/$t"
-    fuzz "$t" -max_total_time="$secs" -print_final_stats=1 "$out/work/$t" "$(corpus "$t")"
+    fuzz "$t" -max_total_time="$secs" -runs="$runs" -print_final_stats=1 "$out/work/$t" \
+      "$(corpus "$t")"
     ;;
   minimize)
     t="${2:?target}"

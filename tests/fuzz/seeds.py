@@ -101,7 +101,7 @@ for i, req in enumerate([
     put("http", f"{i:02}", req)
 
 # Realtime: one zeroed packet of each layout the decoder knows (size field, doubles).
-for total in (1108, 1116, 1140, 1220):
+for total in (1044, 1060, 1108, 1116, 1140, 1220):
     put("realtime", str(total), struct.pack(">i", total) + struct.pack(">d", 1.5) * ((total - 4) // 8))
 
 # Primary: a robot-state package with an unknown sub-package and a robot message header.
@@ -109,3 +109,12 @@ sub = struct.pack(">iB", 5 + 4, 99) + b"\0\0\0\0"
 put("primary", "state", struct.pack(">iB", 5 + len(sub), 16) + sub)
 msg = struct.pack(">QbbB", 123456, 0, 0, 0) + b"hello"
 put("primary", "message", struct.pack(">iB", 5 + len(msg), 20) + msg + struct.pack(">iB", 5, 5))
+# Primary: RobotModeData, MasterBoardData and CartesianInfo in each layout (3.0: 38 + 72 + 53,
+# 3.2: 46 + 74 + 101, 3.5+: 47 + 75 + 101).
+for name, mode_len, mb_len, cart_len in (("v3_0", 38, 72, 53), ("v3_2", 46, 74, 101), ("v3_5", 47, 75, 101)):
+    mode = struct.pack(">iBQ7?bB", mode_len, 0, 1000, 1, 1, 1, 0, 0, 1, 0, 7, 0) + struct.pack(">d", 0.5) * ((mode_len - 22) // 8)
+    mode += b"\0" * (mode_len - len(mode))
+    cart = struct.pack(">iB", cart_len, 4) + struct.pack(">d", 0.25) * ((cart_len - 5) // 8)
+    mb = struct.pack(">iBII", mb_len, 3, 0b1000, 0b101) + b"\0" * (mb_len - 13)
+    body = mode + mb + cart
+    put("primary", f"state-{name}", struct.pack(">iB", 5 + len(body), 16) + body)

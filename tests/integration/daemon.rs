@@ -16,17 +16,16 @@ use std::time::Duration;
 
 use tokio::net::TcpListener;
 use tokio::sync::watch;
-use tokio_util::sync::CancellationToken;
 
 use cellguard::app::{Daemon, DaemonOptions};
 use cellguard::config::Config;
 use cellguard::demo::{DEMO_CONFIG, sim_config_text};
 use cellguard::sim::camera::{Scenario, SimCamera, SimCameraHandle, SimCameraOptions};
 use cellguard::sim::robot::{SimPorts, SimRobot, SimRobotHandle, SimRobotOptions, SimState};
-use cellguard::tasks::http::{StateEvent, Status};
+use cellguard::tasks::status::{StateEvent, Status};
 use cellguard::telemetry::LogHandle;
 
-use crate::util::{http, start_daemon_with_camera, temp_dir};
+use crate::util::{Proxy, http, start_daemon_with_camera, start_daemon_with_camera_at, temp_dir};
 
 /// Deadline for any one awaited condition.
 const WAIT: Duration = Duration::from_secs(40);
@@ -778,72 +777,6 @@ async fn a_frozen_camera_stops_the_robot_until_it_recovers() {
     cell.stop().await;
 }
 
-/// A loopback TCP proxy that can cut every connection (a pulled cable) and restore service.
-struct Proxy {
-    addr: SocketAddr,
-    up: Arc<AtomicBool>,
-    cut: watch::Sender<u64>,
-    cancel: CancellationToken,
-}
-
-impl Proxy {
-    async fn start(target: SocketAddr) -> Proxy {
-        let listener = TcpListener::bind("127.0.0.1:0").await.expect("proxy bind");
-        let addr = listener.local_addr().expect("proxy addr");
-        let up = Arc::new(AtomicBool::new(true));
-        let (cut, cut_rx) = watch::channel(0u64);
-        let cancel = CancellationToken::new();
-        let (up2, cancel2) = (Arc::clone(&up), cancel.clone());
-        tokio::spawn(async move {
-            loop {
-                let accepted = tokio::select! {
-                    () = cancel2.cancelled() => return,
-                    a = listener.accept() => a,
-                };
-                let Ok((mut inbound, _)) = accepted else {
-                    continue;
-                };
-                if !up2.load(Ordering::SeqCst) {
-                    drop(inbound);
-                    continue;
-                }
-                let mut cut_rx = cut_rx.clone();
-                cut_rx.borrow_and_update();
-                tokio::spawn(async move {
-                    let Ok(mut outbound) = tokio::net::TcpStream::connect(target).await else {
-                        return;
-                    };
-                    tokio::select! {
-                        _ = tokio::io::copy_bidirectional(&mut inbound, &mut outbound) => {}
-                        _ = cut_rx.changed() => {}
-                    }
-                });
-            }
-        });
-        Proxy {
-            addr,
-            up,
-            cut,
-            cancel,
-        }
-    }
-
-    fn cut(&self) {
-        self.up.store(false, Ordering::SeqCst);
-        self.cut.send_modify(|n| *n += 1);
-    }
-
-    fn restore(&self) {
-        self.up.store(true, Ordering::SeqCst);
-    }
-}
-
-impl Drop for Proxy {
-    fn drop(&mut self) {
-        self.cancel.cancel();
-    }
-}
-
 /// Someone else ends cellguard's task program while the robot may move (here the pendant's
 /// stop; the robot's RTDE watchdog on a loaded host does the same). The link does not restart
 /// it by itself: the core faults with `robot_program_ended`, and the demo's restart policy
@@ -1353,6 +1286,143 @@ async fn local_control_keeps_the_robot_stopped_with_a_clear_cause() {
     cell.stop().await;
 }
 
+/// Issue 10: a program cellguard sends must be seen running. The controller starts
+/// discarding what arrives on the script port (`discard_scripts`): the next task program
+/// never runs, and instead of standing still under `normal` the cell faults with
+/// `program_not_effective`, and runs again through the restart policy once programs arrive.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_task_program_not_seen_running_faults_with_program_not_effective() {
+    let cell = start_cell(scenario("far", FAR, ""), |t| t).await;
+    let mut status = cell.daemon.status.clone();
+    robot_until(&cell.sim, "at full speed", full_speed).await;
+    let states = cell.daemon.robot_stats();
+    assert!(
+        states.script_states.load(Ordering::Relaxed) > 0,
+        "the script socket's robot state is decoded"
+    );
+    assert_eq!(cell.sim.control("discard_scripts on"), "ok");
+    let cause = "program_not_effective(cellguard_task: not seen running 1.0 s after it was sent)";
+    let faulted = status_until(&mut status, "in fault(program_not_effective)", |s| {
+        s.events
+            .iter()
+            .any(|e| e.state == "fault" && e.cause.as_deref() == Some(cause))
+    })
+    .await;
+    let fault_at = faulted
+        .events
+        .iter()
+        .rev()
+        .find(|e| e.cause.as_deref() == Some(cause))
+        .map(|e| e.t_ms)
+        .expect("the fault event");
+    assert_eq!(cell.sim.control("discard_scripts off"), "ok");
+    status_until(&mut status, "back to normal after the fault", |s| {
+        s.state == "normal"
+            && s.events
+                .iter()
+                .any(|e| e.t_ms > fault_at && e.state == "normal")
+    })
+    .await;
+    robot_until(&cell.sim, "at full speed again", full_speed).await;
+    assert_eq!(states.script_decode_errors.load(Ordering::Relaxed), 0);
+    cell.stop().await;
+}
+
+/// Counts level changes of standard digital output `n` on the simulated robot until there
+/// are `edges` of them (a deadline, not a window: the rate is a benchmark, not a test).
+async fn output_toggles(sim: &SimRobotHandle, n: u32, edges: usize) -> bool {
+    let mut last = None;
+    let mut seen = 0;
+    let (_, ok) = sim
+        .wait_for(WAIT, |s| {
+            let level = s.digital_outputs & (1 << n) != 0;
+            if last.is_some_and(|l| l != level) {
+                seen += 1;
+            }
+            last = Some(level);
+            seen >= edges
+        })
+        .await;
+    ok
+}
+
+/// Issue 10: the permit output (a robot digital output for a timing relay or safety PLC)
+/// pulses while the core allows motion and stays low while it stops: here the pendant is
+/// switched to local mode (a fault) and back.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_permit_output_pulses_while_motion_is_allowed_and_stays_low_when_stopped() {
+    let cell = start_cell(scenario("far", FAR, ""), |t| {
+        set_key(&t, "robot", "permit_output", 3.into())
+    })
+    .await;
+    let mut status = cell.daemon.status.clone();
+    status_until(&mut status, "normal", |s| s.state == "normal").await;
+    robot_until(&cell.sim, "at full speed", full_speed).await;
+    assert!(
+        output_toggles(&cell.sim, 3, 6).await,
+        "the permit output does not pulse while the robot may move"
+    );
+    assert_eq!(cell.sim.control("remote off"), "ok");
+    status_until(&mut status, "in fault", |s| s.state == "fault").await;
+    let permit = |s: &SimState| s.digital_outputs & (1 << 3) != 0;
+    let (_, ok) = cell.sim.wait_for(WAIT, |s| !permit(s)).await;
+    assert!(ok, "the permit output is not low after the stop");
+    robot_never(
+        &cell.sim,
+        Duration::from_secs(2),
+        "pulsed the permit output while stopped",
+        permit,
+    )
+    .await;
+    assert_eq!(cell.sim.control("remote on"), "ok");
+    status_until(&mut status, "normal again", |s| s.state == "normal").await;
+    assert!(
+        output_toggles(&cell.sim, 3, 4).await,
+        "the permit output does not pulse again after the resume"
+    );
+    cell.stop().await;
+}
+
+/// Issue 10, robot identity: a UR10e where the config says `ur10`. The dashboard answers
+/// `UR10` for both, so only the TCP check tells them apart: `actual_TCP_pose` is not FK(q)
+/// with the config's model and tool. The daemon holds the robot stopped and `/api/status`
+/// names both positions.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_robot_that_is_not_the_configs_is_robot_mismatch_in_api_status() {
+    let sim = SimRobot::start(SimRobotOptions {
+        model: "ur10e".into(),
+        ..SimRobotOptions::default()
+    })
+    .expect("sim-robot starts");
+    let cell = start_cell_on(sim, scenario("far", FAR, ""), |t| t).await;
+    let mut status = cell.daemon.status.clone();
+    let faulted = status_until(&mut status, "in fault(robot_mismatch)", |s| {
+        s.state == "fault"
+            && s.cause
+                .as_deref()
+                .is_some_and(|c| c.starts_with("robot_mismatch(tcp: config FK(q)"))
+    })
+    .await;
+    let cause = faulted.cause.clone().unwrap_or_default();
+    assert!(
+        cause.contains("robot actual_TCP_pose [") && cause.contains(" mm apart)"),
+        "{cause}"
+    );
+    let (code, body) = http_async(cell.daemon.http_addr, "GET", "/api/status", vec![]).await;
+    assert_eq!(code, 200, "{body}");
+    let json: serde_json::Value = serde_json::from_str(&body).expect("status is JSON");
+    assert_eq!(json["state"], "fault", "{body}");
+    assert_eq!(json["cause"].as_str(), Some(cause.as_str()), "{body}");
+    robot_never(
+        &cell.sim,
+        Duration::from_secs(2),
+        "moved with another robot's kinematics",
+        moving,
+    )
+    .await;
+    cell.stop().await;
+}
+
 /// Issue 10: a refused `pause` (supervise style) is a fault whose cause carries the
 /// controller's exact reply, and the ladder stops the pendant program with `stopj`. Prints the
 /// controller time from the refusal to standstill (docs/benchmarks.md, "Stop verification").
@@ -1406,5 +1476,448 @@ async fn a_refused_pause_faults_with_the_reply_and_escalates_to_standstill() {
         );
     }
     robot_stops(&cell.sim, "still after the escalation").await;
+    cell.stop().await;
+}
+
+/// Issue 10 (safety review F6): a wedged controller task (the test-only hook) must not leave
+/// the robot running on a heartbeat the robot task writes by itself. The link withholds the
+/// heartbeat once the controller's liveness token is older than two cycles, the controller's
+/// RTDE watchdog (`watchdog_min_frequency_hz`, 5 Hz in the demo config) stops cellguard's
+/// program, and the arm comes to rest and stays there. The time from the wedge to standstill
+/// is a figure for docs/benchmarks.md (run with --nocapture), compared with the expected
+/// liveness age + 1/f + the stop time in the message only.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_wedged_controller_task_stops_the_robot_by_its_watchdog() {
+    let cell = start_cell(scenario("far", FAR, ""), |t| t).await;
+    let mut status = cell.daemon.status.clone();
+    status_until(&mut status, "normal", |s| s.state == "normal").await;
+    let moving_at = robot_until(&cell.sim, "at full speed", full_speed).await;
+    let watchdog = moving_at
+        .watchdog
+        .clone()
+        .expect("cellguard's program arms the watchdog");
+    let stats = cell.daemon.robot_stats();
+    // A loaded host may already have made the controller late once (a withheld heartbeat is
+    // the right answer to that too): count from here.
+    let withheld_before = stats.heartbeats_withheld.load(Ordering::Relaxed);
+
+    cell.daemon.wedge_controller_for_tests();
+    let wedged = cell.sim.state();
+    let v0 = wedged.qd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    // The final rest: standing still, the program stopped, and no motion for a second after
+    // (a momentary zero at a waypoint, with the next program on its way, is not it).
+    let deadline = tokio::time::Instant::now() + WAIT;
+    let rest = loop {
+        let s = robot_until(&cell.sim, "stopped by its watchdog", |s| {
+            still(s) && s.runtime_state == 1
+        })
+        .await;
+        let (_, moved) = cell.sim.wait_for(Duration::from_secs(1), moving).await;
+        if !moved {
+            break s;
+        }
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "the robot never stayed still after the wedge"
+        );
+    };
+    assert_eq!(
+        rest.program.as_deref(),
+        Some("cellguard_task"),
+        "stopped by the watchdog, not by a stop program"
+    );
+    // The heartbeat stopped: withheld by the link, and unchanged in the controller.
+    assert!(
+        stats.heartbeats_withheld.load(Ordering::Relaxed) > withheld_before,
+        "the link never withheld the heartbeat"
+    );
+    let heartbeat = rest.inputs.get(&watchdog.input).cloned();
+    assert!(
+        heartbeat.is_some(),
+        "no heartbeat register {}",
+        watchdog.input
+    );
+    robot_never(
+        &cell.sim,
+        Duration::from_secs(1),
+        "had its heartbeat written or moved while the controller was wedged",
+        |s| s.inputs.get(&watchdog.input) != heartbeat.as_ref() || moving(s),
+    )
+    .await;
+    let expected = cellguard::tasks::controller::LIVENESS_MAX_AGE.as_secs_f64()
+        + 1.0 / watchdog.min_frequency
+        + v0 / cellguard::sim::robot::PROGRAM_STOP_DECELERATION;
+    #[allow(clippy::print_stderr)]
+    {
+        eprintln!(
+            "wedged controller -> standstill: {:.3} s controller time (expected about {expected:.3} s: \
+             liveness {:.3} s + 1/f {:.3} s + stop {:.3} s from {v0:.2} rad/s)",
+            rest.timestamp - wedged.timestamp,
+            cellguard::tasks::controller::LIVENESS_MAX_AGE.as_secs_f64(),
+            1.0 / watchdog.min_frequency,
+            v0 / cellguard::sim::robot::PROGRAM_STOP_DECELERATION,
+        );
+    }
+    cell.stop().await;
+}
+
+/// Walks in to 0.3 m from the base (the stop zone) at 8-12 s, stands there until 30 s, then
+/// walks out. The tracker loses them (fresh, empty frames) from 16 to 24 s.
+const LOST_CLOSE: &str = "[
+  { x_m = 0.0, y_m = -4.5, t_s = 0.0 },
+  { x_m = 0.0, y_m = -4.5, t_s = 8.0 },
+  { x_m = 0.0, y_m = -0.3, speed_mps = 1.0 },
+  { x_m = 0.0, y_m = -0.3, t_s = 30.0 },
+  { x_m = 0.0, y_m = -4.5, speed_mps = 1.0 },
+]";
+
+/// What the robot did while the daemon held a ghost (issue 12), from every simulator tick.
+#[derive(Debug, Default)]
+struct GhostWatch {
+    /// Longest run of standstill ticks while a ghost was held.
+    longest_still_with_ghost: Duration,
+    still_since: Option<std::time::Instant>,
+    /// A state that allows motion (`normal`, `reduced_speed`) seen while a ghost was held
+    /// close to the robot: the law did not count it. (A loaded machine can show `fault` for
+    /// the whole loss instead of `monitored_stop`, when the camera or the robot link lags.)
+    ghost_allowed_motion: Option<String>,
+    /// Moving while a ghost was held, after having rested with it for a second: the robot
+    /// restarted next to a person the tracker lost.
+    moved_with_ghost: bool,
+    /// Moving in `normal` with no ghost, after the rest with the ghost.
+    moving_in_normal_after: bool,
+    /// The longest a ghost had been lost for (its `lost_ms`): a ghost dropped early, before
+    /// the person reappeared, shows here as a short hold.
+    longest_lost_ms: u64,
+}
+
+impl GhostWatch {
+    fn record(&mut self, state: &str, ghosts: usize, lost_ms: u64, robot: &SimState) {
+        let now = std::time::Instant::now();
+        self.longest_lost_ms = self.longest_lost_ms.max(lost_ms);
+        let rested = self.longest_still_with_ghost >= Duration::from_secs(1);
+        if ghosts > 0 {
+            if matches!(state, "normal" | "reduced_speed") {
+                self.ghost_allowed_motion
+                    .get_or_insert_with(|| state.to_owned());
+            }
+            if still(robot) {
+                let since = *self.still_since.get_or_insert(now);
+                self.longest_still_with_ghost = self.longest_still_with_ghost.max(now - since);
+            } else {
+                self.still_since = None;
+                if rested && moving(robot) {
+                    self.moved_with_ghost = true;
+                }
+            }
+        } else {
+            self.still_since = None;
+            if rested && state == "normal" && moving(robot) {
+                self.moving_in_normal_after = true;
+            }
+        }
+    }
+}
+
+/// Issue 12 end to end: a person walks in, the robot stops, the tracker loses them while its
+/// frames stay fresh and empty (the sim camera's `lose_people`); the robot stays stopped all
+/// the while (the daemon holds a ghost), and moves again only after they reappear (the tracked
+/// body claims the ghost) and walk out. Asserted on what the simulated robot did at every tick.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_person_lost_by_the_tracker_keeps_the_robot_stopped_until_they_reappear_and_leave() {
+    let events = "[{ kind = \"lose_people\", from_s = 16.0, to_s = 24.0 }]";
+    let cell = start_cell(
+        scenario_with_camera_events("lost_close", LOST_CLOSE, events),
+        |t| t,
+    )
+    .await;
+    let watch = std::sync::Mutex::new(GhostWatch::default());
+    let done = AtomicBool::new(false);
+    let daemon_state = cell.daemon.status.clone();
+    let recorder = cell.sim.wait_for(Duration::from_secs(300), |robot| {
+        let (state, ghosts, lost_ms) = {
+            let s = daemon_state.borrow();
+            let lost_ms = s.ghosts.iter().map(|g| g.lost_ms).max().unwrap_or(0);
+            (s.state.clone(), s.ghosts.len(), lost_ms)
+        };
+        if let Ok(mut w) = watch.lock() {
+            w.record(&state, ghosts, lost_ms, robot);
+        }
+        done.load(Ordering::Relaxed)
+    });
+    let flow = async {
+        let mut status = cell.daemon.status.clone();
+        let stop = event_after(&mut status, "in monitored_stop", 0, |e| {
+            e.state == "monitored_stop"
+        })
+        .await;
+        // The loss: a ghost held where they were last seen, close to the robot.
+        let lost = status_until(&mut status, "holding a ghost", |s| !s.ghosts.is_empty()).await;
+        let ghost = &lost.ghosts[0];
+        let xy = ghost.last_position[0].hypot(ghost.last_position[1]);
+        assert!(xy < 1.0, "the ghost is not where they stood: {ghost:?}");
+        // They reappear (the ghost is claimed) and walk out: normal again, the robot moving.
+        status_until(&mut status, "ghost claimed after the reappearance", |s| {
+            s.ghosts.is_empty()
+        })
+        .await;
+        status_until(&mut status, "back to normal after they left", |s| {
+            s.state == "normal"
+                && s.events
+                    .iter()
+                    .any(|e| e.t_ms > stop.t_ms && e.state == "normal")
+        })
+        .await;
+        let deadline = tokio::time::Instant::now() + WAIT;
+        loop {
+            let summary = match watch.lock() {
+                Ok(w) if w.moving_in_normal_after => break,
+                Ok(w) => format!("{w:?}"),
+                Err(_) => "poisoned".to_owned(),
+            };
+            assert!(
+                tokio::time::Instant::now() < deadline,
+                "the robot never moved again in normal after they left: {summary}; state \
+                 changes: {}",
+                history(&status.borrow())
+            );
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        done.store(true, Ordering::Relaxed);
+        Arc::clone(&status.borrow())
+    };
+    let ((_, recorder_ran), end) = tokio::join!(recorder, flow);
+    assert!(recorder_ran, "the recorder stopped before the test ended");
+    {
+        let w = watch.lock().expect("observations");
+        let changes = history(&end);
+        assert!(
+            !w.moved_with_ghost,
+            "the robot moved again while the person was lost: {w:?}; state changes: {changes}"
+        );
+        assert!(
+            w.ghost_allowed_motion.is_none(),
+            "a state that allows motion while the ghost was held: {w:?}; state changes: {changes}"
+        );
+        // Lost for 8 s of scenario time: the ghost was held until they reappeared (not dropped
+        // on the way), and the robot rested most of that time with it.
+        assert!(
+            w.longest_lost_ms >= 6000,
+            "the ghost went away before the person reappeared: {w:?}; state changes: {changes}"
+        );
+        assert!(
+            w.longest_still_with_ghost >= Duration::from_secs(4),
+            "never at rest for long with the ghost held: {w:?}; state changes: {changes}"
+        );
+    }
+    cell.stop().await;
+}
+
+/// A person standing close to the robot: the cell holds a `monitored_stop`.
+const NEAR: &str = "[{ x_m = 0.0, y_m = -0.6, t_s = 0.0 }]";
+
+/// Issue 10 (the new user's report): a second client starts a `movej` program while the
+/// daemon holds a stop (here a `monitored_stop`: a person close to the robot). The link sees a
+/// program playing after the stop had taken effect, which no stop allows: its ladder replaces
+/// the program with a `stopj` on the first such sample (the arm stops long before the move's
+/// target and stays at rest), and it reports the foreign program to the core, which faults
+/// with `stop_not_effective` (manual release: the state stays `fault` after the arm is still).
+/// Before, the arm travelled the whole 1.2 rad while the state said stopped.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_foreign_program_while_the_daemon_holds_a_stop_is_stopped_at_once() {
+    let cell = start_cell(scenario("near", NEAR, ""), |t| t).await;
+    let mut status = cell.daemon.status.clone();
+    status_until(&mut status, "in monitored_stop", |s| {
+        s.state == "monitored_stop"
+    })
+    .await;
+    robot_stops(&cell.sim, "at rest in the stop").await;
+    let before = cell.sim.state();
+    let program =
+        "def customer():\n  movej([1.2, -1.57, 1.57, -1.57, -1.57, 0.0], a=1.4, v=1.0)\nend";
+    assert_eq!(cell.sim.control(&format!("program {program}")), "ok");
+    let daemon_status = cell.daemon.status.clone();
+    let (rest, ok) = cell
+        .sim
+        .wait_for(WAIT, |s| {
+            let state = daemon_status.borrow().state.clone();
+            assert!(
+                state == "monitored_stop" || state == "fault",
+                "the daemon left its stop while a foreign program ran: {state}"
+            );
+            still(s) && s.program.as_deref() == Some("cellguard_stop")
+        })
+        .await;
+    assert!(
+        ok,
+        "the foreign program was not replaced by a stopj: {rest:?}"
+    );
+    let travelled = (rest.q[0] - before.q[0]).abs();
+    assert!(
+        travelled < 0.3,
+        "the foreign move was not stopped long before its 1.2 rad target: {travelled} rad"
+    );
+    let faulted = status_until(&mut status, "in fault(stop_not_effective)", |s| {
+        s.events
+            .iter()
+            .any(|e| e.state == "fault" && e.cause.as_deref() == Some("stop_not_effective"))
+    })
+    .await;
+    robot_stops(&cell.sim, "at rest after the foreign program").await;
+    // Released only by an operator reset: still the fault with the arm at rest.
+    let s = cell.daemon.status.borrow().clone();
+    assert_eq!(s.state, "fault", "state changes: {}", history(&s));
+    #[allow(clippy::print_stderr)]
+    {
+        eprintln!(
+            "foreign program while the daemon holds a stop: {travelled:.4} rad travelled; state changes: {}",
+            history(&faulted)
+        );
+    }
+    cell.stop().await;
+}
+
+/// Walks in to 0.3 m from the base at 2-6 s and stays there.
+const STAYS_CLOSE: &str = "[
+  { x_m = 0.0, y_m = -4.5, t_s = 0.0 },
+  { x_m = 0.0, y_m = -4.5, t_s = 2.0 },
+  { x_m = 0.0, y_m = -0.3, speed_mps = 1.0 },
+]";
+
+/// The joint centroid of the first body the daemon shows, world frame.
+fn body_centroid(s: &Status) -> Option<[f64; 3]> {
+    let body = s.geometry.bodies.first()?;
+    let joints: Vec<[f64; 4]> = body.joints.iter().flatten().copied().collect();
+    let n = joints.len() as f64;
+    (n > 0.0).then(|| {
+        let sum = joints
+            .iter()
+            .fold([0.0; 3], |a, j| [a[0] + j[0], a[1] + j[1], a[2] + j[2]]);
+        [sum[0] / n, sum[1] / n, sum[2] / n]
+    })
+}
+
+fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// Issue 12 (review F11): a camera pose change on reload while someone is close to the robot.
+/// The pose is restart-only: the reload (through the config directory watch, the path an
+/// editor's save takes) keeps the running pose, so the person does not move in the world
+/// frame, `restart_required` names the camera key, and the robot stays stopped; the rest of
+/// the same reload (a larger slow distance) applies.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_camera_pose_change_on_reload_is_restart_only_while_someone_is_close() {
+    let sim = start_sim();
+    let scenario = scenario("pose_reload", STAYS_CLOSE, "");
+    let dir = temp_dir("pose_reload");
+    let path = dir.join("cellguard.toml");
+    let text = config_text(&scenario, &sim.ports(), |t| t);
+    std::fs::write(&path, &text).expect("write config");
+    let (daemon, camera) = Box::pin(start_daemon_with_camera_at(
+        &text,
+        scenario,
+        Some(path.clone()),
+    ))
+    .await;
+    let cell = Cell {
+        sim,
+        daemon,
+        camera: Some(camera),
+    };
+    let mut status = cell.daemon.status.clone();
+    status_until(&mut status, "stopped with the person close", |s| {
+        s.state == "monitored_stop" && body_centroid(s).is_some()
+    })
+    .await;
+    robot_stops(&cell.sim, "at rest with the person close").await;
+    let before = status_until(&mut status, "the person seen", |s| {
+        body_centroid(s).is_some()
+    })
+    .await;
+    let where_before = body_centroid(&before).expect("a body");
+    let camera_before = before.geometry.cameras[0].position;
+    let sha_before = before.config.sha256.clone();
+    let slow_before = before.zones.slow_distance_m.expect("zones law");
+
+    // The new file: the camera 0.5 m further along x (a recalibration), a slow distance 0.5 m
+    // larger (a tightening, which applies at once). Saved by rename, as editors do.
+    let mut table: toml::Table = toml::from_str(&text).expect("config toml");
+    let camera_pose = table
+        .get_mut("cameras")
+        .and_then(|c| c.as_array_mut())
+        .and_then(|c| c.first_mut())
+        .and_then(|c| c.get_mut("pose"))
+        .and_then(|p| p.as_table_mut())
+        .expect("cameras[0].pose");
+    let x = camera_pose
+        .get("x_m")
+        .and_then(toml::Value::as_float)
+        .expect("x_m");
+    camera_pose.insert("x_m".into(), (x + 0.5).into());
+    let zones = table
+        .get_mut("safety")
+        .and_then(|s| s.get_mut("zones"))
+        .and_then(|z| z.as_table_mut())
+        .expect("safety.zones");
+    zones.insert("slow_distance_m".into(), (slow_before + 0.5).into());
+    let edited = dir.join("cellguard.toml.new");
+    std::fs::write(&edited, toml::to_string(&table).expect("toml out")).expect("write edit");
+    std::fs::rename(&edited, &path).expect("save by rename");
+
+    let after = status_until(&mut status, "the reload applied", |s| {
+        s.config.sha256 != sha_before
+    })
+    .await;
+    assert!(
+        after.config.last_reload_successful,
+        "the reload failed: {:?}",
+        after.config.last_reload_problems
+    );
+    assert!(
+        after
+            .config
+            .restart_required
+            .iter()
+            .any(|k| k.contains("cameras[cam0]") && k.contains("pose")),
+        "restart_required does not name the camera pose: {:?}",
+        after.config.restart_required
+    );
+    // The rest of the reload applied: the larger slow distance.
+    let slow_after = status_until(&mut status, "the new slow distance", |s| {
+        s.zones
+            .slow_distance_m
+            .is_some_and(|d| (d - (slow_before + 0.5)).abs() < 1e-9)
+    })
+    .await;
+    assert_eq!(
+        slow_after.geometry.cameras[0].position, camera_before,
+        "the dashboard shows the camera moved though the running pose is kept"
+    );
+    // The person stays where they were in the world frame (a moved camera would move them by
+    // about 0.5 m; the jitter of a standing person is millimetres) and the robot stays stopped.
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(3);
+    while tokio::time::Instant::now() < deadline {
+        let s = Arc::clone(&status.borrow());
+        if let Some(p) = body_centroid(&s) {
+            assert!(
+                distance(p, where_before) < 0.1,
+                "the person moved in the world frame on reload: {where_before:?} -> {p:?}"
+            );
+        }
+        assert!(
+            !matches!(s.state.as_str(), "normal" | "reduced_speed"),
+            "the reload released the stop: {}",
+            history(&s)
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    robot_never(
+        &cell.sim,
+        Duration::from_secs(2),
+        "moved after the reload",
+        moving,
+    )
+    .await;
     cell.stop().await;
 }

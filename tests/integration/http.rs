@@ -13,9 +13,8 @@ use tower::ServiceExt;
 
 use cellguard::metrics::Metrics;
 use cellguard::tasks::controller::{Clock, Request as ControlRequest, ResetReply, ResetVerdict};
-use cellguard::tasks::http::{
-    CameraStatus, ConfigStatus, HttpState, ResetResponse, Status, ZonesStatus, router,
-};
+use cellguard::tasks::http::{HttpState, ResetResponse, router};
+use cellguard::tasks::status::{CameraStatus, ConfigStatus, Status, ZonesStatus};
 
 struct Harness {
     state: HttpState,

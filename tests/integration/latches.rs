@@ -475,12 +475,12 @@ async fn fresh_start_waits_for_the_operator_start(supervise: bool) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_fresh_start_stays_still_until_the_operator_start_in_task_style() {
-    fresh_start_waits_for_the_operator_start(false).await;
+    Box::pin(fresh_start_waits_for_the_operator_start(false)).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_fresh_start_stays_still_until_the_operator_start_in_supervise_style() {
-    fresh_start_waits_for_the_operator_start(true).await;
+    Box::pin(fresh_start_waits_for_the_operator_start(true)).await;
 }
 
 // ---- the real process: SIGKILL, a corrupt state file, a reload ------------------------------

@@ -22,7 +22,7 @@ use cellguard::protocol::rtde::{
 use cellguard::sim::robot::{PortSpec, SimRobot, SimRobotHandle, SimRobotOptions, SimState};
 use cellguard::tasks::controller::{Clock, Command, Stamped};
 use cellguard::tasks::robot::{
-    ControlStyle, RobotLinkConfig, RobotLinkStats, RobotTask, TaskConfig,
+    ControlStyle, Escalation, RobotLinkConfig, RobotLinkStats, RobotTask, TaskConfig,
 };
 
 const WAIT: Duration = Duration::from_secs(10);
@@ -74,6 +74,22 @@ impl Raw {
     async fn request(&mut self, msg: ClientMessage) -> ServerMessage {
         self.send(msg).await;
         self.recv().await
+    }
+}
+
+/// Controller timestamps of consecutive packages: strictly increasing, and each step a whole
+/// number of the controller's `tick`s, at least `min_ticks` of them (the recipe's divisor).
+/// Not exactly one period: on a loaded host the simulator skips ticks, stepping the due ones
+/// at once and publishing only the newest (steps of 0.008, 0.016, 0.048 s at 125 Hz).
+fn assert_whole_ticks(stamps: &[f64], tick: f64, min_ticks: f64, what: &str) {
+    assert!(stamps.len() >= 2, "{what}: too few packages: {stamps:?}");
+    for w in stamps.windows(2) {
+        let step = w[1] - w[0];
+        let n = (step / tick).round();
+        assert!(
+            step > 0.0 && n >= min_ticks && (step - n * tick).abs() < 1e-9,
+            "{what}: a step of {step} s is not a whole number (>= {min_ticks}) of {tick} s ticks: {stamps:?}"
+        );
     }
 }
 
@@ -143,10 +159,7 @@ async fn rtde_v1_and_v2_setup_types_and_data() {
             Value::Vector6d(cellguard::sim::robot::DEFAULT_Q0)
         );
     }
-    assert!(
-        (stamps[2] - stamps[1] - 0.008).abs() < 1e-6,
-        "125 Hz ticks: {stamps:?}"
-    );
+    assert_whole_ticks(&stamps, 0.008, 1.0, "125 Hz ticks");
     assert_eq!(
         c.request(ClientMessage::Pause).await,
         ServerMessage::PauseAccepted(true)
@@ -200,9 +213,47 @@ async fn rtde_v1_and_v2_setup_types_and_data() {
         };
         stamps.push(f64::from_be_bytes(payload.try_into().unwrap()));
     }
+    assert_whole_ticks(&stamps, 0.008, 2.0, "62.5 Hz = every 2nd tick");
+}
+
+/// Issue 10: another client (here as the UR ROS 2 driver's default input recipe does) owns the
+/// slider: cellguard's setup fails with `IN_USE`, naming the field and saying how to coexist.
+#[tokio::test]
+async fn an_input_owned_by_another_client_is_refused_with_the_field_and_the_ros2_fix() {
+    let sim = sim("5.11.0.1");
+    let mut driver = Raw::connect(&sim).await;
+    driver
+        .request(ClientMessage::RequestProtocolVersion(2))
+        .await;
+    driver.version = 2;
+    let names = ["speed_slider_mask", "speed_slider_fraction"]
+        .map(String::from)
+        .to_vec();
+    let ServerMessage::SetupInputs { recipe_id: 1, .. } =
+        driver.request(ClientMessage::SetupInputs { names }).await
+    else {
+        panic!("the driver's recipe")
+    };
+    let Err(err) = cellguard::tasks::robot::RtdeSession::connect(
+        &sim.ports().rtde.to_string(),
+        WAIT,
+        Some(500.0),
+        "input_int_register_24",
+        false,
+        false,
+    )
+    .await
+    else {
+        panic!("IN_USE did not refuse cellguard's recipe")
+    };
+    let text = err.to_string();
     assert!(
-        (stamps[1] - stamps[0] - 0.016).abs() < 1e-6,
-        "62.5 Hz = every 2nd tick: {stamps:?}"
+        text.contains("speed_slider_mask=IN_USE") && text.contains("IN_USE"),
+        "{text}"
+    );
+    assert!(
+        text.contains("ROS 2") && text.contains("input_recipe_filename"),
+        "{text}"
     );
 }
 
@@ -430,12 +481,22 @@ fn task_style() -> ControlStyle {
 }
 
 fn client(sim: &SimRobotHandle, control: ControlStyle) -> Client {
+    client_with(sim, control, |_| {})
+}
+
+/// [`client`] with a config edit.
+fn client_with(
+    sim: &SimRobotHandle,
+    control: ControlStyle,
+    edit: impl FnOnce(&mut RobotLinkConfig),
+) -> Client {
     let p = sim.ports();
     let mut config = RobotLinkConfig::for_sim("127.0.0.1", 0, control);
     config.rtde_port = p.rtde.port();
     config.dashboard_port = p.dashboard.port();
     config.script_port = p.secondary.port();
     config.reconnect_backoff_max = Duration::from_millis(200);
+    edit(&mut config);
     let (commands_tx, commands_rx) = mpsc::channel(16);
     let (inputs_tx, inputs_rx) = mpsc::channel(16);
     let stats = Arc::new(RobotLinkStats::default());
@@ -515,19 +576,24 @@ async fn client_streams_at_500_hz_and_drives_the_slider() {
         }
     }
     assert_eq!(c.stats.frequency_hz(), 500.0);
-    let min_step = stamps
-        .windows(2)
-        .map(|w| w[1] - w[0])
-        .fold(f64::INFINITY, f64::min);
-    assert!(
-        (min_step - 0.002).abs() < 1e-6,
-        "consecutive packages 2 ms apart: {min_step}"
-    );
+    // Every package at a 2 ms tick (the link hands on the newest, so steps may be longer).
+    assert_whole_ticks(&stamps, 0.002, 1.0, "500 Hz");
     // While stopped the slider is held at the floor: resume first.
     c.command(RobotCommand::Resume).await;
     c.command(RobotCommand::SetSpeedFraction(0.4)).await;
     let (s, ok) = sim.wait_for(WAIT, |s| s.target_speed_fraction == 0.4).await;
     assert!(ok, "slider {}", s.target_speed_fraction);
+    // Only the inputs in use are claimed: no digital outputs without a stop signal or permit
+    // output, so a fieldbus or the ROS 2 driver may keep them.
+    assert_eq!(
+        s.inputs.keys().map(String::as_str).collect::<Vec<_>>(),
+        [
+            "input_int_register_24",
+            "speed_slider_fraction",
+            "speed_slider_mask"
+        ],
+        "cellguard's input recipe"
+    );
     // And the client sees it come back.
     loop {
         if let Input::RobotStatus(s) = c.next().await
@@ -691,11 +757,7 @@ async fn client_falls_back_to_protocol_v1_at_125_hz() {
         }
     }
     assert_eq!(c.stats.frequency_hz(), 125.0);
-    let min_step = stamps
-        .windows(2)
-        .map(|w| w[1] - w[0])
-        .fold(f64::INFINITY, f64::min);
-    assert!((min_step - 0.008).abs() < 1e-6, "125 Hz: {min_step}");
+    assert_whole_ticks(&stamps, 0.008, 1.0, "125 Hz");
     // While stopped the slider is held at the floor: resume first.
     c.command(RobotCommand::Resume).await;
     c.command(RobotCommand::SetSpeedFraction(0.5)).await;
@@ -965,6 +1027,16 @@ fn max_qd(s: &SimState) -> f64 {
     s.qd.iter().fold(0.0f64, |m, v| m.max(v.abs()))
 }
 
+/// Lets the robot move (as the core does: resume, then raise the slider) and waits until the
+/// simulator shows the slider (0.9: not the simulator's initial 1.0, and held at the floor
+/// while stopped), so the link has taken the resume before the test goes on.
+async fn resumed(c: &Client, sim: &SimRobotHandle) {
+    c.command(RobotCommand::Resume).await;
+    c.command(RobotCommand::SetSpeedFraction(0.9)).await;
+    let (s, ok) = sim.wait_for(WAIT, |s| s.target_speed_fraction == 0.9).await;
+    assert!(ok, "resumed: {s:?}");
+}
+
 fn supervise_pause() -> ControlStyle {
     ControlStyle::Supervise {
         stop: cellguard::tasks::robot::SuperviseStop::Pause,
@@ -976,7 +1048,15 @@ async fn a_foreign_program_started_while_stopped_is_stopped_by_the_task() {
     let sim = sim("5.11.0.108249");
     let mut c = client(&sim, task_style());
     c.until_link_up().await;
-    // cellguard has not resumed: it holds its startup stop. A second client starts a program.
+    // cellguard has not resumed: it holds its startup stop, sent at connect. A second client
+    // starts a program after it.
+    let (s, ok) = sim
+        .wait_for(WAIT, |s| {
+            s.program.as_deref() == Some("cellguard_stop")
+                && s.runtime_state == runtime_state::STOPPED
+        })
+        .await;
+    assert!(ok, "the startup stop goes out at connect: {s:?}");
     pendant_program(&sim, CUSTOMER);
     let (first, ok) = sim.wait_for(WAIT, |s| max_qd(s) > 0.01).await;
     assert!(ok, "the foreign program moves");
@@ -998,6 +1078,21 @@ async fn a_foreign_program_started_while_stopped_is_stopped_by_the_task() {
             .load(std::sync::atomic::Ordering::Relaxed)
             >= 1
     );
+    // And reported to the core (which faults with stop_not_effective): a program playing
+    // after the stop had taken effect; RTDE gives no program name, and the finding says so.
+    let f = c
+        .until_findings("with the foreign program", |f| !f.is_empty())
+        .await;
+    // (The program started within 0.5 s of cellguard's own stop program is seen by its
+    // motion; later, already by its PLAYING.)
+    assert!(
+        matches!(f.as_slice(), [RobotFinding::ForeignMotion { program, seen }]
+            if program == "unknown (RTDE reports no program name)"
+                && (seen == "runtime_state PLAYING" || seen == "joint motion")),
+        "{f:?}"
+    );
+    // Held until the core has been told and the arm stands still with nothing playing.
+    c.until_findings("cleared", |f| f.is_empty()).await;
     // The time to standstill is a benchmark figure (docs/benchmarks.md, "Stop verification"),
     // not asserted here (run with --nocapture).
     #[allow(clippy::print_stderr)]
@@ -1009,17 +1104,116 @@ async fn a_foreign_program_started_while_stopped_is_stopped_by_the_task() {
     }
 }
 
+/// Issue 10: commands that arrive while the link is down are applied on reconnect, the stop
+/// first. cellguard lets the robot move, the RTDE link drops (the controller's watchdog stops
+/// cellguard's program), the core stops while it is down, and a pendant program moves the arm
+/// meanwhile. On reconnect the stop in force goes out at once as the style's `stopj` program.
+/// The ladder here is only `dashboard_stop`, so a `cellguard_stop` program can only come from
+/// the reconnect, not from the stop supervision seeing the arm move.
+#[tokio::test]
+async fn a_stop_that_came_while_the_link_was_down_goes_out_first_on_reconnect() {
+    let sim = sim("5.11.0.108249");
+    let rtde = crate::util::Proxy::start(sim.ports().rtde).await;
+    let mut c = client_with(&sim, task_style(), |cfg| {
+        cfg.rtde_port = rtde.addr.port();
+        cfg.stop_escalation = vec![Escalation::DashboardStop];
+    });
+    c.until_link_up().await;
+    resumed(&c, &sim).await;
+    rtde.cut();
+    while !matches!(c.next().await, Input::RobotLinkDown) {}
+    c.command(RobotCommand::Stop { deceleration: 2.0 }).await;
+    let deadline = tokio::time::Instant::now() + WAIT;
+    while c.commands_tx.capacity() < c.commands_tx.max_capacity() {
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "the stop was not taken while the link was down"
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let (s, ok) = sim
+        .wait_for(WAIT, |s| {
+            s.runtime_state == runtime_state::STOPPED && max_qd(s) == 0.0
+        })
+        .await;
+    assert!(ok, "the watchdog stops cellguard's program: {s:?}");
+    pendant_program(&sim, CUSTOMER);
+    let (s, ok) = sim.wait_for(WAIT, |s| max_qd(s) > 0.1).await;
+    assert!(
+        ok,
+        "the pendant program moves while the link is down: {s:?}"
+    );
+    rtde.restore();
+    c.until_link_up().await;
+    let (s, ok) = sim
+        .wait_for(WAIT, |s| {
+            s.program.as_deref() == Some("cellguard_stop") && max_qd(s) == 0.0
+        })
+        .await;
+    assert!(ok, "the stop went out on reconnect: {s:?}");
+    assert_eq!(s.target_speed_fraction, 0.05, "and the slider at the floor");
+}
+
+/// Supervise style with `supervise_stop = "stopj"`: the connect stop is a `stopj` program only
+/// when the operator's program is PLAYING; a PAUSED one is left paused (a `stopj` would end it).
+#[tokio::test]
+async fn the_supervise_stopj_connect_stop_ends_only_a_playing_program() {
+    let stopj = ControlStyle::Supervise {
+        stop: cellguard::tasks::robot::SuperviseStop::Stopj,
+    };
+    let sim = sim("5.11.0.108249");
+    pendant_program(&sim, CUSTOMER);
+    assert_eq!(sim.control("pause"), "ok");
+    let (_, ok) = sim
+        .wait_for(WAIT, |s| s.runtime_state == runtime_state::PAUSED)
+        .await;
+    assert!(ok);
+    let mut c = client(&sim, stopj.clone());
+    c.until_link_up().await;
+    // The session's first sample comes after the connect stop was (or was not) sent.
+    while !matches!(c.next().await, Input::RobotStatus(_)) {}
+    let (s, replaced) = sim
+        .wait_for(Duration::from_millis(500), |s| {
+            s.program.as_deref() != Some("customer") || s.runtime_state != runtime_state::PAUSED
+        })
+        .await;
+    assert!(!replaced, "a paused program was ended at connect: {s:?}");
+    drop(c);
+    // PLAYING at connect: ended by the connect stop.
+    let sim = self::sim("5.11.0.108249");
+    pendant_program(&sim, CUSTOMER);
+    let (_, ok) = sim.wait_for(WAIT, |s| max_qd(s) > 0.1).await;
+    assert!(ok);
+    let mut c = client(&sim, stopj);
+    c.until_link_up().await;
+    let (s, ok) = sim
+        .wait_for(WAIT, |s| {
+            s.program.as_deref() == Some("cellguard_stop") && max_qd(s) == 0.0
+        })
+        .await;
+    assert!(ok, "a playing program was not stopped at connect: {s:?}");
+}
+
 #[tokio::test]
 async fn a_refused_pause_escalates_to_a_stopj_program() {
     let sim = sim("5.11.0.108249");
     assert_eq!(sim.control("refuse_pause on"), "ok");
-    pendant_program(&sim, CUSTOMER);
     let mut c = client(&sim, supervise_pause());
     c.until_link_up().await;
-    c.command(RobotCommand::Resume).await;
+    // The operator starts the program once cellguard lets the robot move (a program running
+    // at connect is paused at once: the startup stop).
+    resumed(&c, &sim).await;
+    pendant_program(&sim, CUSTOMER);
     let (moving, ok) = sim.wait_for(WAIT, |s| max_qd(s) > 0.5).await;
     assert!(ok, "the pendant program runs after the resume: {moving:?}");
     c.command(RobotCommand::Stop { deceleration: 2.0 }).await;
+    let refusals = |_: &SimState| c.stats.refusals.load(std::sync::atomic::Ordering::Relaxed) > 0;
+    let (refused, ok) = sim.wait_for(WAIT, refusals).await;
+    assert!(ok, "the pause was not refused");
+    let (escalated, ok) = sim
+        .wait_for(WAIT, |s| s.program.as_deref() == Some("cellguard_stop"))
+        .await;
+    assert!(ok, "no stopj program after the refusal");
     let (s, ok) = sim
         .wait_for(WAIT, |s| {
             s.program.as_deref() == Some("cellguard_stop") && max_qd(s) == 0.0
@@ -1027,6 +1221,49 @@ async fn a_refused_pause_escalates_to_a_stopj_program() {
         .await;
     assert!(ok, "escalated to stopj: {s:?}");
     assert_eq!(s.target_speed_fraction, 0.05, "slider at the floor");
+    // Figures for docs/benchmarks.md ("Stop verification"; run with --nocapture), not
+    // assertions: the refusal is seen when the counter moves (a poll of the simulator).
+    #[allow(clippy::print_stderr)]
+    {
+        eprintln!(
+            "refused pause -> stopj running: {:.3} s, -> standstill: {:.3} s controller time (from {:.2} rad/s)",
+            escalated.timestamp - refused.timestamp,
+            s.timestamp - refused.timestamp,
+            max_qd(&refused)
+        );
+    }
+}
+
+/// `robot.stop_escalation` chooses the rungs: with `["style", "dashboard_stop"]` a refused
+/// `pause` goes straight to dashboard `stop` (the pendant program ends, no `stopj` program is
+/// ever sent).
+#[tokio::test]
+async fn a_refused_pause_climbs_the_configured_ladder_to_dashboard_stop() {
+    let sim = sim("5.11.0.108249");
+    assert_eq!(sim.control("refuse_pause on"), "ok");
+    let mut c = client_with(&sim, supervise_pause(), |cfg| {
+        cfg.stop_escalation = vec![Escalation::Style, Escalation::DashboardStop];
+    });
+    c.until_link_up().await;
+    resumed(&c, &sim).await;
+    pendant_program(&sim, CUSTOMER);
+    let (moving, ok) = sim.wait_for(WAIT, |s| max_qd(s) > 0.5).await;
+    assert!(ok, "the pendant program runs after the resume: {moving:?}");
+    c.command(RobotCommand::Stop { deceleration: 2.0 }).await;
+    let mut programs = Vec::new();
+    let (s, ok) = sim
+        .wait_for(WAIT, |s| {
+            programs.push(s.program.clone());
+            s.runtime_state == runtime_state::STOPPED && max_qd(s) == 0.0
+        })
+        .await;
+    assert!(ok, "stopped by dashboard stop: {s:?}");
+    assert!(
+        programs
+            .iter()
+            .all(|p| p.as_deref() != Some("cellguard_stop")),
+        "a stopj program was sent: {programs:?}"
+    );
     assert!(c.stats.refusals.load(std::sync::atomic::Ordering::Relaxed) >= 1);
 }
 
@@ -1206,18 +1443,76 @@ async fn a_robot_of_another_model_is_robot_mismatch_with_both_names() {
         ..SimRobotOptions::default()
     })
     .unwrap();
-    // The config says ur10.
+    // The config says ur10: the dashboard's name differs, and so does the TCP (a UR5e's
+    // kinematics are not a UR10's).
     let mut c = client(&sim, task_style());
     c.until_link_up().await;
     let f = c
-        .until_findings("with the mismatch", |f| !f.is_empty())
+        .until_findings("with both mismatches", |f| f.len() >= 2)
         .await;
     assert_eq!(
-        f,
-        vec![RobotFinding::Mismatch {
+        f[0],
+        RobotFinding::Mismatch {
             what: "model".into(),
             config: "ur10".into(),
             robot: "UR5".into(),
-        }]
+        }
     );
+    assert!(
+        matches!(&f[1], RobotFinding::Mismatch { what, config, robot }
+            if what == "tcp" && config.starts_with("FK(q)") && robot.starts_with("actual_TCP_pose")),
+        "{f:?}"
+    );
+    assert_eq!(f.len(), 2, "{f:?}");
+}
+
+/// Issue 10: the controller's major version against `robot.controller_major`, and the TCP
+/// against FK(q) with the configured tool: a CB3 controller where the config expects an
+/// e-Series, and a tool the robot does not have, are both `robot_mismatch` with both values.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn another_controller_generation_or_tool_is_robot_mismatch_with_both_values() {
+    let sim = sim("3.15.7.106331");
+    let mut c = client_with(&sim, task_style(), |cfg| {
+        cfg.controller_major = Some(5);
+        cfg.tcp_offset_m = [0.0, 0.0, 0.1];
+    });
+    c.until_link_up().await;
+    let f = c
+        .until_findings("with both mismatches", |f| f.len() >= 2)
+        .await;
+    assert_eq!(
+        f[0],
+        RobotFinding::Mismatch {
+            what: "controller".into(),
+            config: "5.x".into(),
+            robot: "3.15.7.106331".into(),
+        }
+    );
+    let RobotFinding::Mismatch { what, robot, .. } = &f[1] else {
+        panic!("{f:?}");
+    };
+    assert_eq!(what, "tcp");
+    assert!(robot.ends_with("(100.0 mm apart)"), "{robot}");
+    // Close this client (its inputs are owned per client), then one with the sim's own
+    // configuration (its major, no tool): no mismatch.
+    let Client {
+        commands_tx, task, ..
+    } = c;
+    drop(commands_tx);
+    tokio::time::timeout(WAIT, task)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    let mut ok = client_with(&sim, task_style(), |cfg| cfg.controller_major = Some(3));
+    ok.until_link_up().await;
+    // Several samples in: the TCP has been checked (its finding would have come with them).
+    let mut samples = 0;
+    while samples < 20 {
+        match ok.next().await {
+            Input::RobotStatus(_) => samples += 1,
+            Input::RobotFindings(f) => assert!(f.is_empty(), "{f:?}"),
+            _ => {}
+        }
+    }
 }

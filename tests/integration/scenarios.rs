@@ -17,7 +17,7 @@ use std::time::Duration;
 use cellguard::core::config::{self, CameraRequirement, CameraView, CoreConfig, SafetyConfigRaw};
 use cellguard::core::{
     Alarm, Body, CameraObservation, Controller, Input, Joint, JointSet, Output,
-    PointCloudObservation, ResetSource, RobotCommand, RobotStatus, Time, transcript,
+    PointCloudObservation, ResetSource, RobotCommand, RobotFinding, RobotStatus, Time, transcript,
 };
 use cellguard::geometry::{self, GeometryConfig, GeometryConfigRaw, HumanModel, RobotGeometry};
 use cellguard::kinematics::RobotModel;
@@ -202,6 +202,8 @@ struct EventSpec {
     points: Vec<[f32; 3]>,
     /// `config`: the new `[safety]` section (and optionally new cameras).
     safety: Option<SafetyConfigRaw>,
+    /// `findings`: what the robot link finds wrong (replaces the previous set).
+    findings: Option<Vec<RobotFinding>>,
     cameras: Option<Vec<CameraSpec>>,
 }
 
@@ -665,11 +667,13 @@ fn event_input(
         "link_up" => Input::RobotLinkUp,
         "reset" => Input::OperatorReset,
         "shutdown" => Input::ShutdownRequested,
-        "robot" => Input::RobotStatus(status(
-            e.q.unwrap_or(sc.robot.q),
-            e.qd.unwrap_or([0.0; 6]),
-            slider,
-        )),
+        "robot" => {
+            let mut st = status(e.q.unwrap_or(sc.robot.q), e.qd.unwrap_or([0.0; 6]), slider);
+            // Stamped at its send time like the periodic status (the stop supervision judges
+            // a report at the moment it describes).
+            st.controller_time_s = e.t_ms as f64 / 1e3;
+            Input::RobotStatus(st)
+        }
         "frame" => {
             let mut bodies: Vec<Body> = e.people.iter().map(|p| person_at(p, e.t_ms)).collect();
             for poke in &e.poke {
@@ -707,6 +711,7 @@ fn event_input(
                 sc.cloud_self_filter_margin_m,
             )?))
         }
+        "findings" => Input::RobotFindings(e.findings.clone().unwrap_or_default()),
         "note" => return Ok(None),
         other => return Err(format!("unknown event kind {other:?}")),
     }))

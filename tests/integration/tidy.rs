@@ -1,7 +1,9 @@
 //! Tidy checks (rust-analyzer style): every source file has module docs, the pure layers touch
 //! no sockets, files, clocks, threads, hash maps or stdout, the top-level modules import each
 //! other only as the layer table allows (no cycle between layers, nothing on the control path
-//! imports `sim`), and no test is ignored or expected to panic.
+//! imports `sim`; grouped imports `use crate::{a, b::c}` count like single ones), the code map
+//! in `docs/ARCHITECTURE.md` names every source file and no file that is not there, and no test
+//! is ignored or expected to panic.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
@@ -166,25 +168,41 @@ fn every_source_file_has_module_docs() {
     );
 }
 
+/// Purity violations in one file of a pure layer: a forbidden token in the code, or a
+/// forbidden `std` module inside a grouped import (`use std::{fs, net::TcpStream}`).
+fn purity_violations(file: &str, text: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let code = line.split("//").next().unwrap_or("");
+        for token in FORBIDDEN_IN_PURE {
+            if code.contains(token) {
+                out.push(format!("{file}:{}: `{token}` in a pure layer", n + 1));
+            }
+        }
+    }
+    for (line, name) in names_after(&code_chars(text, false), "std::") {
+        let path = format!("std::{name}");
+        if FORBIDDEN_IN_PURE.contains(&path.as_str()) && !text_line_has(text, line, &path) {
+            out.push(format!("{file}:{line}: `{path}` in a pure layer"));
+        }
+    }
+    out
+}
+
+/// Whether line `line` (1-based) of `text` spells `token` out (already reported).
+fn text_line_has(text: &str, line: usize, token: &str) -> bool {
+    text.lines()
+        .nth(line - 1)
+        .is_some_and(|l| l.split("//").next().unwrap_or("").contains(token))
+}
+
 #[test]
 fn pure_layers_use_no_io_clocks_threads_or_hash_maps() {
     let mut offenses = Vec::new();
     for dir in PURE_DIRS {
         for file in rust_files(&root().join(dir)) {
             let text = fs::read_to_string(&file).unwrap_or_default();
-            for (n, line) in text.lines().enumerate() {
-                let code = line.split("//").next().unwrap_or("");
-                for token in FORBIDDEN_IN_PURE {
-                    if code.contains(token) {
-                        offenses.push(format!(
-                            "{}:{}: `{}` in a pure layer",
-                            file.display(),
-                            n + 1,
-                            token
-                        ));
-                    }
-                }
-            }
+            offenses.extend(purity_violations(&file.display().to_string(), &text));
         }
     }
     assert!(
@@ -232,28 +250,88 @@ fn top_module(rel: &Path) -> Option<String> {
     (name != "lib" && name != "main").then(|| name.to_owned())
 }
 
-/// Every `crate::<module>` a file's code names, with its line number. Comments and the file's
-/// `mod tests { .. }` block (tests may reach across layers) are skipped.
-fn crate_imports(text: &str) -> Vec<(usize, String)> {
+/// The code of `text` (comments cut; with `cut_tests`, only up to the file's `mod tests {`
+/// block) as characters with their line numbers.
+fn code_chars(text: &str, cut_tests: bool) -> Vec<(usize, char)> {
     let mut out = Vec::new();
     for (n, line) in text.lines().enumerate() {
-        if line.starts_with("mod tests {") {
+        if cut_tests && line.starts_with("mod tests {") {
             break;
         }
         let code = line.split("//").next().unwrap_or("");
-        let mut rest = code;
-        while let Some(i) = rest.find("crate::") {
-            rest = &rest[i + "crate::".len()..];
-            let name: String = rest
-                .chars()
-                .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
-                .collect();
-            if !name.is_empty() {
-                out.push((n + 1, name));
+        out.extend(code.chars().map(|c| (n + 1, c)));
+        out.push((n + 1, '\n'));
+    }
+    out
+}
+
+fn is_ident(c: char) -> bool {
+    c.is_ascii_alphanumeric() || c == '_'
+}
+
+/// Every first path segment after `prefix` in `code` (characters with their line numbers), with
+/// its line: `prefix name`, and each item of a group `prefix{a, b::c}`, over several lines too
+/// (a nested group belongs to its item).
+fn names_after(code: &[(usize, char)], prefix: &str) -> Vec<(usize, String)> {
+    let chars: Vec<char> = code.iter().map(|(_, c)| *c).collect();
+    let pat: Vec<char> = prefix.chars().collect();
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i + pat.len() <= chars.len() {
+        let boundary = i == 0 || !is_ident(chars[i - 1]);
+        if !boundary || chars[i..i + pat.len()] != pat[..] {
+            i += 1;
+            continue;
+        }
+        i += pat.len();
+        if chars.get(i) != Some(&'{') {
+            let start = i;
+            while i < chars.len() && is_ident(chars[i]) {
+                i += 1;
             }
+            if i > start {
+                out.push((code[start].0, chars[start..i].iter().collect()));
+            }
+            continue;
+        }
+        let mut depth = 0usize;
+        let mut item_start = true;
+        while i < chars.len() {
+            match chars[i] {
+                '{' => {
+                    depth += 1;
+                    item_start = depth == 1;
+                }
+                '}' => {
+                    depth -= 1;
+                    if depth == 0 {
+                        break;
+                    }
+                }
+                ',' if depth == 1 => item_start = true,
+                c if depth == 1 && item_start && is_ident(c) => {
+                    let start = i;
+                    while i < chars.len() && is_ident(chars[i]) {
+                        i += 1;
+                    }
+                    out.push((code[start].0, chars[start..i].iter().collect()));
+                    item_start = false;
+                    continue;
+                }
+                c if !c.is_whitespace() => item_start = false,
+                _ => {}
+            }
+            i += 1;
         }
     }
     out
+}
+
+/// Every `crate::<module>` a file's code names, with its line number, grouped imports
+/// included. Comments and the file's `mod tests { .. }` block (tests may reach across layers)
+/// are skipped.
+fn crate_imports(text: &str) -> Vec<(usize, String)> {
+    names_after(&code_chars(text, true), "crate::")
 }
 
 /// Layer-table violations in one file (`module` is the file's top-level module): imports of
@@ -377,6 +455,59 @@ fn nothing_on_the_control_path_imports_sim() {
     }
 }
 
+/// Code-map problems of `docs/ARCHITECTURE.md` (`doc`) against the source files (`files`,
+/// paths below the repository root, `/`-separated): a file under `src/` that the doc does not
+/// name, and a `.rs` name in backticks that is no file. A file counts as named by its path
+/// from the root, from `src/`, or from its top-level directory (`src/core/latch.rs`,
+/// `core/latch.rs` or `latch.rs`; `robot/config.rs` for `src/tasks/robot/config.rs`);
+/// `mod.rs`, `lib.rs` and `tests.rs` are named by their directory's entry.
+fn code_map_problems(doc: &str, files: &[String]) -> Vec<String> {
+    let named: BTreeSet<&str> = doc
+        .split('`')
+        .skip(1)
+        .step_by(2)
+        .filter(|n| n.ends_with(".rs") && n.chars().all(|c| is_ident(c) || c == '/' || c == '.'))
+        .collect();
+    let mut out = Vec::new();
+    for file in files.iter().filter(|f| f.starts_with("src/")) {
+        let parts: Vec<&str> = file.split('/').collect();
+        let Some(name) = parts.last() else { continue };
+        if ["mod.rs", "lib.rs", "tests.rs"].contains(name) {
+            continue;
+        }
+        let found = (0..parts.len().min(3)).any(|i| named.contains(parts[i..].join("/").as_str()));
+        if !found {
+            out.push(format!(
+                "docs/ARCHITECTURE.md: `{file}` is not in the code map"
+            ));
+        }
+    }
+    for name in named {
+        let exists = files
+            .iter()
+            .any(|f| f == name || f.ends_with(&format!("/{name}")));
+        if !exists {
+            out.push(format!("docs/ARCHITECTURE.md: `{name}` names no file"));
+        }
+    }
+    out
+}
+
+#[test]
+fn the_architecture_code_map_names_every_source_file_and_no_other() {
+    let doc = fs::read_to_string(root().join("docs/ARCHITECTURE.md")).unwrap_or_default();
+    assert!(!doc.is_empty(), "docs/ARCHITECTURE.md is missing");
+    let mut files = rust_files(&root().join("src"));
+    files.extend(rust_files(&root().join("tests")));
+    let files: Vec<String> = files
+        .iter()
+        .filter_map(|f| f.strip_prefix(root()).ok())
+        .map(|f| f.to_string_lossy().replace('\\', "/"))
+        .collect();
+    let problems = code_map_problems(&doc, &files);
+    assert!(problems.is_empty(), "{}", problems.join("\n"));
+}
+
 #[test]
 fn tidy_detects_a_violation() {
     // The checks above must be able to fail: run the purity scan on a synthetic line, and the
@@ -392,6 +523,32 @@ fn tidy_detects_a_violation() {
             "src/core/x.rs:3: layer `core` may not import `crate::config` (layer `shell`)",
             "src/core/x.rs:4: layer `core` may not import `crate::sim` (layer `sim`)",
         ]
+    );
+    // A grouped import over several lines counts like single ones.
+    let grouped =
+        "//! doc\nuse crate::{\n    geometry::HumanModel,\n    sim::{robot, camera},\n};\n";
+    assert_eq!(
+        layer_violations("src/core/x.rs", "core", grouped),
+        ["src/core/x.rs:4: layer `core` may not import `crate::sim` (layer `sim`)"]
+    );
+    assert_eq!(
+        purity_violations(
+            "x.rs",
+            "use std::{fmt, fs::File};\nuse std::net::TcpStream;\n"
+        ),
+        [
+            "x.rs:2: `std::net` in a pure layer",
+            "x.rs:1: `std::fs` in a pure layer"
+        ]
+    );
+    let files = ["src/core/latch.rs".to_owned(), "src/core/mod.rs".to_owned()];
+    assert_eq!(
+        code_map_problems("`latch.rs` and `core/gone.rs`", &files),
+        ["docs/ARCHITECTURE.md: `core/gone.rs` names no file"]
+    );
+    assert_eq!(
+        code_map_problems("nothing", &files),
+        ["docs/ARCHITECTURE.md: `src/core/latch.rs` is not in the code map"]
     );
     let mut edges: BTreeMap<&str, BTreeSet<&str>> = BTreeMap::new();
     edges.entry("core").or_default().insert("geometry");

@@ -1,11 +1,17 @@
 //! Helpers shared by the integration test modules: the repository root, per-test temporary
-//! directories, a tiny blocking HTTP/1.1 client and an in-process daemon with its simulated
-//! camera.
+//! directories, a tiny blocking HTTP/1.1 client, an in-process daemon with its simulated
+//! camera and a loopback TCP proxy that can cut its connections.
 
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
+
+use tokio::net::TcpListener;
+use tokio::sync::watch;
+use tokio_util::sync::CancellationToken;
 
 use cellguard::app::{Daemon, DaemonOptions};
 use cellguard::config::Config;
@@ -64,12 +70,23 @@ pub(crate) async fn start_daemon_with_camera(
     text: &str,
     scenario: Scenario,
 ) -> (Daemon, SimCameraHandle) {
+    // Boxed: the daemon start is a large future, and every caller awaits this one.
+    Box::pin(start_daemon_with_camera_at(text, scenario, None)).await
+}
+
+/// [`start_daemon_with_camera`] with the config file's path, so the daemon watches it for
+/// reloads (the file must hold `text`).
+pub(crate) async fn start_daemon_with_camera_at(
+    text: &str,
+    scenario: Scenario,
+    config_path: Option<std::path::PathBuf>,
+) -> (Daemon, SimCameraHandle) {
     let config =
         Config::from_toml_str(text).unwrap_or_else(|e| panic!("{}", e.problem_lines().join("\n")));
     let token = config.sensors.token.clone();
     let daemon = Daemon::start(DaemonOptions {
         config,
-        config_path: None,
+        config_path,
         http_listen: None,
         log: LogHandle::inert(),
         systemd_watchdog: false,
@@ -85,4 +102,74 @@ pub(crate) async fn start_daemon_with_camera(
     })
     .expect("sim camera starts");
     (daemon, camera)
+}
+
+/// A loopback TCP proxy that can cut every connection (a pulled cable) and restore service.
+pub(crate) struct Proxy {
+    /// Where clients connect instead of the target.
+    pub(crate) addr: SocketAddr,
+    up: Arc<AtomicBool>,
+    cut: watch::Sender<u64>,
+    cancel: CancellationToken,
+}
+
+impl Proxy {
+    /// Listens on a free loopback port and forwards every connection to `target`.
+    pub(crate) async fn start(target: SocketAddr) -> Proxy {
+        let listener = TcpListener::bind("127.0.0.1:0").await.expect("proxy bind");
+        let addr = listener.local_addr().expect("proxy addr");
+        let up = Arc::new(AtomicBool::new(true));
+        let (cut, cut_rx) = watch::channel(0u64);
+        let cancel = CancellationToken::new();
+        let (up2, cancel2) = (Arc::clone(&up), cancel.clone());
+        tokio::spawn(async move {
+            loop {
+                let accepted = tokio::select! {
+                    () = cancel2.cancelled() => return,
+                    a = listener.accept() => a,
+                };
+                let Ok((mut inbound, _)) = accepted else {
+                    continue;
+                };
+                if !up2.load(Ordering::SeqCst) {
+                    drop(inbound);
+                    continue;
+                }
+                let mut cut_rx = cut_rx.clone();
+                cut_rx.borrow_and_update();
+                tokio::spawn(async move {
+                    let Ok(mut outbound) = tokio::net::TcpStream::connect(target).await else {
+                        return;
+                    };
+                    tokio::select! {
+                        _ = tokio::io::copy_bidirectional(&mut inbound, &mut outbound) => {}
+                        _ = cut_rx.changed() => {}
+                    }
+                });
+            }
+        });
+        Proxy {
+            addr,
+            up,
+            cut,
+            cancel,
+        }
+    }
+
+    /// Cuts every open connection and refuses new ones until [`Proxy::restore`].
+    pub(crate) fn cut(&self) {
+        self.up.store(false, Ordering::SeqCst);
+        self.cut.send_modify(|n| *n += 1);
+    }
+
+    /// Forwards new connections again.
+    pub(crate) fn restore(&self) {
+        self.up.store(true, Ordering::SeqCst);
+    }
+}
+
+impl Drop for Proxy {
+    fn drop(&mut self) {
+        self.cancel.cancel();
+    }
 }

@@ -19,7 +19,7 @@ without them it fails, it never skips.
 """
 import argparse, ctypes, json, os, random, shutil, signal, socket, struct, subprocess, sys
 import tempfile
-import threading, time, tomllib, urllib.request
+import threading, time, tomllib, urllib.error, urllib.request
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
@@ -27,6 +27,8 @@ TAG = f"cg{os.getpid() % 10000}"
 NS = {k: f"{TAG}{k}" for k in ("d", "r", "c1", "c2")}
 NET = "10.213"
 STOPPED = {"startup", "monitored_stop", "pose_stop", "fault"}
+# The operator's reset token in the matrix's config (off loopback the daemon requires one).
+RESET_TOKEN = "netfault-operator-token-0123456789"
 MOVING_RAD_S = 0.02
 # Wider than the example's 150 ms: the CI machine has 2 cores, and the proxies and simulators
 # share them with the daemon; a starved sender would otherwise stop the cell between rows.
@@ -204,7 +206,7 @@ def daemon_config(workdir):
         for cid in ("cam1", "cam2")
     ]
     # Off loopback the reset needs a token (the daemon refuses to start without one).
-    cfg["http"] = {"listen": f"0.0.0.0:{PORTS['http']}", "reset_token": "netfault-operator-token-0123456789"}
+    cfg["http"] = {"listen": f"0.0.0.0:{PORTS['http']}", "reset_token": RESET_TOKEN}
     # The same reasoning as the cameras' timeout: starved simulators on 2 shared cores.
     cfg["safety"]["robot_state_timeout_ms"] = ROBOT_STATE_TIMEOUT_MS
     cfg["recording"] = {"enabled": True, "dir": os.path.join(workdir, "recordings"),
@@ -479,6 +481,22 @@ def http_ok():
         return False
 
 
+def operator_reset():
+    """`POST /api/reset` with the operator's token, as the dashboard's button does; returns the
+    HTTP status (or the error)."""
+    req = urllib.request.Request(f"http://{PROXIES['http'][1]}/api/reset", data=b"{}",
+                                 method="POST",
+                                 headers={"Authorization": f"Bearer {RESET_TOKEN}",
+                                          "Content-Type": "application/json"})
+    try:
+        with urllib.request.urlopen(req, timeout=2) as r:
+            return r.status
+    except urllib.error.HTTPError as e:
+        return e.code
+    except Exception as e:
+        return f"error: {e}"
+
+
 def wait_running(obs, timeout):
     """Until the daemon has been `normal` for a second, preferring a moment when the robot
     moves (up to 5 s more); returns the robot's speed then, or None when it never ran."""
@@ -504,7 +522,17 @@ def run_row(cell, obs, link, kind, hold_s, recover_s):
     # come); "findings" are recorded in the table but do not (a cell that stops when it could
     # have run on, or takes longer than the wait to run again: safe, and worth knowing).
     row = {"link": link, "fault": kind, "expected": exp, "problems": [], "findings": []}
-    speed0 = wait_running(obs, 30)
+    speed0 = wait_running(obs, 10)
+    if speed0 is None:
+        # A latch that only an operator releases (stop_not_effective, implausible data, a pose
+        # stop) held over from the previous row: the matrix acts as the operator, once, and
+        # says so in the row, instead of leaving every later row unrun.
+        state, cause, _ = obs.snapshot()
+        if state in STOPPED:
+            answer = operator_reset()
+            row["findings"].append(f"operator reset before the row ({state}, {cause} held "
+                                   f"from before; reset answered {answer})")
+            speed0 = wait_running(obs, 30)
     if speed0 is None:
         state, cause, speed = obs.snapshot()
         row["findings"].append(f"not run: the cell was not running before the fault ({state}, {cause})")

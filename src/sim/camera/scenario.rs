@@ -222,6 +222,10 @@ pub enum EventKind {
     Silence,
     /// Bad frames replace the good ones.
     BadFrames(BadFrame),
+    /// The tracker loses everyone: frames keep coming at the camera rate, fresh and empty
+    /// (what Kinect and k4abt do with a person the arm occludes). Depth frames still show
+    /// the scene.
+    LosePeople,
 }
 
 /// The kind of bad frame to send.
@@ -649,6 +653,7 @@ fn validate(raw: ScenarioRaw, default_name: &str) -> Result<Scenario, ScenarioEr
                 ("freeze", _) => Some(EventKind::Freeze),
                 ("disconnect", _) => Some(EventKind::Disconnect),
                 ("silence", _) => Some(EventKind::Silence),
+                ("lose_people", _) => Some(EventKind::LosePeople),
                 ("bad_frames", b) => match b.unwrap_or("malformed_json") {
                     "malformed_json" => Some(EventKind::BadFrames(BadFrame::MalformedJson)),
                     "wrong_joint_count" => Some(EventKind::BadFrames(BadFrame::WrongJointCount)),
@@ -801,6 +806,29 @@ mod tests {
             let s = Scenario::from_toml_str(text, name).unwrap_or_else(|e| panic!("{name}: {e}"));
             assert!(!s.cameras.is_empty(), "{name}");
         }
+    }
+
+    #[test]
+    fn lose_people_is_an_event_of_its_camera() {
+        let s = Scenario::from_toml_str(
+            r#"
+            duration_s = 10
+            [[cameras]]
+            id = "c"
+            rate_hz = 30
+            joint_set = "kinect_v2_25"
+            pose = { x_m = 0, y_m = 0, z_m = 2, alpha_deg = 0, beta_deg = 0, gamma_deg = 0 }
+            events = [{ kind = "lose_people", from_s = 2, to_s = 4 }]
+            [[people]]
+            id = 1
+            waypoints = [{ x_m = 1, y_m = 0, t_s = 0 }]
+            "#,
+            "t",
+        )
+        .unwrap();
+        let e = &s.cameras[0].events[0];
+        assert_eq!(e.kind, EventKind::LosePeople);
+        assert_eq!((e.from_s, e.to_s), (2.0, 4.0));
     }
 
     #[test]

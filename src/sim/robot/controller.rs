@@ -319,7 +319,7 @@ impl Controller {
                 return format!(
                     "ok runtime_state={} program={} slider={} speed_scaling={} qd_max={qd_max} \
                      remote={} digital_inputs={} digital_outputs={} robot_mode={} safety_mode={} \
-                     scripts_discarded={}",
+                     scripts_discarded={} q={}",
                     s.runtime_state,
                     s.program.as_deref().unwrap_or("-"),
                     s.target_speed_fraction,
@@ -330,6 +330,7 @@ impl Controller {
                     s.robot_mode,
                     s.safety_mode,
                     s.scripts_discarded,
+                    s.q.map(|x| x.to_string()).join(","),
                 );
             }
         }

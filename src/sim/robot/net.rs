@@ -14,7 +14,8 @@ use tokio::sync::{broadcast, watch};
 
 use crate::protocol::dashboard::{self, Command};
 use crate::protocol::primary::{
-    CartesianInfo, JointState, Package, RobotMessage, RobotModeData, SubPackage,
+    self, CartesianInfo, JointState, MasterBoardData, Package, RobotMessage, RobotModeData,
+    SubPackage,
 };
 use crate::protocol::realtime::{Layout, RealtimeState};
 use crate::protocol::rtde::{
@@ -205,7 +206,7 @@ fn version_message(v: ControllerVersion) -> Package {
     })
 }
 
-fn robot_state_package(s: &SimState) -> Package {
+fn robot_state_package(s: &SimState, layout: primary::Layout) -> Package {
     let running = s.runtime_state == runtime_state::PLAYING;
     let mode = RobotModeData {
         timestamp: (s.timestamp * 1e6) as u64,
@@ -232,9 +233,22 @@ fn robot_state_package(s: &SimState) -> Package {
         t_micro: 35.0,
         joint_mode: joint_mode(s) as u8,
     });
+    // Inputs and outputs are 18 bits wide (standard, configurable, tool).
+    let io_bits = |bits: u64| u32::try_from(bits & 0x3_ffff).unwrap_or(0);
+    let master_board = MasterBoardData {
+        digital_input_bits: io_bits(s.digital_inputs),
+        digital_output_bits: io_bits(s.digital_outputs),
+        temperature: 35.0,
+        robot_voltage_48v: 48.0,
+        robot_current: 0.0,
+        safety_mode: u8::try_from(s.safety_mode).unwrap_or(0),
+        in_reduced_mode: s.safety_mode == rtde::safety_mode::REDUCED,
+    };
+    // The order of a real controller's stream: mode, joints, (tool), master board, cartesian.
     Package::RobotState(vec![
         SubPackage::RobotMode(mode),
         SubPackage::Joint(joints),
+        master_board.to_sub_package(layout),
         SubPackage::Cartesian(CartesianInfo {
             tcp: s.tcp_pose,
             tcp_offset: [0.0; 6],
@@ -252,12 +266,17 @@ fn joint_mode(s: &SimState) -> i32 {
 }
 
 /// 30001 (primary: state, version and every robot message) and 30002 (secondary: state and
-/// version). Both take URScript.
+/// version). Both take URScript. Robot state is written in the layout of the claimed
+/// controller version (python-urx tells 3.0, 3.2 and later apart by the `RobotModeData` length).
 async fn serve_primary(
     stream: TcpStream,
     shared: &Shared,
     primary_port: bool,
 ) -> std::io::Result<()> {
+    // Before 3.0 (CB2) the protocol differs; the simulator claims no such version but writes
+    // the newest layout rather than refuse.
+    let layout = primary::Layout::for_version(shared.version.major, shared.version.minor)
+        .unwrap_or_default();
     let (mut rd, mut wr) = stream.into_split();
     let mut messages = shared.messages.subscribe();
     let mut out = Vec::new();
@@ -278,7 +297,7 @@ async fn serve_primary(
             }
             _ = state_timer.tick() => {
                 let state = shared.state_tx.borrow().clone();
-                robot_state_package(&state).encode(&mut out);
+                robot_state_package(&state, layout).encode_with(layout, &mut out);
             }
             m = messages.recv(), if primary_port => match m {
                 Ok(m) => Package::RobotMessage(m).encode(&mut out),
@@ -325,8 +344,10 @@ fn realtime_state(s: &SimState) -> RealtimeState {
 
 /// 30003: the realtime packet every tick, and URScript.
 async fn serve_realtime(stream: TcpStream, shared: &Shared) -> std::io::Result<()> {
+    // Before 3.0 (CB2) the packet differs; the simulator claims no such version but writes the
+    // oldest layout it knows rather than refuse.
     let layout =
-        Layout::for_version(shared.version.major, shared.version.minor).unwrap_or(Layout::V1108);
+        Layout::for_version(shared.version.major, shared.version.minor).unwrap_or(Layout::V1044);
     let (mut rd, mut wr) = stream.into_split();
     let mut state_rx = shared.state_tx.subscribe();
     let mut splitter = ScriptSplitter::new();

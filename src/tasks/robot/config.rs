@@ -24,6 +24,12 @@ pub struct RobotLinkConfigRaw {
     pub host: Option<String>,
     /// `model`: UR model name.
     pub model: Option<String>,
+    /// `controller_major`: the controller's major version (3 CB3, 5 e-Series, 10 PolyScope X);
+    /// compared at connect when given.
+    pub controller_major: Option<i64>,
+    /// `tcp_offset_m`: the TCP on the flange as set on the pendant, `[x, y, z]` (default the
+    /// flange); FK(q) with it must match `actual_TCP_pose` within 5 mm.
+    pub tcp_offset_m: Option<Vec<f64>>,
     /// `port_base`: N dashboard, N+2 script (secondary), N+4 RTDE (sim-robot's `--port-base`).
     pub port_base: Option<u16>,
     /// `rtde_port` (default 30004 or port_base+4).
@@ -46,6 +52,11 @@ pub struct RobotLinkConfigRaw {
     pub supervise_stop: Option<String>,
     /// `stop_signal_output`: a standard digital output held high while cellguard stops the robot.
     pub stop_signal_output: Option<i64>,
+    /// `permit_output`: a standard digital output pulsed while cellguard allows motion, steady
+    /// while it stops (for a timing relay or safety PLC).
+    pub permit_output: Option<i64>,
+    /// `permit_pulse_hz`: the permit output's pulse rate (default 10).
+    pub permit_pulse_hz: Option<f64>,
     /// `max_speed_fraction`: cellguard never commands a higher slider (default 1.0).
     pub max_speed_fraction: Option<f64>,
     /// `cap_at_pendant_slider`: read the operator's slider before taking the mask and never
@@ -57,6 +68,9 @@ pub struct RobotLinkConfigRaw {
     pub link_timeout_ms: Option<u64>,
     /// `reconnect_backoff_max_ms` (default 2000; the backoff starts at 100 ms and doubles).
     pub reconnect_backoff_max_ms: Option<u64>,
+    /// `stop_escalation`: the rungs climbed when a stop does not take effect, in order
+    /// (`"style"`, `"stopj"`, `"dashboard_stop"`; default all three).
+    pub stop_escalation: Option<Vec<String>>,
     /// `[robot.task]`: the waypoint cycle of the task style.
     pub task: Option<TaskConfigRaw>,
     /// `[robot.reset_input]`: the physical reset button, a robot digital input.
@@ -207,6 +221,10 @@ pub struct RobotLinkConfig {
     pub host: String,
     /// Model name (validated against the kinematics table).
     pub model: String,
+    /// The controller major version the config expects (`None`: not compared).
+    pub controller_major: Option<u32>,
+    /// The TCP offset on the flange, m (the pendant's TCP position).
+    pub tcp_offset_m: [f64; 3],
     /// RTDE port.
     pub rtde_port: u16,
     /// Dashboard port.
@@ -225,6 +243,8 @@ pub struct RobotLinkConfig {
     pub watchdog_action: WatchdogAction,
     /// Standard digital output held high while stopped.
     pub stop_signal_output: Option<u8>,
+    /// Standard digital output pulsed while motion is allowed, and its rate.
+    pub permit_output: Option<PermitOutput>,
     /// The highest slider cellguard commands (`max_speed_fraction`).
     pub max_speed_fraction: f64,
     /// Whether the operator's slider, as read at the first connect before cellguard takes the
@@ -241,7 +261,52 @@ pub struct RobotLinkConfig {
     pub reconnect_backoff_max: Duration,
     /// The physical reset button, when one is wired to a robot input.
     pub reset_input: Option<ResetInput>,
+    /// The stop escalation ladder (`stop_escalation`), in order; never empty once validated.
+    pub stop_escalation: Vec<Escalation>,
 }
+
+/// One rung of the stop escalation ladder (`docs/robot-link.md` "What cellguard verifies").
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Escalation {
+    /// `"style"`: the style's own stop channel again (dashboard `pause` in supervise style
+    /// with `supervise_stop = "pause"`, else a `stopj` program).
+    Style,
+    /// `"stopj"`: a `stopj(a)` program on the script port (replaces any program).
+    Stopj,
+    /// `"dashboard_stop"`: dashboard `stop` (ends whatever program runs; where no dashboard
+    /// server answers, task style sends `stopj` again).
+    DashboardStop,
+}
+
+impl Escalation {
+    /// The config name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Escalation::Style => "style",
+            Escalation::Stopj => "stopj",
+            Escalation::DashboardStop => "dashboard_stop",
+        }
+    }
+
+    /// By config name.
+    pub fn from_name(name: &str) -> Option<Escalation> {
+        [
+            Escalation::Style,
+            Escalation::Stopj,
+            Escalation::DashboardStop,
+        ]
+        .into_iter()
+        .find(|e| e.as_str() == name)
+    }
+}
+
+/// The default ladder: the style's channel, a `stopj` program, dashboard `stop`; after the
+/// last rung the rungs after the first repeat while the arm keeps moving.
+pub const DEFAULT_ESCALATION_LADDER: [Escalation; 3] = [
+    Escalation::Style,
+    Escalation::Stopj,
+    Escalation::DashboardStop,
+];
 
 impl RobotLinkConfig {
     /// The heartbeat register's RTDE name.
@@ -255,6 +320,8 @@ impl RobotLinkConfig {
         RobotLinkConfig {
             host: host.to_owned(),
             model: "ur10".to_owned(),
+            controller_major: None,
+            tcp_offset_m: [0.0; 3],
             rtde_port: port_base.saturating_add(4),
             dashboard_port: port_base,
             script_port: port_base.saturating_add(2),
@@ -264,6 +331,7 @@ impl RobotLinkConfig {
             watchdog_min_frequency_hz: 10.0,
             watchdog_action: WatchdogAction::Stop,
             stop_signal_output: None,
+            permit_output: None,
             max_speed_fraction: 1.0,
             cap_at_pendant_slider: true,
             floor_speed_fraction: 0.05,
@@ -271,6 +339,7 @@ impl RobotLinkConfig {
             link_timeout: Duration::from_millis(500),
             reconnect_backoff_max: Duration::from_secs(2),
             reset_input: None,
+            stop_escalation: DEFAULT_ESCALATION_LADDER.to_vec(),
         }
     }
 }
@@ -381,6 +450,34 @@ pub fn validate(
             String::new()
         }
     };
+    let controller_major = match raw.controller_major {
+        None => None,
+        Some(m)
+            if super::identity::CONTROLLER_MAJORS
+                .iter()
+                .any(|k| i64::from(*k) == m) =>
+        {
+            u32::try_from(m).ok()
+        }
+        Some(_) => {
+            problems.push(ConfigProblem::new(
+                key("controller_major"),
+                "must be 3 (CB3), 5 (e-Series) or 10 (PolyScope X)",
+            ));
+            None
+        }
+    };
+    let tcp_offset_m = match raw.tcp_offset_m.as_deref() {
+        None => [0.0; 3],
+        Some(&[x, y, z]) if [x, y, z].iter().all(|v| v.is_finite() && v.abs() <= 2.0) => [x, y, z],
+        Some(_) => {
+            problems.push(ConfigProblem::new(
+                key("tcp_offset_m"),
+                "must be [x, y, z] in metres, each within 2 m of the flange",
+            ));
+            [0.0; 3]
+        }
+    };
     let base = |offset: u16, standard: u16| {
         raw.port_base
             .map_or(Some(standard), |b| b.checked_add(offset))
@@ -484,6 +581,7 @@ pub fn validate(
             None
         }
     };
+    let permit_output = validate_permit(raw, stop_signal_output, path, problems);
     let control = match raw.control_style.as_deref() {
         Some("task") => {
             if raw.supervise_stop.is_some() {
@@ -549,6 +647,10 @@ pub fn validate(
         .reset_input
         .as_ref()
         .and_then(|r| validate_reset_input(r, &key("reset_input"), problems));
+    let stop_escalation = match &raw.stop_escalation {
+        None => DEFAULT_ESCALATION_LADDER.to_vec(),
+        Some(names) => validate_ladder(names, &key("stop_escalation"), problems),
+    };
 
     if problems.len() != start {
         return None;
@@ -556,6 +658,8 @@ pub fn validate(
     Some(RobotLinkConfig {
         host,
         model,
+        controller_major,
+        tcp_offset_m,
         rtde_port,
         dashboard_port,
         script_port,
@@ -565,6 +669,7 @@ pub fn validate(
         watchdog_min_frequency_hz: watchdog_min_frequency_hz?,
         watchdog_action,
         stop_signal_output,
+        permit_output,
         max_speed_fraction,
         cap_at_pendant_slider: raw.cap_at_pendant_slider.unwrap_or(true),
         // Filled in from `[safety] min_speed_fraction` by `Config`.
@@ -573,7 +678,99 @@ pub fn validate(
         link_timeout,
         reconnect_backoff_max,
         reset_input,
+        stop_escalation,
     })
+}
+
+/// Default pulse rate of the permit output, Hz: a 50 ms half period, well inside what a
+/// timing relay or a PLC input filter resolves, and a dozen heartbeat writes per half period.
+pub const DEFAULT_PERMIT_PULSE_HZ: f64 = 10.0;
+/// Fastest permit pulse, Hz: a half period of 10 ms still spans an input package written
+/// every 8 ms (`HEARTBEAT_SPACING`).
+pub const MAX_PERMIT_PULSE_HZ: f64 = 50.0;
+
+/// The permit output: a standard digital output cellguard toggles from the heartbeat loop
+/// while the core allows motion; steady (low) means stop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PermitOutput {
+    /// Standard digital output 0..7.
+    pub index: u8,
+    /// Pulse rate, Hz (one high and one low half per period).
+    pub pulse_hz: f64,
+}
+
+fn validate_permit(
+    raw: &RobotLinkConfigRaw,
+    stop_signal_output: Option<u8>,
+    path: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Option<PermitOutput> {
+    let key = |k: &str| format!("{path}.{k}");
+    let Some(n) = raw.permit_output else {
+        if raw.permit_pulse_hz.is_some() {
+            problems.push(ConfigProblem::new(
+                key("permit_pulse_hz"),
+                "only applies with permit_output",
+            ));
+        }
+        return None;
+    };
+    let index = match u8::try_from(n) {
+        Ok(i @ 0..=7) if Some(i) == stop_signal_output => {
+            problems.push(ConfigProblem::new(
+                key("permit_output"),
+                "must not be the stop_signal_output (keep the lamp separate)",
+            ));
+            return None;
+        }
+        Ok(i @ 0..=7) => i,
+        _ => {
+            problems.push(ConfigProblem::new(
+                key("permit_output"),
+                "must be a standard digital output 0..7",
+            ));
+            return None;
+        }
+    };
+    let pulse_hz = raw.permit_pulse_hz.unwrap_or(DEFAULT_PERMIT_PULSE_HZ);
+    if !(pulse_hz.is_finite() && (1.0..=MAX_PERMIT_PULSE_HZ).contains(&pulse_hz)) {
+        problems.push(ConfigProblem::new(
+            key("permit_pulse_hz"),
+            format!("must be in [1, {MAX_PERMIT_PULSE_HZ}] Hz"),
+        ));
+        return None;
+    }
+    Some(PermitOutput { index, pulse_hz })
+}
+
+/// `stop_escalation`: at least one rung, each known, none twice (a rung listed twice would
+/// only delay the next one).
+fn validate_ladder(
+    names: &[String],
+    path: &str,
+    problems: &mut Vec<ConfigProblem>,
+) -> Vec<Escalation> {
+    if names.is_empty() {
+        problems.push(ConfigProblem::new(
+            path,
+            "needs at least one rung (\"style\", \"stopj\", \"dashboard_stop\")",
+        ));
+    }
+    let mut ladder = Vec::new();
+    for (i, name) in names.iter().enumerate() {
+        match Escalation::from_name(name) {
+            Some(e) if ladder.contains(&e) => problems.push(ConfigProblem::new(
+                format!("{path}[{i}]"),
+                format!("{name:?} is listed twice"),
+            )),
+            Some(e) => ladder.push(e),
+            None => problems.push(ConfigProblem::new(
+                format!("{path}[{i}]"),
+                format!("{name:?}: expected \"style\", \"stopj\" or \"dashboard_stop\""),
+            )),
+        }
+    }
+    ladder
 }
 
 fn validate_task(
@@ -698,8 +895,123 @@ mod tests {
         assert!(toml::from_str::<RobotLinkConfigRaw>("hots = \"x\"").is_err());
     }
 
+    #[test]
+    fn the_watchdog_must_run_at_5_hz_or_faster() {
+        let with = |hz: &str| {
+            parse(&format!(
+                "host = \"r\"\nmodel = \"ur10\"\ncontrol_style = \"supervise\"\n\
+                 heartbeat_register = 24\nwatchdog_min_frequency_hz = {hz}\n"
+            ))
+        };
+        for slow in ["4.9", "1", "0.5"] {
+            let (cfg, problems) = with(slow);
+            assert!(cfg.is_none(), "{slow} Hz accepted");
+            assert_eq!(problems.len(), 1, "{problems:?}");
+            assert_eq!(problems[0].key_path, "robot.watchdog_min_frequency_hz");
+            assert!(
+                problems[0].message.contains("at least 5 Hz"),
+                "{}",
+                problems[0].message
+            );
+        }
+        for ok in ["5", "10", "50"] {
+            let (cfg, problems) = with(ok);
+            assert!(cfg.is_some() && problems.is_empty(), "{ok}: {problems:?}");
+        }
+    }
+
     const SUPERVISE: &str = "host = \"r\"\nmodel = \"ur10\"\ncontrol_style = \"supervise\"\n\
                              heartbeat_register = 24\nwatchdog_min_frequency_hz = 10\n";
+
+    #[test]
+    fn identity_keys_default_to_not_compared_and_the_flange_and_are_validated() {
+        let (cfg, problems) = parse(SUPERVISE);
+        assert!(problems.is_empty(), "{problems:?}");
+        let cfg = cfg.expect("valid");
+        assert_eq!((cfg.controller_major, cfg.tcp_offset_m), (None, [0.0; 3]));
+        let (cfg, problems) = parse(&format!(
+            "{SUPERVISE}controller_major = 5\ntcp_offset_m = [0.0, 0.0, 0.12]\n"
+        ));
+        assert!(problems.is_empty(), "{problems:?}");
+        let cfg = cfg.expect("valid");
+        assert_eq!(
+            (cfg.controller_major, cfg.tcp_offset_m),
+            (Some(5), [0.0, 0.0, 0.12])
+        );
+        for (bad, path) in [
+            ("controller_major = 4\n", "robot.controller_major"),
+            ("tcp_offset_m = [0.0, 0.1]\n", "robot.tcp_offset_m"),
+            ("tcp_offset_m = [0.0, 0.0, 3.0]\n", "robot.tcp_offset_m"),
+        ] {
+            let (cfg, problems) = parse(&format!("{SUPERVISE}{bad}"));
+            assert!(cfg.is_none(), "{bad} accepted");
+            let paths: Vec<&str> = problems.iter().map(|p| p.key_path.as_str()).collect();
+            assert_eq!(paths, vec![path], "{bad}");
+        }
+    }
+
+    #[test]
+    fn the_stop_escalation_ladder_defaults_to_all_three_and_is_validated() {
+        let (cfg, _) = parse(SUPERVISE);
+        assert_eq!(
+            cfg.expect("valid").stop_escalation,
+            DEFAULT_ESCALATION_LADDER.to_vec()
+        );
+        let (cfg, problems) = parse(&format!(
+            "{SUPERVISE}stop_escalation = [\"stopj\", \"dashboard_stop\"]\n"
+        ));
+        assert!(problems.is_empty(), "{problems:?}");
+        assert_eq!(
+            cfg.expect("valid").stop_escalation,
+            vec![Escalation::Stopj, Escalation::DashboardStop]
+        );
+        for (bad, path) in [
+            ("stop_escalation = []\n", "robot.stop_escalation"),
+            (
+                "stop_escalation = [\"stopj\", \"permit\"]\n",
+                "robot.stop_escalation[1]",
+            ),
+            (
+                "stop_escalation = [\"stopj\", \"stopj\"]\n",
+                "robot.stop_escalation[1]",
+            ),
+        ] {
+            let (cfg, problems) = parse(&format!("{SUPERVISE}{bad}"));
+            assert!(cfg.is_none(), "{bad} accepted");
+            let paths: Vec<&str> = problems.iter().map(|p| p.key_path.as_str()).collect();
+            assert_eq!(paths, vec![path], "{bad}");
+        }
+    }
+
+    #[test]
+    fn the_permit_output_is_a_standard_output_apart_from_the_lamp_with_a_sane_rate() {
+        let (cfg, problems) = parse(&format!("{SUPERVISE}permit_output = 2\n"));
+        assert!(problems.is_empty(), "{problems:?}");
+        assert_eq!(
+            cfg.expect("valid").permit_output,
+            Some(PermitOutput {
+                index: 2,
+                pulse_hz: DEFAULT_PERMIT_PULSE_HZ
+            })
+        );
+        for (bad, path) in [
+            ("permit_output = 8\n", "robot.permit_output"),
+            (
+                "permit_output = 1\nstop_signal_output = 1\n",
+                "robot.permit_output",
+            ),
+            (
+                "permit_output = 1\npermit_pulse_hz = 80\n",
+                "robot.permit_pulse_hz",
+            ),
+            ("permit_pulse_hz = 10\n", "robot.permit_pulse_hz"),
+        ] {
+            let (cfg, problems) = parse(&format!("{SUPERVISE}{bad}"));
+            assert!(cfg.is_none(), "{bad} accepted");
+            let paths: Vec<&str> = problems.iter().map(|p| p.key_path.as_str()).collect();
+            assert_eq!(paths, vec![path], "{bad}");
+        }
+    }
 
     #[test]
     fn the_reset_input_names_a_bit_of_the_digital_input_word() {
