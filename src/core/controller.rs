@@ -18,7 +18,7 @@
 //! `docs/safety.md` for the rules and the hazards they cover, and `docs/ARCHITECTURE.md` for
 //! where new rules plug in.
 
-use std::collections::{BTreeMap, BTreeSet, VecDeque};
+use std::collections::{BTreeMap, VecDeque};
 
 use super::config::{CoreConfig, Law, ResetPolicy};
 use super::eval::{self, Evaluation};
@@ -26,7 +26,7 @@ use super::faults::{self, IgnoreReason};
 use super::ghosts::Ghosts;
 use super::input::{CameraObservation, Input};
 use super::latch::{
-    Evidence, Latch, LatchKind, LatchPhase, PersistedLatch, Release, ResetEvidence, ResetRefusal,
+    Evidence, Latch, LatchKind, Latches, PersistedLatch, Release, ResetEvidence, ResetRefusal,
 };
 use super::output::{Alarm, Output, ResetSource, RobotCommand};
 use super::pose::RaisedHands;
@@ -55,31 +55,6 @@ pub enum Phase {
     Finished,
 }
 
-/// The latches, one slot per rule. A new latched rule (a stop that was not effective) adds a
-/// slot here and a `LatchKind`.
-#[derive(Debug, Clone, Default)]
-struct Latches {
-    implausible: Option<Latch>,
-    fault: Option<Latch>,
-    separation: Option<Latch>,
-    pose: Option<Latch>,
-}
-
-impl Latches {
-    fn slots(&self) -> [&Option<Latch>; 4] {
-        [&self.implausible, &self.fault, &self.separation, &self.pose]
-    }
-
-    fn slot(&mut self, kind: LatchKind) -> &mut Option<Latch> {
-        match kind {
-            LatchKind::Implausible => &mut self.implausible,
-            LatchKind::Fault => &mut self.fault,
-            LatchKind::Separation => &mut self.separation,
-            LatchKind::Pose => &mut self.pose,
-        }
-    }
-}
-
 /// The safety core.
 #[derive(Debug)]
 pub struct Controller {
@@ -94,13 +69,8 @@ pub struct Controller {
     cameras: Vec<CameraTrack>,
     robot: RobotTrack,
     latches: Latches,
-    /// Kinds whose latch was restored from the state file (or stands for a lost one): released
-    /// only by an operator reset, whatever the policy in force.
-    restored: BTreeSet<LatchKind>,
     /// The start interlock: an operator start was given (or `daemon_start = "auto"`).
     start_given: bool,
-    /// The latches needing an operator reset as last announced (`Output::LatchesChanged`).
-    announced: Vec<PersistedLatch>,
     raised: RaisedHands,
     /// Persons the tracker lost.
     ghosts: Ghosts,
@@ -136,9 +106,7 @@ impl Controller {
             cameras,
             robot: RobotTrack::default(),
             latches: Latches::default(),
-            restored: BTreeSet::new(),
             start_given: false,
-            announced: Vec::new(),
             raised: RaisedHands::default(),
             ghosts: Ghosts::default(),
             ramp: SpeedRamp::stopped(now),
@@ -158,40 +126,14 @@ impl Controller {
     /// and released only by an operator reset, whatever the policy. `lost` (the state file of
     /// a host that had one is missing, unreadable or corrupt) latches a fault of its own.
     pub fn restore_latches(&mut self, latches: Vec<PersistedLatch>, lost: bool) {
-        let now = self.now;
-        let arm = |kind: LatchKind, cause: Cause, c: &mut Controller| {
-            *c.latches.slot(kind) = Some(Latch {
-                kind,
-                cause,
-                since: now,
-                phase: LatchPhase::Held,
-            });
-            c.restored.insert(kind);
-        };
-        for p in latches {
-            arm(p.kind, p.cause, self);
-        }
-        if lost && self.latches.fault.is_none() {
-            arm(LatchKind::Fault, Cause::LatchStateLost, self);
-        } else if lost {
-            self.restored.insert(LatchKind::Fault);
-        }
+        self.latches.restore(latches, lost, self.now);
         self.announce_latches();
     }
 
     /// The latches that need an operator reset now (what the state file must hold).
     #[must_use]
     pub fn manual_latches(&self) -> Vec<PersistedLatch> {
-        self.latches
-            .slots()
-            .into_iter()
-            .flatten()
-            .filter(|l| self.release(l.kind) == Release::OperatorReset)
-            .map(|l| PersistedLatch {
-                kind: l.kind,
-                cause: l.cause.clone(),
-            })
-            .collect()
+        self.latches.manual(&self.cfg.safety)
     }
 
     /// Whether the robot waits for an operator start (the start interlock).
@@ -270,12 +212,10 @@ impl Controller {
         if let Some(t) = self.robot.deadline(self.cfg.safety.robot_state_timeout) {
             consider(Timer::RobotStale, t);
         }
-        for latch in self.latches.slots().into_iter().flatten() {
-            if let Some(t) = latch.release_deadline(self.release(latch.kind)) {
-                consider(Timer::LatchRelease(latch.kind), t);
-            }
+        for (kind, t) in self.latches.release_deadlines(&self.cfg.safety) {
+            consider(Timer::LatchRelease(kind), t);
         }
-        if self.latches.pose.is_none()
+        if self.latches.get(LatchKind::Pose).is_none()
             && let Some(pose) = &self.cfg.safety.pose_stop
         {
             for t in self.raised.hold_deadlines(pose) {
@@ -372,18 +312,7 @@ impl Controller {
             robot: &self.robot,
             events: &self.events,
             ignored: &self.ignored,
-            latches: self
-                .latches
-                .slots()
-                .into_iter()
-                .flatten()
-                .map(|l| snapshot::LatchSnapshot {
-                    kind: l.kind.as_str().to_owned(),
-                    cause: l.cause.to_string(),
-                    phase: l.phase.as_str().to_owned(),
-                    manual: self.release(l.kind) == Release::OperatorReset,
-                })
-                .collect(),
+            latches: &self.latches,
             awaiting_operator_start: self.awaiting_operator_start(),
             ghosts: self.ghosts.list(),
         }
@@ -491,8 +420,8 @@ impl Controller {
         let started = self.phase != Phase::Startup;
         let mut kinds = Vec::new();
         let mut refusal = None;
-        for latch in self.latches.slots().into_iter().flatten() {
-            if self.release(latch.kind) != Release::OperatorReset {
+        for latch in self.latches.iter() {
+            if self.latches.release(latch.kind, &self.cfg.safety) != Release::OperatorReset {
                 continue;
             }
             if let ResetEvidence::Refused(reason) = self.reset_evidence(latch, started, now) {
@@ -510,9 +439,8 @@ impl Controller {
         if start {
             // A fault that releases by itself (`auto`) must be gone too: an operator start
             // given during it would start the robot later, when nobody is pressing anything.
-            let fault_held =
-                |latch: &Option<Latch>| latch.as_ref().is_some_and(|l| !kinds.contains(&l.kind));
-            if fault_held(&self.latches.fault) || fault_held(&self.latches.implausible) {
+            let fault_held = |kind| self.latches.get(kind).is_some() && !kinds.contains(&kind);
+            if fault_held(LatchKind::Fault) || fault_held(LatchKind::Implausible) {
                 self.reject_reset(ResetRefusal::FaultActive, source);
                 return;
             }
@@ -527,8 +455,7 @@ impl Controller {
             return;
         }
         for kind in kinds {
-            *self.latches.slot(kind) = None;
-            self.restored.remove(&kind);
+            self.latches.release_by_reset(kind);
         }
         if start {
             self.start_given = true;
@@ -665,33 +592,16 @@ impl Controller {
         // extra bodies per camera; the latches below then see them like any other person.
         self.eval = self.evaluate(now);
 
+        let safety = &self.cfg.safety;
         let implausible = faults::implausible(&self.cameras, &self.robot);
-        let release = self.release(LatchKind::Implausible);
-        Latch::observe(
-            &mut self.latches.implausible,
-            LatchKind::Implausible,
-            implausible.map_or(Evidence::Clear, Evidence::Active),
-            now,
-            release,
-        );
-        let fault_evidence = self.fault_evidence(fault);
-        let release = self.release(LatchKind::Fault);
-        Latch::observe(
-            &mut self.latches.fault,
-            LatchKind::Fault,
-            fault_evidence,
-            now,
-            release,
-        );
+        let implausible = implausible.map_or(Evidence::Clear, Evidence::Active);
+        self.latches
+            .observe(LatchKind::Implausible, implausible, now, safety);
+        let fault = self.latches.fault_evidence(fault, safety);
+        self.latches.observe(LatchKind::Fault, fault, now, safety);
         let separation = self.separation_evidence();
-        let release = self.release(LatchKind::Separation);
-        Latch::observe(
-            &mut self.latches.separation,
-            LatchKind::Separation,
-            separation,
-            now,
-            release,
-        );
+        self.latches
+            .observe(LatchKind::Separation, separation, now, &self.cfg.safety);
         self.update_pose_latch(now);
 
         // The first start: the only place `Startup` is left. Missing inputs before it are
@@ -699,8 +609,8 @@ impl Controller {
         // The start interlock (IEC 60204-1 §7.5): after every daemon start the robot stays in
         // `startup` until an operator start, unless `daemon_start = "auto"`.
         if self.phase == Phase::Startup
-            && self.latches.fault.is_none()
-            && self.latches.implausible.is_none()
+            && self.latches.get(LatchKind::Fault).is_none()
+            && self.latches.get(LatchKind::Implausible).is_none()
             && self.start_permitted()
             && faults::all_inputs_ready(&self.cfg, &self.cameras, &self.robot, now)
         {
@@ -768,87 +678,30 @@ impl Controller {
         }
     }
 
-    /// The fault latch's evidence this cycle. A fault latch follows its current cause, except
-    /// that one held for a cause that needs an operator reset keeps that cause while a later
-    /// one would be released automatically: a stop that did not bite, followed by the robot
-    /// state going stale, must not become a fault that clears by itself once the data is back
-    /// (no latched stop is released by a timeout).
-    fn fault_evidence(&self, fault: Option<Cause>) -> Evidence {
-        let policy = &self.cfg.safety.restart;
-        match (&self.latches.fault, fault) {
-            (Some(held), Some(new))
-                if policy.for_cause(&held.cause) == ResetPolicy::Manual
-                    && policy.for_cause(&new) == ResetPolicy::Auto =>
-            {
-                Evidence::Active(held.cause.clone())
-            }
-            (_, fault) => fault.map_or(Evidence::Clear, Evidence::Active),
-        }
-    }
-
-    /// How a latch of `kind` is released under the config in force (`[safety.restart]`). A
-    /// restored latch always needs an operator reset. A fault latch follows its current
-    /// cause, so its class is that cause's (camera or robot fault).
-    fn release(&self, kind: LatchKind) -> Release {
-        let after_delay = Release::AfterClear(self.cfg.safety.resume_delay);
-        if self.restored.contains(&kind) {
-            return Release::OperatorReset;
-        }
-        let policy = &self.cfg.safety.restart;
-        let manual = match kind {
-            LatchKind::Pose => policy.pose_stop,
-            LatchKind::Separation => policy.monitored_stop,
-            LatchKind::Implausible => policy.implausible_data,
-            LatchKind::Fault => match &self.latches.fault {
-                Some(l) => policy.for_cause(&l.cause),
-                None => ResetPolicy::Auto,
-            },
-        };
-        match manual {
-            ResetPolicy::Manual => Release::OperatorReset,
-            ResetPolicy::Auto => after_delay,
-        }
-    }
-
     /// Emits `LatchesChanged` when the set of latches needing a reset changed.
     fn announce_latches(&mut self) {
-        let now = self.manual_latches();
-        if now != self.announced {
-            self.announced = now.clone();
-            self.outputs.push_back(Output::LatchesChanged(now));
+        if let Some(latches) = self.latches.announce(&self.cfg.safety) {
+            self.outputs.push_back(Output::LatchesChanged(latches));
         }
     }
 
     fn update_pose_latch(&mut self, now: Time) {
         // Raised hands seen only by a camera that went stale no longer count as seen.
         self.raised.forget_stale(&self.cameras, now);
-        let Some(pose) = &self.cfg.safety.pose_stop else {
+        let evidence = match (
+            &self.cfg.safety.pose_stop,
+            self.latches.get(LatchKind::Pose),
+        ) {
             // The rule is off (a pending config cannot switch it off while it is latched, so
             // this latch was restored at start): it stays until a reset, with nothing to wait
             // for.
-            let release = self.release(LatchKind::Pose);
-            Latch::observe(
-                &mut self.latches.pose,
-                LatchKind::Pose,
-                Evidence::Clear,
-                now,
-                release,
-            );
-            return;
-        };
-        let evidence = match &self.latches.pose {
-            None => self.raised.arming(pose, now),
+            (None, _) => Evidence::Clear,
+            (Some(pose), None) => self.raised.arming(pose, now),
             // Evidence that the hand is down needs the camera that saw it up.
-            Some(latch) => self.raised.holding(&latch.cause, &self.cameras, now),
+            (Some(_), Some(latch)) => self.raised.holding(&latch.cause, &self.cameras, now),
         };
-        let release = self.release(LatchKind::Pose);
-        Latch::observe(
-            &mut self.latches.pose,
-            LatchKind::Pose,
-            evidence,
-            now,
-            release,
-        );
+        self.latches
+            .observe(LatchKind::Pose, evidence, now, &self.cfg.safety);
     }
 
     /// The state the latches and the law call for: pure priority, no side effects. A fault
@@ -856,13 +709,13 @@ impl Controller {
     /// start; then the latched stops (pose before separation: the person asked for it); then
     /// the law's speed.
     fn decide(&self, now: Time) -> SafetyState {
-        if let Some(f) = &self.latches.implausible {
+        if let Some(f) = self.latches.get(LatchKind::Implausible) {
             return SafetyState::Fault {
                 cause: f.cause.clone(),
                 since: f.since,
             };
         }
-        if let Some(f) = &self.latches.fault {
+        if let Some(f) = self.latches.get(LatchKind::Fault) {
             return SafetyState::Fault {
                 cause: f.cause.clone(),
                 since: f.since,
@@ -871,13 +724,13 @@ impl Controller {
         if self.phase == Phase::Startup {
             return SafetyState::Startup;
         }
-        if let Some(p) = &self.latches.pose {
+        if let Some(p) = self.latches.get(LatchKind::Pose) {
             return SafetyState::PoseStop {
                 cause: p.cause.clone(),
                 since: p.since,
             };
         }
-        if let Some(s) = &self.latches.separation {
+        if let Some(s) = self.latches.get(LatchKind::Separation) {
             return SafetyState::MonitoredStop {
                 cause: s.cause.clone(),
                 since: s.since,

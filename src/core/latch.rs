@@ -18,16 +18,18 @@
 //!   never advances a release: clearing restarts from the next `Clear`.
 //! - A cleared cause that comes back (`Active`) puts the latch back in `Held`.
 
+use std::collections::BTreeSet;
 use std::fmt;
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
+use super::config::{ResetPolicy, SafetyConfig};
 use super::state::Cause;
 use super::time::Time;
 
 /// Which protective rule a latch belongs to. New latched rules (a start interlock, a stop that
-/// was not effective) add a variant here and a slot in the controller's `Latches`.
+/// was not effective) add a variant here and a slot in [`Latches`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum LatchKind {
@@ -262,6 +264,167 @@ pub enum ResetEvidence {
     Clear,
     /// The reset is refused for this reason.
     Refused(ResetRefusal),
+}
+
+/// Every latch of the core, one slot per rule, and the restart side's bookkeeping: which
+/// were restored from the state file, and the list last announced to the shell. How each is
+/// released comes from `[safety.restart]` in the config in force, passed in (a config change
+/// may tighten it at any cycle). A new latched rule adds a [`LatchKind`] and a slot here.
+#[derive(Debug, Default)]
+pub(super) struct Latches {
+    implausible: Option<Latch>,
+    fault: Option<Latch>,
+    separation: Option<Latch>,
+    pose: Option<Latch>,
+    /// Kinds whose latch was restored from the state file (or stands for a lost one): released
+    /// only by an operator reset, whatever the policy in force.
+    restored: BTreeSet<LatchKind>,
+    /// The latches needing an operator reset as last announced (`Output::LatchesChanged`).
+    announced: Vec<PersistedLatch>,
+}
+
+impl Latches {
+    /// The latch of `kind`, if it is set.
+    pub(super) fn get(&self, kind: LatchKind) -> Option<&Latch> {
+        match kind {
+            LatchKind::Implausible => self.implausible.as_ref(),
+            LatchKind::Fault => self.fault.as_ref(),
+            LatchKind::Separation => self.separation.as_ref(),
+            LatchKind::Pose => self.pose.as_ref(),
+        }
+    }
+
+    fn slot(&mut self, kind: LatchKind) -> &mut Option<Latch> {
+        match kind {
+            LatchKind::Implausible => &mut self.implausible,
+            LatchKind::Fault => &mut self.fault,
+            LatchKind::Separation => &mut self.separation,
+            LatchKind::Pose => &mut self.pose,
+        }
+    }
+
+    /// The latches set now, in slot order (implausible, fault, separation, pose).
+    pub(super) fn iter(&self) -> impl Iterator<Item = &Latch> {
+        [&self.implausible, &self.fault, &self.separation, &self.pose]
+            .into_iter()
+            .flatten()
+    }
+
+    /// How the latch of `kind` is released under `safety.restart`. A restored latch always
+    /// needs an operator reset. A fault latch follows its current cause, so its class is that
+    /// cause's (camera or robot fault).
+    pub(super) fn release(&self, kind: LatchKind, safety: &SafetyConfig) -> Release {
+        if self.restored.contains(&kind) {
+            return Release::OperatorReset;
+        }
+        let policy = &safety.restart;
+        let manual = match kind {
+            LatchKind::Pose => policy.pose_stop,
+            LatchKind::Separation => policy.monitored_stop,
+            LatchKind::Implausible => policy.implausible_data,
+            LatchKind::Fault => match &self.fault {
+                Some(l) => policy.for_cause(&l.cause),
+                None => ResetPolicy::Auto,
+            },
+        };
+        match manual {
+            ResetPolicy::Manual => Release::OperatorReset,
+            ResetPolicy::Auto => Release::AfterClear(safety.resume_delay),
+        }
+    }
+
+    /// Advances the latch of `kind` with this cycle's evidence ([`Latch::observe`] under the
+    /// release in force before the evidence).
+    pub(super) fn observe(
+        &mut self,
+        kind: LatchKind,
+        evidence: Evidence,
+        now: Time,
+        safety: &SafetyConfig,
+    ) {
+        let release = self.release(kind, safety);
+        Latch::observe(self.slot(kind), kind, evidence, now, release);
+    }
+
+    /// The fault latch's evidence for this cycle's fault condition. A fault latch follows its
+    /// current cause, except that one held for a cause that needs an operator reset keeps
+    /// that cause while a later one would be released automatically: a stop that did not
+    /// bite, followed by the robot state going stale, must not become a fault that clears by
+    /// itself once the data is back (no latched stop is released by a timeout).
+    pub(super) fn fault_evidence(&self, fault: Option<Cause>, safety: &SafetyConfig) -> Evidence {
+        let policy = &safety.restart;
+        match (&self.fault, fault) {
+            (Some(held), Some(new))
+                if policy.for_cause(&held.cause) == ResetPolicy::Manual
+                    && policy.for_cause(&new) == ResetPolicy::Auto =>
+            {
+                Evidence::Active(held.cause.clone())
+            }
+            (_, fault) => fault.map_or(Evidence::Clear, Evidence::Active),
+        }
+    }
+
+    /// When each clearing latch releases if its cause stays clear.
+    pub(super) fn release_deadlines<'a>(
+        &'a self,
+        safety: &'a SafetyConfig,
+    ) -> impl Iterator<Item = (LatchKind, Time)> + 'a {
+        self.iter().filter_map(|l| {
+            l.release_deadline(self.release(l.kind, safety))
+                .map(|t| (l.kind, t))
+        })
+    }
+
+    /// The latches that need an operator reset now (what the state file must hold).
+    pub(super) fn manual(&self, safety: &SafetyConfig) -> Vec<PersistedLatch> {
+        self.iter()
+            .filter(|l| self.release(l.kind, safety) == Release::OperatorReset)
+            .map(|l| PersistedLatch {
+                kind: l.kind,
+                cause: l.cause.clone(),
+            })
+            .collect()
+    }
+
+    /// Restores the latches the state file kept, each held at `now` and released only by an
+    /// operator reset. `lost` (the state file is missing, unreadable or corrupt) latches a
+    /// fault of its own, or makes the restored fault latch stand for it.
+    pub(super) fn restore(&mut self, latches: Vec<PersistedLatch>, lost: bool, now: Time) {
+        for p in latches {
+            self.arm_restored(p.kind, p.cause, now);
+        }
+        if lost && self.fault.is_none() {
+            self.arm_restored(LatchKind::Fault, Cause::LatchStateLost, now);
+        } else if lost {
+            self.restored.insert(LatchKind::Fault);
+        }
+    }
+
+    fn arm_restored(&mut self, kind: LatchKind, cause: Cause, now: Time) {
+        *self.slot(kind) = Some(Latch {
+            kind,
+            cause,
+            since: now,
+            phase: LatchPhase::Held,
+        });
+        self.restored.insert(kind);
+    }
+
+    /// The latches needing an operator reset, when that list changed since it was last
+    /// announced (the shell persists it: `Output::LatchesChanged`).
+    pub(super) fn announce(&mut self, safety: &SafetyConfig) -> Option<Vec<PersistedLatch>> {
+        let now = self.manual(safety);
+        (now != self.announced).then(|| {
+            self.announced = now.clone();
+            now
+        })
+    }
+
+    /// An accepted operator reset releases the latch of `kind` (restored or not).
+    pub(super) fn release_by_reset(&mut self, kind: LatchKind) {
+        *self.slot(kind) = None;
+        self.restored.remove(&kind);
+    }
 }
 
 #[cfg(test)]

@@ -9,6 +9,7 @@ use super::config::{CoreConfig, Law};
 use super::eval::{ClosestPair, Evaluation};
 use super::faults::IgnoreReason;
 use super::input::RobotStatus;
+use super::latch::{Latches, Release};
 use super::state::SafetyState;
 use super::time::Time;
 use super::track::{CameraTrack, RobotTrack};
@@ -194,7 +195,7 @@ pub(super) struct View<'a> {
     pub(super) robot: &'a RobotTrack,
     pub(super) events: &'a VecDeque<EventRecord>,
     pub(super) ignored: &'a BTreeMap<IgnoreReason, u64>,
-    pub(super) latches: Vec<LatchSnapshot>,
+    pub(super) latches: &'a Latches,
     pub(super) awaiting_operator_start: bool,
     pub(super) ghosts: &'a [super::ghosts::Ghost],
 }
@@ -299,7 +300,16 @@ pub(super) fn build(v: View<'_>) -> CoreSnapshot {
         },
         events: v.events.iter().cloned().collect(),
         config_pending: v.pending,
-        latches: v.latches,
+        latches: v
+            .latches
+            .iter()
+            .map(|l| LatchSnapshot {
+                kind: l.kind.as_str().to_owned(),
+                cause: l.cause.to_string(),
+                phase: l.phase.as_str().to_owned(),
+                manual: v.latches.release(l.kind, &v.cfg.safety) == Release::OperatorReset,
+            })
+            .collect(),
         awaiting_operator_start: v.awaiting_operator_start,
         ghosts: v
             .ghosts
