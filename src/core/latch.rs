@@ -11,9 +11,9 @@
 //!
 //! Invariants:
 //! - A latch is released only by `observe` (`Clear` evidence held for the release delay) or by
-//!   [`Latch::reset`] (an operator, with `Clear` evidence at that moment). Nothing else drops a
-//!   latch, except the controller when the rule itself is switched off by config (pose stop
-//!   disabled).
+//!   an accepted operator reset ([`Latches::release_by_reset`], after the controller found
+//!   every latch that waits for a reset with `Clear` [`ResetEvidence`] at that moment: all or
+//!   nothing). Nothing else drops a latch.
 //! - `Unknown` evidence (a hysteresis band, or the camera that saw the cause is not fresh)
 //!   never advances a release: clearing restarts from the next `Clear`.
 //! - A cleared cause that comes back (`Active`) puts the latch back in `Held`.
@@ -232,20 +232,6 @@ impl Latch {
         None
     }
 
-    /// An operator reset of the latch in `slot`, given the evidence at the moment of the
-    /// reset. Hazard: an unexpected restart. A reset is a separate, explicit action and is
-    /// accepted only once the cause is known to be gone; motion then still needs every other
-    /// rule.
-    pub fn reset(slot: &mut Option<Latch>, evidence: ResetEvidence) -> Result<Latch, ResetRefusal> {
-        if slot.is_none() {
-            return Err(ResetRefusal::NothingLatched);
-        }
-        match evidence {
-            ResetEvidence::Clear => slot.take().ok_or(ResetRefusal::NothingLatched),
-            ResetEvidence::Refused(why) => Err(why),
-        }
-    }
-
     /// When the latch releases if its cause stays clear (`None` unless it is clearing).
     pub fn release_deadline(&self, release: Release) -> Option<Time> {
         match (self.phase, release) {
@@ -458,7 +444,7 @@ mod tests {
     }
 
     #[test]
-    fn an_operator_latch_waits_for_a_reset_with_clear_evidence() {
+    fn an_operator_latch_waits_for_a_reset_however_long_its_cause_stays_clear() {
         let mut slot = None;
         let kind = LatchKind::Pose;
         let cause = Cause::HandAboveHead {
@@ -472,15 +458,11 @@ mod tests {
             slot.as_ref().map(|l| l.phase),
             Some(LatchPhase::AwaitingReset)
         );
-        let refused = ResetEvidence::Refused(ResetRefusal::HandStillRaised);
+        let hour = ms(3_600_000);
+        assert!(Latch::observe(&mut slot, kind, Evidence::Clear, hour, manual).is_none());
         assert_eq!(
-            Latch::reset(&mut slot, refused).err(),
-            Some(ResetRefusal::HandStillRaised)
-        );
-        assert!(Latch::reset(&mut slot, ResetEvidence::Clear).is_ok());
-        assert_eq!(
-            Latch::reset(&mut slot, ResetEvidence::Clear).err(),
-            Some(ResetRefusal::NothingLatched)
+            slot.as_ref().map(|l| l.phase),
+            Some(LatchPhase::AwaitingReset)
         );
     }
 }
