@@ -22,6 +22,7 @@ that could not be sent is stale by the time the link is back, so it is dropped, 
 from __future__ import annotations
 
 import logging
+import select
 import socket
 import time
 from dataclasses import dataclass
@@ -175,9 +176,13 @@ class StreamClient:
     def _peer_closed(self) -> bool:
         """True when cellguard has closed its end: a non-blocking peek reads end-of-stream."""
         assert self.sock is not None
+        # select first: a socket with a timeout would otherwise wait that long in recv.
+        readable, _, _ = select.select([self.sock], [], [], 0)
+        if not readable:
+            return False
         try:
             return self.sock.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT) == b""
-        except (BlockingIOError, InterruptedError):
+        except (BlockingIOError, InterruptedError, TimeoutError):
             return False
 
     def close(self) -> None:
