@@ -312,6 +312,9 @@ impl Config {
         if let (Some(geometry), Some(cameras)) = (&geometry, &cameras) {
             points_need_a_radius(geometry, cameras, &mut problems);
         }
+        if let (Some(sensors), Some(cameras)) = (&sensors, &cameras) {
+            clearing_needs_the_pipeline(sensors, cameras, &mut problems);
+        }
         let http = http_raw.and_then(|raw| validate_http(&raw, "http", &mut problems));
         let recording =
             recording_raw.and_then(|raw| validate_recording(&raw, "recording", &mut problems));
@@ -950,6 +953,26 @@ fn points_need_a_radius(
     }
 }
 
+/// `[cameras.depth] clears_ghosts` needs `[sensors.pointcloud]`: without the pipeline no depth
+/// frame reaches the core, so the key would promise what never happens.
+fn clearing_needs_the_pipeline(
+    sensors: &crate::tasks::sensors::SensorsConfig,
+    cameras: &[CameraConfig],
+    problems: &mut Vec<ConfigProblem>,
+) {
+    if sensors.pointcloud.is_some() {
+        return;
+    }
+    for (i, c) in cameras.iter().enumerate() {
+        if c.depth.clears_ghosts {
+            problems.push(ConfigProblem::new(
+                format!("cameras[{i}].depth.clears_ghosts"),
+                "needs [sensors.pointcloud]: without it depth frames never reach the core",
+            ));
+        }
+    }
+}
+
 /// What a valid config cannot do that its author may not expect, for `check-config`: a
 /// camera whose joint set has no head or hands gives the pose stop nothing to evaluate; an
 /// operator's slider that no longer caps cellguard's.
@@ -1334,5 +1357,32 @@ mod tests {
         }
         let bad = with_radius.replace("point_radius_m = 0.25", "point_radius_m = -1.0");
         assert!(problems(&bad).iter().any(|l| l.contains("point_radius_m")),);
+    }
+
+    #[test]
+    fn a_camera_clearing_ghosts_needs_the_point_cloud_pipeline() {
+        let clearing = EXAMPLE.replacen(
+            "[cameras.pose]",
+            "[cameras.depth]\nclears_ghosts = true\n\n[cameras.pose]",
+            1,
+        );
+        assert_ne!(clearing, EXAMPLE);
+        let p = problems(&clearing);
+        assert!(
+            p.iter()
+                .any(|l| l.contains("cameras[0].depth.clears_ghosts") && l.contains("pointcloud")),
+            "{p:?}"
+        );
+        let with_pipeline = clearing.replacen(
+            "# [sensors.pointcloud]",
+            "[sensors.pointcloud]\ncrop_min_m = [-3.0, -3.0, 0.05]\ncrop_max_m = [3.0, 3.0, 2.5]\nvoxel_m = 0.05\nmin_neighbors = 3\nself_filter_margin_m = 0.05",
+            1,
+        );
+        let config = Config::from_toml_str(&with_pipeline)
+            .unwrap_or_else(|e| panic!("{:?}", e.problem_lines()));
+        assert!(config.cameras[0].depth.clears_ghosts);
+        let config =
+            Config::from_toml_str(EXAMPLE).unwrap_or_else(|e| panic!("{:?}", e.problem_lines()));
+        assert!(!config.cameras[0].depth.clears_ghosts, "off by default");
     }
 }

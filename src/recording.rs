@@ -595,6 +595,7 @@ mod tests {
             seq: 1,
             t_capture: Time::ZERO,
             points: vec![[0.0; 3]; 60],
+            free_space: None,
         });
         r.push(Time::from_millis(60), &cloud);
         r.push(Time::from_millis(61), &cloud);

@@ -48,6 +48,11 @@ pub struct PointCloudObservation {
     pub t_capture: Time,
     /// World-frame points, metres; empty means "seen, nothing dynamic in the cell".
     pub points: Vec<[f32; 3]>,
+    /// Free-space evidence of the same frame, for a camera whose config lets its depth drop
+    /// ghosts (`[cameras.depth] clears_ghosts`): per coarse cell the nearest return of every
+    /// pixel, background and robot included (`perception::range_image`). Absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub free_space: Option<Box<crate::perception::range_image::RangeImage>>,
 }
 
 /// The robot state the link delivers (latest wins), as read from RTDE.

@@ -68,6 +68,11 @@ impl RayTable {
         self.width == width && self.height == height && self.intrinsics == *intrinsics
     }
 
+    /// The intrinsics it was built for.
+    pub fn intrinsics(&self) -> &Intrinsics {
+        &self.intrinsics
+    }
+
     /// The pixel-centre convention.
     pub fn centre(&self) -> PixelCentre {
         self.centre

@@ -1,6 +1,6 @@
 //! Perception (pure): joint-set tables, camera extrinsics and their calibration, skeleton validation, frozen-tracker
-//! detection, depth deprojection, and the point-cloud pipeline (crop, background, robot
-//! self-filter, outlier guard, separation).
+//! detection, depth deprojection, the point-cloud pipeline (crop, background, robot
+//! self-filter, outlier guard, separation), and the coarse range image of free-space evidence.
 //!
 //! Invariants: nothing here reads a clock, a socket or a file; every function takes its data
 //! and time as arguments. Data that cannot be trusted is refused with a
@@ -15,4 +15,5 @@ pub mod extrinsics;
 pub mod freeze;
 pub mod joints;
 pub mod pointcloud;
+pub mod range_image;
 pub mod skeleton;

@@ -20,6 +20,7 @@ use crate::protocol::sensor::{DecodeError, DepthEncoding, DepthFrame, RejectReas
 
 use super::depth::{PixelCentre, RayTable};
 use super::extrinsics::Extrinsics;
+use super::range_image::RangeImage;
 
 /// An axis-aligned box in the world frame, metres.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -234,6 +235,24 @@ impl CameraCloud {
             None => return Err(reject("no encoding")),
         }
         Ok(voxel_guard(&mut self.scratch, settings.min_neighbors))
+    }
+}
+
+impl CameraCloud {
+    /// The frame's coarse range image (free-space evidence, `range_image.rs`), seen from this
+    /// camera's pose; `None` for point-list frames, frames without intrinsics and frames the
+    /// ray table cannot describe.
+    pub fn range_image(&mut self, frame: &DepthFrame<'_>) -> Option<RangeImage> {
+        let h = &frame.header;
+        let k = h.intrinsics?;
+        if !self
+            .rays
+            .as_ref()
+            .is_some_and(|t| t.matches(h.width, h.height, &k))
+        {
+            self.rays = Some(RayTable::with_centre(h.width, h.height, &k, self.centre));
+        }
+        RangeImage::from_frame(self.rays.as_ref()?, frame, &self.extrinsics)
     }
 }
 

@@ -43,6 +43,7 @@ use tracing::{debug, info, warn};
 
 use crate::core::{CameraObservation, Input, PointCloudObservation, Time};
 use crate::perception::freeze::{FreezeDetector, FreezeVerdict};
+use crate::perception::range_image::RangeImage;
 use crate::perception::skeleton::validate_skeleton;
 use crate::protocol::sensor::{
     DecodeError, DepthFrame, Line, LineFramer, RejectReason, SensorMessage, decode_depth_frame,
@@ -68,6 +69,12 @@ pub trait DepthProcessor: Send + Sync + std::fmt::Debug {
         camera: &CameraConfig,
         frame: &DepthFrame<'_>,
     ) -> Result<Vec<[f32; 3]>, DecodeError>;
+
+    /// The frame's free-space evidence for a camera that may clear ghosts
+    /// (`[cameras.depth] clears_ghosts`); `None` by default and for other cameras.
+    fn free_space(&self, _camera: &CameraConfig, _frame: &DepthFrame<'_>) -> Option<RangeImage> {
+        None
+    }
 }
 
 /// Everything the sensors task needs.
@@ -749,6 +756,11 @@ impl Connection {
             return Ok(());
         };
         let points = processor.process(&camera, frame)?;
+        let free_space = if camera.depth.clears_ghosts {
+            processor.free_space(&camera, frame).map(Box::new)
+        } else {
+            None
+        };
         let gap = self.check_seq(&header.camera_id, header.seq)?;
         self.shared
             .stats
@@ -760,6 +772,7 @@ impl Connection {
             seq: header.seq,
             t_capture,
             points,
+            free_space,
         });
         self.shared.deliver(&camera.id, true, now, input);
         Ok(())

@@ -699,6 +699,7 @@ fn event_input(
             seq: e.seq.ok_or("cloud needs seq")?,
             t_capture: Time::from_millis(e.capture_ms.unwrap_or(e.t_ms)),
             points: e.points.clone(),
+            free_space: None,
         }),
         "config" => {
             let safety = e.safety.as_ref().ok_or("config needs safety")?;

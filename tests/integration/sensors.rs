@@ -685,6 +685,7 @@ async fn a_background_calibration_file_removes_the_empty_cell() {
         background_file: Some(path.clone()),
         background_tolerance_mm: Some(40),
         pixel_centre: None,
+        clears_ghosts: None,
     });
     let mut h = start(sensors, vec![cam0]).await;
     let sim = SimCamera::start(SimCameraOptions {

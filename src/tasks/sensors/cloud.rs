@@ -11,6 +11,7 @@ use std::sync::{Arc, Mutex};
 
 use crate::perception::extrinsics::Extrinsics;
 use crate::perception::pointcloud::{Background, CameraCloud, CloudSettings};
+use crate::perception::range_image::RangeImage;
 use crate::protocol::sensor::{DecodeError, DepthEncoding, DepthFrame, decode_depth_frame};
 
 use super::{CameraConfig, DepthProcessor, SensorsError};
@@ -87,6 +88,12 @@ impl DepthProcessor for CloudProcessor {
         let slot = self.slot(camera);
         let mut slot = slot.lock().unwrap_or_else(|p| p.into_inner());
         slot.cloud.process(&self.settings, frame)
+    }
+
+    fn free_space(&self, camera: &CameraConfig, frame: &DepthFrame<'_>) -> Option<RangeImage> {
+        let slot = self.slot(camera);
+        let mut slot = slot.lock().unwrap_or_else(|p| p.into_inner());
+        slot.cloud.range_image(frame)
     }
 }
 

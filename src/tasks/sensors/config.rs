@@ -91,6 +91,9 @@ pub struct CameraDepthRaw {
     pub background_tolerance_mm: Option<u16>,
     /// `half` (Kinect v2, default) or `integer` (RealSense, OpenCV).
     pub pixel_centre: Option<String>,
+    /// Whether this camera's depth frames may drop ghosts whose region they see free (the
+    /// range image rides on its point clouds); default false. Needs `[sensors.pointcloud]`.
+    pub clears_ghosts: Option<bool>,
 }
 
 /// `[cameras.depth]`, validated.
@@ -100,6 +103,8 @@ pub struct CameraDepth {
     pub background: Option<(std::path::PathBuf, u16)>,
     /// Pixel-centre convention.
     pub centre: PixelCentre,
+    /// Its depth frames carry free-space evidence (a range image) that may drop ghosts.
+    pub clears_ghosts: bool,
 }
 
 /// `[sensors]`, validated.
@@ -639,7 +644,11 @@ fn validate_camera(
         return None;
     }
     Some(CameraConfig {
-        depth: CameraDepth { background, centre },
+        depth: CameraDepth {
+            background,
+            centre,
+            clears_ghosts: depth_raw.clears_ghosts.unwrap_or(false),
+        },
         id: id?,
         spec: SkeletonSpec {
             joint_set: joint_set?,
