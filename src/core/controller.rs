@@ -38,7 +38,7 @@ use super::state::{Cause, Implausible, SafetyState, SpeedLimit, StateName};
 use super::supervise::StopSupervisor;
 use super::time::Time;
 use super::timer::Timer;
-use super::track::{CameraTrack, FrameVerdict, RobotTrack};
+use super::track::{self, CameraTrack, FrameVerdict, RobotTrack};
 
 /// How many state changes the snapshot keeps.
 pub const EVENT_HISTORY: usize = 50;
@@ -407,13 +407,8 @@ impl Controller {
     fn on_reset(&mut self, now: Time, source: ResetSource) {
         // Persons the tracker lost go only with the cell in view: every required camera fresh
         // (and some camera at all). The separation latch then still needs its clear delay.
-        let in_view = self
-            .cameras
-            .iter()
-            .all(|c| !c.req.required || c.is_fresh(now))
-            && self.cameras.iter().any(|c| c.is_fresh(now));
         let mut cleared = Vec::new();
-        if in_view && !self.ghosts.list().is_empty() {
+        if track::cell_in_view(&self.cameras, now) && !self.ghosts.list().is_empty() {
             self.ghosts.reset();
             cleared.push("persons the tracker lost".to_owned());
         }
@@ -602,7 +597,14 @@ impl Controller {
         let separation = self.separation_evidence();
         self.latches
             .observe(LatchKind::Separation, separation, now, &self.cfg.safety);
-        self.update_pose_latch(now);
+        let pose = self.raised.latch_evidence(
+            self.cfg.safety.pose_stop.as_ref(),
+            self.latches.get(LatchKind::Pose),
+            &self.cameras,
+            now,
+        );
+        self.latches
+            .observe(LatchKind::Pose, pose, now, &self.cfg.safety);
 
         // The first start: the only place `Startup` is left. Missing inputs before it are
         // `startup`, not a fault (`faults::condition` with `started` false).
@@ -654,28 +656,10 @@ impl Controller {
         }
     }
 
-    /// The separation rule's evidence: a person at or inside the stop distance is active; the
-    /// separation beyond the stop distance plus the hysteresis is clear; the band in between,
-    /// or no evaluation at all, is unknown (no progress towards a resume).
+    /// The separation latch's evidence (`eval::separation_evidence`).
     fn separation_evidence(&self) -> Evidence {
-        let cause = match self.cfg.safety.law {
-            Law::Zones(_) => Cause::SeparationBelowStopDistance,
-            Law::Iso15066(_) => Cause::SeparationBelowProtectiveDistance,
-        };
-        // Clearance needs evidence: fresh frames from every required camera (and from some
-        // camera at all). Stale or missing data never advances the resume timer, so after a
-        // camera fault a full resume delay of fresh evidence is needed.
-        let now = self.now;
-        let evidence = self
-            .cameras
-            .iter()
-            .all(|c| !c.req.required || c.is_fresh(now))
-            && self.cameras.iter().any(|c| c.is_fresh(now));
-        match &self.eval {
-            Some(e) if e.stop => Evidence::Active(cause),
-            Some(e) if e.clear && evidence => Evidence::Clear,
-            _ => Evidence::Unknown,
-        }
+        let law = &self.cfg.safety.law;
+        eval::separation_evidence(self.eval.as_ref(), law, &self.cameras, self.now)
     }
 
     /// Emits `LatchesChanged` when the set of latches needing a reset changed.
@@ -683,25 +667,6 @@ impl Controller {
         if let Some(latches) = self.latches.announce(&self.cfg.safety) {
             self.outputs.push_back(Output::LatchesChanged(latches));
         }
-    }
-
-    fn update_pose_latch(&mut self, now: Time) {
-        // Raised hands seen only by a camera that went stale no longer count as seen.
-        self.raised.forget_stale(&self.cameras, now);
-        let evidence = match (
-            &self.cfg.safety.pose_stop,
-            self.latches.get(LatchKind::Pose),
-        ) {
-            // The rule is off (a pending config cannot switch it off while it is latched, so
-            // this latch was restored at start): it stays until a reset, with nothing to wait
-            // for.
-            (None, _) => Evidence::Clear,
-            (Some(pose), None) => self.raised.arming(pose, now),
-            // Evidence that the hand is down needs the camera that saw it up.
-            (Some(_), Some(latch)) => self.raised.holding(&latch.cause, &self.cameras, now),
-        };
-        self.latches
-            .observe(LatchKind::Pose, evidence, now, &self.cfg.safety);
     }
 
     /// The state the latches and the law call for: pure priority, no side effects. A fault

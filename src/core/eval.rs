@@ -9,9 +9,11 @@ use super::config::{Iso15066, Law, MIN_SPEED_FLOOR, SafetyConfig};
 use super::fusion;
 use super::ghosts::GhostBody;
 use super::input::RobotStatus;
+use super::latch::Evidence;
 use super::law::{self, ArmMotion};
+use super::state::Cause;
 use super::time::Time;
-use super::track::{CameraTrack, LinkVelocity};
+use super::track::{self, CameraTrack, LinkVelocity};
 
 /// The closest robot-human pair, as the dashboard shows it.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -64,6 +66,29 @@ impl Evaluation {
         let (sp, margin) = protective(iso, &self.arm, &self.pairs, commanded);
         self.protective_m = sp;
         self.protective_margin_m = margin;
+    }
+}
+
+/// The separation latch's evidence: a person at or inside the stop distance (`eval.stop`) is
+/// active; the separation beyond the stop distance plus the hysteresis (`eval.clear`), with
+/// the cell in view, is clear; the band in between, or no evaluation at all, is unknown (no
+/// progress towards a resume). Clearance needs fresh frames from every required camera (and
+/// from some camera at all): stale or missing data never advances the resume timer, so after
+/// a camera fault a full resume delay of fresh evidence is needed.
+pub fn separation_evidence(
+    eval: Option<&Evaluation>,
+    law: &Law,
+    cameras: &[CameraTrack],
+    now: Time,
+) -> Evidence {
+    let cause = match law {
+        Law::Zones(_) => Cause::SeparationBelowStopDistance,
+        Law::Iso15066(_) => Cause::SeparationBelowProtectiveDistance,
+    };
+    match eval {
+        Some(e) if e.stop => Evidence::Active(cause),
+        Some(e) if e.clear && track::cell_in_view(cameras, now) => Evidence::Clear,
+        _ => Evidence::Unknown,
     }
 }
 

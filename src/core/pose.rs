@@ -16,7 +16,7 @@
 use std::collections::BTreeMap;
 
 use super::config::PoseStop;
-use super::latch::{Evidence, ResetEvidence, ResetRefusal};
+use super::latch::{Evidence, Latch, ResetEvidence, ResetRefusal};
 use super::state::Cause;
 use super::time::Time;
 use super::track::CameraTrack;
@@ -101,6 +101,28 @@ impl RaisedHands {
                 .iter()
                 .any(|c| c.req.id == *cam && c.fresh_skeleton(now).is_some())
         });
+    }
+
+    /// The pose latch's evidence this cycle, under the rule in force (`None`: switched off)
+    /// with the latch as it is (`None`: not set). Raised hands seen only by a camera that
+    /// went stale no longer count as seen.
+    pub fn latch_evidence(
+        &mut self,
+        pose: Option<&PoseStop>,
+        latch: Option<&Latch>,
+        cameras: &[CameraTrack],
+        now: Time,
+    ) -> Evidence {
+        self.forget_stale(cameras, now);
+        match (pose, latch) {
+            // The rule is off (a pending config cannot switch it off while it is latched, so
+            // this latch was restored at start): it stays until a reset, with nothing to wait
+            // for.
+            (None, _) => Evidence::Clear,
+            (Some(pose), None) => self.arming(pose, now),
+            // Evidence that the hand is down needs the camera that saw it up.
+            (Some(_), Some(latch)) => self.holding(&latch.cause, cameras, now),
+        }
     }
 
     /// Evidence for arming the pose latch: the earliest hand raised for at least the hold

@@ -337,6 +337,14 @@ impl CameraTrack {
     }
 }
 
+/// Whether the cameras have the cell in view at `now`: every required camera fresh, and some
+/// camera at all. Only then is "nobody there" evidence (a separation clear, persons the
+/// tracker lost gone).
+pub fn cell_in_view(cameras: &[CameraTrack], now: Time) -> bool {
+    cameras.iter().all(|c| !c.req.required || c.is_fresh(now))
+        && cameras.iter().any(|c| c.is_fresh(now))
+}
+
 /// The robot as the core knows it.
 #[derive(Debug, Clone, Default)]
 pub struct RobotTrack {
