@@ -24,21 +24,22 @@ use super::config::{CoreConfig, Law, ResetPolicy};
 use super::eval::{self, Evaluation};
 use super::faults::{self, IgnoreReason};
 use super::ghosts::Ghosts;
-use super::input::{CameraObservation, Input};
-use super::latch::{
-    Evidence, Latch, LatchKind, Latches, PersistedLatch, Release, ResetEvidence, ResetRefusal,
-};
+use super::input::Input;
+use super::latch::{Evidence, LatchKind, Latches, PersistedLatch};
 use super::output::{Alarm, Output, ResetSource, RobotCommand};
 use super::pose::RaisedHands;
 use super::ramp::SpeedRamp;
 use super::reconfig;
-use super::reset_button::{ButtonEvent, ButtonTiming, ResetButton};
+use super::reset_button::ResetButton;
 use super::snapshot::{self, CoreSnapshot, EventRecord};
-use super::state::{Cause, Implausible, SafetyState, SpeedLimit, StateName};
+use super::state::{Cause, SafetyState, SpeedLimit, StateName};
 use super::supervise::StopSupervisor;
 use super::time::Time;
 use super::timer::Timer;
-use super::track::{self, CameraTrack, FrameVerdict, RobotTrack};
+use super::track::{CameraTrack, RobotTrack};
+
+mod intake;
+mod reset;
 
 /// How many state changes the snapshot keeps.
 pub const EVENT_HISTORY: usize = 50;
@@ -245,27 +246,12 @@ impl Controller {
         self.now = now;
         match input {
             Input::Camera(obs) => self.on_camera(now, obs),
-            Input::PointCloud(obs) => match self.camera_index(&obs.camera_id) {
-                Some(i) => {
-                    let v = self.cameras[i].offer_cloud(obs, now);
-                    self.count_verdict(v);
-                }
-                None => self.ignore(IgnoreReason::UnknownCamera),
-            },
-            Input::RobotStatus(st) => {
-                let button = st.reset_input.map(|p| (p, st.controller_time_s));
-                let (model, geom) = (&self.cfg.robot, &self.cfg.geometry);
-                if self.robot.offer(st, now, model, geom).is_err() {
-                    self.ignore(IgnoreReason::ImplausibleRobotStatus);
-                    // Data that cannot be real says nothing about the button either.
-                    self.button.interrupted();
-                } else if let Some((pressed, controller_time_s)) = button {
-                    self.on_button(now, pressed, controller_time_s);
-                }
-            }
+            Input::PointCloud(obs) => self.on_cloud(now, obs),
+            Input::RobotStatus(st) => self.on_robot_status(now, st),
             Input::RobotLinkUp => self.robot.link_up(),
             Input::RobotLinkDown => {
                 self.robot.link_down();
+                // A running press has no known end now: it does not count.
                 self.button.interrupted();
             }
             Input::RobotFindings(findings) => self.robot.findings = findings,
@@ -315,212 +301,6 @@ impl Controller {
             latches: &self.latches,
             awaiting_operator_start: self.awaiting_operator_start(),
             ghosts: self.ghosts.list(),
-        }
-    }
-
-    // ---- inputs ------------------------------------------------------------------------
-
-    fn camera_index(&self, id: &str) -> Option<usize> {
-        self.cameras.iter().position(|c| c.req.id == id)
-    }
-
-    fn ignore(&mut self, why: IgnoreReason) {
-        *self.ignored.entry(why).or_insert(0) += 1;
-    }
-
-    fn count_verdict(&mut self, v: FrameVerdict) {
-        match v {
-            FrameVerdict::Accepted => {}
-            FrameVerdict::OutOfOrder => self.ignore(IgnoreReason::OutOfOrderFrame),
-            FrameVerdict::Implausible(_) => self.ignore(IgnoreReason::ImplausibleFrame),
-        }
-    }
-
-    fn on_camera(&mut self, now: Time, obs: CameraObservation) {
-        let Some(i) = self.camera_index(&obs.camera_id) else {
-            // Hazard: trusting a camera nobody configured (wrong extrinsics, wrong cell).
-            self.ignore(IgnoreReason::UnknownCamera);
-            return;
-        };
-        let human = &self.cfg.human;
-        let bound = self.cfg.safety.max_human_speed_mps;
-        let v = self.cameras[i].offer_skeleton(obs, now, human, bound);
-        self.count_verdict(v);
-        let persistence = &self.cfg.safety.persistence;
-        match v {
-            FrameVerdict::Accepted => {
-                if let Some(f) = &self.cameras[i].skeleton {
-                    let req = &self.cameras[i].req;
-                    self.ghosts.on_frame_in_view(
-                        &req.id,
-                        f.obs.t_capture,
-                        &f.capsules,
-                        persistence,
-                        req.view.as_ref(),
-                    );
-                }
-                if let Some(pose) = &self.cfg.safety.pose_stop {
-                    self.raised.observe(&self.cameras[i], pose, now);
-                }
-            }
-            FrameVerdict::Implausible(Implausible::Teleport) => {
-                // Hazard: a tracking error read as "the person left" (review F8). The last
-                // plausible position stays, as a ghost.
-                if let Some(body) = self.cameras[i].teleported.take() {
-                    self.ghosts
-                        .on_teleport(&self.cameras[i].req.id, body, persistence);
-                }
-                self.raised.forget_camera(&self.cameras[i].req.id);
-            }
-            // An implausible frame is no evidence of anything, raised hands included; the
-            // fault it raises stops the robot anyway.
-            FrameVerdict::Implausible(_) => self.raised.forget_camera(&self.cameras[i].req.id),
-            FrameVerdict::OutOfOrder => {}
-        }
-    }
-
-    /// One sample of the reset button (`reset_button.rs`): a valid press, at its release, is an
-    /// operator reset; a stuck button faults (`faults::condition`) until it is released.
-    fn on_button(&mut self, now: Time, pressed: bool, controller_time_s: f64) {
-        let event = self.button.observe(
-            pressed,
-            now,
-            controller_time_s,
-            self.cfg.safety.robot_state_timeout,
-            &ButtonTiming::STANDARD,
-        );
-        match event {
-            ButtonEvent::None => {}
-            ButtonEvent::Press { held_ms } => self.on_reset(now, ResetSource::Button { held_ms }),
-            other => self
-                .outputs
-                .push_back(Output::Alarm(Alarm::ResetButton(other))),
-        }
-    }
-
-    /// An operator reset (the reset button or `POST /api/reset`): releases every latch that
-    /// waits for one, and gives the operator start, all or nothing. Hazard: an unexpected
-    /// restart. Accepted only when every such latch's cause is known to be gone (the hand is
-    /// down and its camera fresh, the separation clear, the fault gone, the data plausible)
-    /// and, for the start, every input is fresh; otherwise refused with the first reason and
-    /// nothing changes. Motion then still needs every other rule.
-    fn on_reset(&mut self, now: Time, source: ResetSource) {
-        // Persons the tracker lost go only with the cell in view: every required camera fresh
-        // (and some camera at all). The separation latch then still needs its clear delay.
-        let mut cleared = Vec::new();
-        if track::cell_in_view(&self.cameras, now) && !self.ghosts.list().is_empty() {
-            self.ghosts.reset();
-            cleared.push("persons the tracker lost".to_owned());
-        }
-        let started = self.phase != Phase::Startup;
-        let mut kinds = Vec::new();
-        let mut refusal = None;
-        for latch in self.latches.iter() {
-            if self.latches.release(latch.kind, &self.cfg.safety) != Release::OperatorReset {
-                continue;
-            }
-            if let ResetEvidence::Refused(reason) = self.reset_evidence(latch, started, now) {
-                refusal = Some(reason);
-                break;
-            }
-            kinds.push(latch.kind);
-            cleared.push(format!("{}: {}", latch.kind.as_str(), latch.cause));
-        }
-        if let Some(reason) = refusal {
-            self.reject_reset(reason, source);
-            return;
-        }
-        let start = self.awaiting_operator_start();
-        if start {
-            // A fault that releases by itself (`auto`) must be gone too: an operator start
-            // given during it would start the robot later, when nobody is pressing anything.
-            let fault_held = |kind| self.latches.get(kind).is_some() && !kinds.contains(&kind);
-            if fault_held(LatchKind::Fault) || fault_held(LatchKind::Implausible) {
-                self.reject_reset(ResetRefusal::FaultActive, source);
-                return;
-            }
-            if !faults::all_inputs_ready(&self.cfg, &self.cameras, &self.robot, now) {
-                self.reject_reset(ResetRefusal::InputsNotReady, source);
-                return;
-            }
-            cleared.push("operator start".to_owned());
-        }
-        if cleared.is_empty() {
-            self.reject_reset(ResetRefusal::NothingLatched, source);
-            return;
-        }
-        for kind in kinds {
-            self.latches.release_by_reset(kind);
-        }
-        if start {
-            self.start_given = true;
-        }
-        self.outputs
-            .push_back(Output::Alarm(Alarm::ResetAccepted { cleared, source }));
-    }
-
-    fn reject_reset(&mut self, reason: ResetRefusal, source: ResetSource) {
-        self.outputs
-            .push_back(Output::Alarm(Alarm::ResetRejected { reason, source }));
-    }
-
-    /// What a reset of `latch` would see now.
-    fn reset_evidence(&self, latch: &Latch, started: bool, now: Time) -> ResetEvidence {
-        let refused = |active: bool, why: ResetRefusal| {
-            if active {
-                ResetEvidence::Refused(why)
-            } else {
-                ResetEvidence::Clear
-            }
-        };
-        match latch.kind {
-            LatchKind::Pose if self.cfg.safety.pose_stop.is_some() => {
-                self.raised.reset_evidence(&latch.cause, &self.cameras, now)
-            }
-            // The rule was switched off since (restored under a config without it).
-            LatchKind::Pose => ResetEvidence::Clear,
-            LatchKind::Separation => refused(
-                self.separation_evidence() != Evidence::Clear,
-                ResetRefusal::SeparationNotClear,
-            ),
-            LatchKind::Fault => refused(
-                faults::condition(
-                    &self.cfg,
-                    &self.cameras,
-                    &self.robot,
-                    started,
-                    self.stop_supervisor.tripped(),
-                    self.button.is_stuck(),
-                    now,
-                )
-                .is_some(),
-                ResetRefusal::FaultActive,
-            ),
-            LatchKind::Implausible => refused(
-                faults::implausible(&self.cameras, &self.robot).is_some(),
-                ResetRefusal::DataImplausible,
-            ),
-        }
-    }
-
-    fn on_config(&mut self, new: CoreConfig) {
-        let offer = reconfig::offer(&self.cfg, new);
-        let deferred = offer.pending.is_some();
-        self.install(offer.install);
-        // Hazard: a looser limit taking effect while someone is inside the old one.
-        self.pending = offer.pending;
-        self.outputs
-            .push_back(Output::Alarm(Alarm::ConfigAccepted { deferred }));
-    }
-
-    /// Installs a config at a cycle boundary: camera tracks are kept by id.
-    fn install(&mut self, cfg: CoreConfig) {
-        self.cameras = reconfig::carry_tracks(std::mem::take(&mut self.cameras), &cfg);
-        let geometry_changed = cfg.robot != self.cfg.robot || cfg.geometry != self.cfg.geometry;
-        self.raised.keep_cameras(&self.cameras);
-        self.cfg = cfg;
-        if geometry_changed {
-            self.robot.recompute(&self.cfg.robot, &self.cfg.geometry);
         }
     }
 
