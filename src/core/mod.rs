@@ -48,7 +48,7 @@ pub use input::{
     RobotFinding, RobotStatus,
 };
 pub use latch::{Evidence, Latch, LatchKind, LatchPhase, PersistedLatch, Release, ResetRefusal};
-pub use output::{Alarm, Output, ResetSource, RobotCommand};
+pub use output::{Alarm, Cleared, Output, ResetSource, RobotCommand};
 pub use ramp::RAMP_TICK;
 pub use reset_button::{ButtonEvent, ButtonTiming};
 pub use snapshot::CoreSnapshot;

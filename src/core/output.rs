@@ -1,8 +1,10 @@
 //! Outputs of the safety core: commands for the robot link and notifications for the shell.
 
-use serde::{Deserialize, Serialize};
+use std::fmt;
 
-use super::latch::{PersistedLatch, ResetRefusal};
+use serde::{Deserialize, Serialize, Serializer};
+
+use super::latch::{LatchKind, PersistedLatch, ResetRefusal};
 use super::reset_button::ButtonEvent;
 use super::state::{Cause, SpeedLimit, StateName};
 use super::time::Time;
@@ -21,8 +23,10 @@ pub enum RobotCommand {
     Resume,
 }
 
-/// Something an operator or the log should know about; never a command.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// Something an operator or the log should know about; never a command. Written by the shell
+/// (logs, transcripts, `cellguard replay`), never read back: a cause's `Display` form, which
+/// [`Cleared`] serializes to, does not parse back into a cause.
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub enum Alarm {
     /// The core entered `fault` with this cause.
     Fault(Cause),
@@ -43,11 +47,11 @@ pub enum Alarm {
     },
     /// A deferred config change has now fully taken effect.
     ConfigApplied,
-    /// An operator reset was accepted and released these latches (`kind: cause`), and/or
-    /// gave the operator start.
+    /// An operator reset was accepted and released these latches, persons the tracker lost
+    /// and/or the start interlock.
     ResetAccepted {
-        /// The released latches, `kind: cause`, and `operator start` for the start interlock.
-        cleared: Vec<String>,
+        /// What it released, in order: persons the tracker lost, the latches, the start.
+        cleared: Vec<Cleared>,
         /// Who asked.
         #[serde(default, skip_serializing_if = "ResetSource::is_request")]
         source: ResetSource,
@@ -58,6 +62,41 @@ pub enum Alarm {
     /// The daemon started motion without an operator start (`[safety.restart] daemon_start =
     /// "auto"`).
     AutoStart,
+}
+
+/// What an accepted operator reset released. The shell formats it: `Display`, and
+/// `Serialize` as the same string, give `<kind>: <cause>` for a latch (`pose:
+/// hand_above_head(cam0 body 3)`), `persons the tracker lost` and `operator start`: the strings
+/// of transcripts, recordings, logs and the `/api/reset` answer.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Cleared {
+    /// A latch that waited for an operator reset.
+    Latch {
+        /// Its rule.
+        kind: LatchKind,
+        /// What armed it (for a fault: what was wrong last).
+        cause: Cause,
+    },
+    /// Persons the tracker lost (ghosts), dropped with the cell in view.
+    LostPersons,
+    /// The operator start the start interlock waited for.
+    OperatorStart,
+}
+
+impl fmt::Display for Cleared {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Cleared::Latch { kind, cause } => write!(f, "{}: {cause}", kind.as_str()),
+            Cleared::LostPersons => f.write_str("persons the tracker lost"),
+            Cleared::OperatorStart => f.write_str("operator start"),
+        }
+    }
+}
+
+impl Serialize for Cleared {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
 }
 
 /// Who gave an operator reset.
@@ -82,8 +121,9 @@ impl ResetSource {
     }
 }
 
-/// Everything the core asks the shell to do or to know.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// Everything the core asks the shell to do or to know (written by the shell, never read
+/// back: see [`Alarm`]).
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub enum Output {
     /// Send this command to the robot.
     Robot(RobotCommand),
@@ -105,4 +145,50 @@ pub enum Output {
     /// The latches that need an operator reset changed: the shell persists this list (the
     /// latch state file) so that a restart restores them.
     LatchesChanged(Vec<PersistedLatch>),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn what_a_reset_cleared_serializes_as_the_strings_transcripts_and_api_reset_show() {
+        let cleared = vec![
+            Cleared::LostPersons,
+            Cleared::Latch {
+                kind: LatchKind::Pose,
+                cause: Cause::HandAboveHead {
+                    camera_id: "cam0".into(),
+                    body_id: 3,
+                },
+            },
+            Cleared::Latch {
+                kind: LatchKind::Fault,
+                cause: Cause::LatchStateLost,
+            },
+            Cleared::OperatorStart,
+        ];
+        let shown: Vec<String> = cleared.iter().map(ToString::to_string).collect();
+        assert_eq!(
+            shown,
+            [
+                "persons the tracker lost",
+                "pose: hand_above_head(cam0 body 3)",
+                "fault: latch_state_lost",
+                "operator start",
+            ]
+        );
+        let alarm = Alarm::ResetAccepted {
+            cleared,
+            source: ResetSource::Request,
+        };
+        let json = serde_json::to_string(&alarm).unwrap_or_default();
+        assert_eq!(
+            json,
+            format!(
+                r#"{{"ResetAccepted":{{"cleared":{}}}}}"#,
+                serde_json::to_string(&shown).unwrap_or_default()
+            )
+        );
+    }
 }

@@ -111,7 +111,8 @@ pub struct ResetReply {
 /// What the core said to one operator reset.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ResetVerdict {
-    /// Accepted: these latches were released (`kind: cause`, or `operator start`).
+    /// Accepted: what it released, each as `core::Cleared` displays it (`kind: cause`,
+    /// `persons the tracker lost`, `operator start`).
     Accepted {
         /// The released latches.
         cleared: Vec<String>,
@@ -542,11 +543,7 @@ impl ControllerTask {
                 }
                 Output::Alarm(Alarm::ResetAccepted { cleared, source }) => {
                     let from = self.count_reset(source, "accepted");
-                    if let (ResetSource::Request, Some((_, verdict))) = (source, &mut self.reset) {
-                        *verdict = ResetVerdict::Accepted {
-                            cleared: cleared.clone(),
-                        };
-                    }
+                    let cleared: Vec<String> = cleared.iter().map(ToString::to_string).collect();
                     tracing::info!(
                         audit = %crate::telemetry::audit::RESET,
                         source = %from,
@@ -555,6 +552,9 @@ impl ControllerTask {
                         cleared = %cleared.join("; "),
                         "operator reset accepted"
                     );
+                    if let (ResetSource::Request, Some((_, verdict))) = (source, &mut self.reset) {
+                        *verdict = ResetVerdict::Accepted { cleared };
+                    }
                 }
                 Output::Alarm(Alarm::ResetRejected { reason, source }) => {
                     let from = self.count_reset(source, "refused");

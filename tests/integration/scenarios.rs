@@ -477,7 +477,11 @@ fn fmt_output(o: &Output, c: &Controller, robot: &mut EchoRobot) -> String {
             format!(
                 "alarm reset accepted{}: {}",
                 fmt_source(source),
-                cleared.join("; ")
+                cleared
+                    .iter()
+                    .map(ToString::to_string)
+                    .collect::<Vec<_>>()
+                    .join("; ")
             )
         }
         Output::Alarm(Alarm::AutoStart) => "alarm auto start (daemon_start = auto)".to_string(),

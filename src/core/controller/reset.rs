@@ -14,7 +14,7 @@ use super::Controller;
 use super::Phase;
 use crate::core::faults;
 use crate::core::latch::{Evidence, Latch, LatchKind, Release, ResetEvidence, ResetRefusal};
-use crate::core::output::{Alarm, Output, ResetSource};
+use crate::core::output::{Alarm, Cleared, Output, ResetSource};
 use crate::core::reset_button::{ButtonEvent, ButtonTiming};
 use crate::core::time::Time;
 use crate::core::track;
@@ -51,7 +51,7 @@ impl Controller {
         let mut cleared = Vec::new();
         if track::cell_in_view(&self.cameras, now) && !self.ghosts.list().is_empty() {
             self.ghosts.reset();
-            cleared.push("persons the tracker lost".to_owned());
+            cleared.push(Cleared::LostPersons);
         }
         let started = self.phase != Phase::Startup;
         let mut kinds = Vec::new();
@@ -65,7 +65,10 @@ impl Controller {
                 break;
             }
             kinds.push(latch.kind);
-            cleared.push(format!("{}: {}", latch.kind.as_str(), latch.cause));
+            cleared.push(Cleared::Latch {
+                kind: latch.kind,
+                cause: latch.cause.clone(),
+            });
         }
         if let Some(reason) = refusal {
             self.reject_reset(reason, source);
@@ -84,7 +87,7 @@ impl Controller {
                 self.reject_reset(ResetRefusal::InputsNotReady, source);
                 return;
             }
-            cleared.push("operator start".to_owned());
+            cleared.push(Cleared::OperatorStart);
         }
         if cleared.is_empty() {
             self.reject_reset(ResetRefusal::NothingLatched, source);
