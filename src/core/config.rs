@@ -321,6 +321,10 @@ pub struct CameraRequirement {
     /// serialised: a deserialised requirement has none (no loss is at an edge: the safe side).
     #[serde(skip)]
     pub view: Option<CameraView>,
+    /// Its depth frames' free-space evidence may drop ghosts (`[cameras.depth] clears_ghosts`,
+    /// `free_space.rs`); off by default.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub clears_ghosts: bool,
 }
 
 /// A camera's field of view in the world frame, for the ghost rule "lost where people leave:

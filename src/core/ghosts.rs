@@ -10,13 +10,11 @@
 //! - it was lost where people leave: inside a configured exit area, or at a side edge of the
 //!   losing camera's field of view when that camera's config says its side edges are where
 //!   people leave (`[[cameras]] fov_edge_margin_deg`, [`CameraView`]);
-//! - an operator reset with every required camera fresh (the controller calls [`Ghosts::reset`]).
-//!
-//! Not implemented (the ghost then stays, the safe direction): depth evidence of free space.
-//! The depth stream reaching the core is a foreground point cloud with the robot's own points
-//! removed, so "no points in the ghost's region" cannot tell free space from space the arm
-//! occludes (the very case that loses people); free-space evidence needs per-ray depth
-//! beyond the region, which the core does not receive.
+//! - an operator reset with every required camera fresh (the controller calls [`Ghosts::reset`]);
+//! - a depth camera that may clear ghosts sees the ghost's whole region free: every ray
+//!   through it returns beyond it (`free_space.rs` decides, [`Ghosts::drop_seen_free`] drops).
+//!   The foreground point cloud cannot tell free space from space the arm occludes; that rule
+//!   uses the frame's range image, which counts every return.
 
 use std::collections::BTreeSet;
 
@@ -109,6 +107,8 @@ pub struct GhostCounts {
     pub left_view: u64,
     /// Cleared by an operator reset.
     pub reset: u64,
+    /// Seen free by a depth camera (`free_space.rs`).
+    pub seen_free: u64,
 }
 
 /// The ghosts of every camera, and what each camera last showed.
@@ -254,6 +254,13 @@ impl Ghosts {
             last_seen: lost.t,
             known,
         });
+    }
+
+    /// Drops every ghost that a depth camera saw free (`free_space.rs` decides).
+    pub fn drop_seen_free(&mut self, mut seen_free: impl FnMut(&Ghost) -> bool) {
+        let before = self.ghosts.len();
+        self.ghosts.retain(|g| !seen_free(g));
+        self.counts.seen_free += (before - self.ghosts.len()) as u64;
     }
 
     /// An operator reset with the cell in view: every ghost goes.

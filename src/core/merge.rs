@@ -122,8 +122,15 @@ fn cameras(a: &[CameraRequirement], b: &[CameraRequirement]) -> Vec<CameraRequir
                 timeout: x.timeout.min(y.timeout),
                 // A view drops ghosts: merged, only an unchanged one keeps doing so.
                 view: if x.view == y.view { y.view } else { None },
+                // Depth evidence drops ghosts too: merged, only where both configs allow it.
+                clears_ghosts: x.clears_ghosts && y.clears_ghosts,
             },
-            None => y.clone(),
+            // A camera only the new config has watches more of the cell (tighter), but its
+            // depth evidence waits for the new config itself.
+            None => CameraRequirement {
+                clears_ghosts: false,
+                ..y.clone()
+            },
         })
         .collect();
     out.extend(
@@ -151,5 +158,38 @@ pub fn most_restrictive(old: &CoreConfig, new: &CoreConfig) -> CoreConfig {
             (Some(a), Some(b)) => Some(a.min(b)),
             _ => None,
         },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cam(id: &str, clears_ghosts: bool) -> CameraRequirement {
+        CameraRequirement {
+            id: id.into(),
+            required: true,
+            timeout: std::time::Duration::from_millis(100),
+            view: None,
+            clears_ghosts,
+        }
+    }
+
+    #[test]
+    fn depth_clears_ghosts_in_a_merge_only_where_both_configs_let_it() {
+        let merged = cameras(
+            &[cam("a", true), cam("b", false), cam("c", true)],
+            &[
+                cam("a", true),
+                cam("b", true),
+                cam("c", false),
+                cam("d", true),
+            ],
+        );
+        let got: Vec<(&str, bool)> = merged
+            .iter()
+            .map(|c| (c.id.as_str(), c.clears_ghosts))
+            .collect();
+        assert_eq!(got, [("a", true), ("b", false), ("c", false), ("d", false)]);
     }
 }

@@ -20,6 +20,7 @@ pub mod config;
 mod controller;
 pub mod eval;
 pub mod faults;
+pub mod free_space;
 pub mod fusion;
 pub mod ghosts;
 pub mod input;

@@ -95,6 +95,7 @@ fn config(tight: bool) -> CoreConfig {
         required: false,
         timeout: std::time::Duration::from_millis(100),
         view: None,
+        clears_ghosts: false,
     });
     cfg
 }

@@ -54,6 +54,7 @@ pub(crate) fn core_config(safety_toml: &str) -> CoreConfig {
             required: true,
             timeout: Duration::from_millis(100),
             view: None,
+            clears_ghosts: false,
         }],
         Some(0.05),
     )
@@ -472,4 +473,65 @@ fn a_foreign_motion_the_link_finds_while_stopped_is_stop_not_effective_until_a_r
         frame(seq + 1, Time::from_millis(t + 20), vec![]),
     );
     assert_ne!(c.state().name(), "fault", "a reset releases it");
+}
+
+/// Ghost rule (c) in the controller: a depth frame that sees a ghost's region free drops it
+/// only from a camera the config lets clear ghosts, and only when the frame is accepted and
+/// fresh.
+#[test]
+fn depth_free_space_drops_a_ghost_only_from_an_opted_in_camera_and_a_fresh_frame() {
+    use crate::core::PointCloudObservation;
+    use crate::perception::extrinsics::Extrinsics;
+    use crate::perception::range_image::RangeImage;
+    // A Kinect at (4, 0, 1.2) m looking along -x, 3 m from the person; every ray returns from
+    // a wall 4.5 m away.
+    let pose = Extrinsics::from_euler_xyz_deg([4.0, 0.0, 1.2], 0.0, -90.0, 90.0)
+        .unwrap_or_else(|e| panic!("{e}"));
+    let k = crate::protocol::sensor::Intrinsics {
+        fx: 365.46 / 16.0,
+        fy: 365.46 / 16.0,
+        cx: 254.88 / 16.0,
+        cy: 205.40 / 16.0,
+    };
+    let clear = RangeImage::filled(&pose, &k, 32, 26, 4500);
+    let cloud = |seq: u64, t_ms: u64| {
+        Input::PointCloud(PointCloudObservation {
+            camera_id: "cam0".into(),
+            epoch: 0,
+            seq,
+            t_capture: Time::from_millis(t_ms),
+            points: Vec::new(),
+            free_space: Some(Box::new(clear.clone())),
+        })
+    };
+    let lost = |opted_in: bool| {
+        let mut cfg = core_config(SAFETY_TOML);
+        cfg.cameras[0].clears_ghosts = opted_in;
+        let mut c = Controller::new(cfg, Time::ZERO);
+        c.handle_input(Time::from_millis(10), robot());
+        c.handle_input(
+            Time::from_millis(20),
+            frame(1, Time::from_millis(20), vec![standing(1, 1.0, 0.0, false)]),
+        );
+        c.handle_input(
+            Time::from_millis(40),
+            frame(2, Time::from_millis(40), vec![]),
+        );
+        assert_eq!(c.snapshot().ghosts.len(), 1, "the lost body is a ghost");
+        c
+    };
+    let mut c = lost(false);
+    c.handle_input(Time::from_millis(50), cloud(1, 50));
+    assert_eq!(c.snapshot().ghosts.len(), 1, "a camera not opted in");
+    let mut c = lost(true);
+    // Stale on arrival (timeout 100 ms): no evidence.
+    c.handle_input(Time::from_millis(200), cloud(1, 50));
+    assert_eq!(c.snapshot().ghosts.len(), 1, "a stale frame");
+    // Fresh, but its sequence number is not newer than the (stale) frame's: ignored.
+    c.handle_input(Time::from_millis(210), cloud(1, 205));
+    assert_eq!(c.snapshot().ghosts.len(), 1, "an out-of-order frame");
+    let mut c = lost(true);
+    c.handle_input(Time::from_millis(50), cloud(1, 50));
+    assert!(c.snapshot().ghosts.is_empty(), "seen free: dropped");
+    drain(&mut c);
 }

@@ -27,7 +27,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::protocol::sensor::{DepthEncoding, DepthFrame};
+use crate::protocol::sensor::{DepthEncoding, DepthFrame, Intrinsics};
 
 use super::depth::{PixelCentre, RayTable};
 use super::extrinsics::Extrinsics;
@@ -168,6 +168,44 @@ impl RangeImage {
         Self::from_depth(rays, frame.header.encoding?, frame.payload, pose)
     }
 
+    /// A range image of `cols` × `rows` cells with coarse intrinsics `k` (in cells), seen from
+    /// `pose`, every cell holding `value` (synthetic evidence for scenarios and tests; add
+    /// returns with [`RangeImage::add_return`]).
+    pub fn filled(pose: &Extrinsics, k: &Intrinsics, cols: u32, rows: u32, value: u16) -> Self {
+        let m = pose.camera_to_world.to_homogeneous();
+        RangeImage {
+            rotation: std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)])),
+            translation: [m[(0, 3)], m[(1, 3)], m[(2, 3)]],
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+            cols,
+            rows,
+            nearest_mm: vec![value; cols as usize * rows as usize],
+        }
+    }
+
+    /// Records a return from world point `p` as a frame would: its cell's nearest depth
+    /// becomes at most its depth (an unknown cell stays unknown; a point below the floor clip,
+    /// behind the camera or outside the image changes nothing).
+    pub fn add_return(&mut self, p: [f64; 3]) {
+        if p[2] < FLOOR_CLIP_M {
+            return;
+        }
+        let c = self.to_camera(p);
+        let Some((col, row)) = self.cell_of(c) else {
+            return;
+        };
+        let d = (c[2] * 1e3).floor().clamp(1.0, f64::from(ONLY_FLOOR - 1)) as u16;
+        let i = row as usize * self.cols as usize + col as usize;
+        if let Some(n) = self.nearest_mm.get_mut(i)
+            && *n != UNKNOWN
+        {
+            *n = (*n).min(d);
+        }
+    }
+
     /// The cell `(col, row)` of a camera-frame point in front of the camera, if inside.
     pub fn cell_of(&self, c: [f64; 3]) -> Option<(u32, u32)> {
         if c[2].is_nan() || c[2] <= 0.0 {
@@ -203,7 +241,6 @@ impl RangeImage {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::protocol::sensor::Intrinsics;
 
     const K: Intrinsics = Intrinsics {
         fx: 365.46,

@@ -71,6 +71,7 @@ fn core_config(law: &str) -> CoreConfig {
             required: true,
             timeout: Duration::from_secs(100_000),
             view: None,
+            clears_ghosts: false,
         }],
         Some(0.05),
     )

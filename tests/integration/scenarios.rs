@@ -22,6 +22,8 @@ use cellguard::core::{
 use cellguard::geometry::{self, GeometryConfig, GeometryConfigRaw, HumanModel, RobotGeometry};
 use cellguard::kinematics::RobotModel;
 use cellguard::perception::extrinsics::Extrinsics;
+use cellguard::perception::range_image::RangeImage;
+use cellguard::protocol::sensor::Intrinsics;
 use serde::Deserialize;
 
 // ---- scenario file format ---------------------------------------------------------------
@@ -67,6 +69,9 @@ struct CameraSpec {
     /// The camera's view for the ghost rule "lost at the side edge of that camera's view"
     /// (`[[cameras]] fov_edge_margin_deg` in a daemon config); frames stay world-frame.
     view: Option<ViewSpec>,
+    /// Its depth frames' free space may drop ghosts (`[cameras.depth] clears_ghosts`).
+    #[serde(default)]
+    clears_ghosts: bool,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -200,11 +205,46 @@ struct EventSpec {
     /// `cloud`: points.
     #[serde(default)]
     points: Vec<[f32; 3]>,
+    /// `cloud`: the frame's free-space evidence (a camera with `clears_ghosts`).
+    free_space: Option<FreeSpaceSpec>,
     /// `config`: the new `[safety]` section (and optionally new cameras).
     safety: Option<SafetyConfigRaw>,
     /// `findings`: what the robot link finds wrong (replaces the previous set).
     findings: Option<Vec<RobotFinding>>,
     cameras: Option<Vec<CameraSpec>>,
+}
+
+/// A depth frame's range image as a Kinect v2 (512 × 424, 16-pixel cells) at a pose would
+/// make it: every ray returns at `far_mm` (0: no return), except where `returns` (world points:
+/// the arm, a person) are nearer.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FreeSpaceSpec {
+    /// Camera position, m.
+    at: [f64; 3],
+    /// Intrinsic XYZ Euler angles, degrees (as `[cameras.pose]`).
+    euler_deg: [f64; 3],
+    far_mm: u16,
+    #[serde(default)]
+    returns: Vec<[f64; 3]>,
+}
+
+impl FreeSpaceSpec {
+    fn image(&self) -> Result<RangeImage, String> {
+        let [a, b, g] = self.euler_deg;
+        let pose = Extrinsics::from_euler_xyz_deg(self.at, a, b, g).map_err(|e| e.to_string())?;
+        let k = Intrinsics {
+            fx: 365.46 / 16.0,
+            fy: 365.46 / 16.0,
+            cx: 254.88 / 16.0,
+            cy: 205.40 / 16.0,
+        };
+        let mut img = RangeImage::filled(&pose, &k, 32, 26, self.far_mm);
+        for p in &self.returns {
+            img.add_return(*p);
+        }
+        Ok(img)
+    }
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -248,6 +288,7 @@ fn core_config(
                         horizontal_fov_deg: v.horizontal_fov_deg,
                         edge_margin_deg: v.edge_margin_deg,
                     }),
+                    clears_ghosts: c.clears_ghosts,
                 })
                 .collect(),
             Some(margin),
@@ -703,7 +744,10 @@ fn event_input(
             seq: e.seq.ok_or("cloud needs seq")?,
             t_capture: Time::from_millis(e.capture_ms.unwrap_or(e.t_ms)),
             points: e.points.clone(),
-            free_space: None,
+            free_space: match &e.free_space {
+                Some(spec) => Some(Box::new(spec.image()?)),
+                None => None,
+            },
         }),
         "config" => {
             let safety = e.safety.as_ref().ok_or("config needs safety")?;

@@ -7,6 +7,7 @@
 use super::Controller;
 use crate::core::config::CoreConfig;
 use crate::core::faults::IgnoreReason;
+use crate::core::free_space;
 use crate::core::input::{CameraObservation, PointCloudObservation, RobotStatus};
 use crate::core::output::{Alarm, Output};
 use crate::core::reconfig;
@@ -15,12 +16,24 @@ use crate::core::time::Time;
 use crate::core::track::FrameVerdict;
 
 impl Controller {
-    /// A point cloud: to its camera's track.
-    pub(super) fn on_cloud(&mut self, now: Time, obs: PointCloudObservation) {
+    /// A point cloud: to its camera's track; its free-space evidence, from a camera that may
+    /// clear ghosts, to the ghosts (`free_space.rs`).
+    pub(super) fn on_cloud(&mut self, now: Time, mut obs: PointCloudObservation) {
         match self.camera_index(&obs.camera_id) {
             Some(i) => {
+                let (free, t) = (obs.free_space.take(), obs.t_capture);
                 let v = self.cameras[i].offer_cloud(obs, now);
                 self.count_verdict(v);
+                // Ghost rule (c): only a camera the config lets clear ghosts, only from an
+                // accepted frame that is fresh.
+                if let Some(image) = free
+                    && v == FrameVerdict::Accepted
+                    && self.cameras[i].req.clears_ghosts
+                    && self.cameras[i].fresh_cloud(now).is_some()
+                {
+                    let persistence = &self.cfg.safety.persistence;
+                    free_space::on_free_space(&mut self.ghosts, &image, t, persistence);
+                }
             }
             None => self.ignore(IgnoreReason::UnknownCamera),
         }

@@ -290,6 +290,7 @@ impl CameraConfig {
                 horizontal_fov_deg: self.fov_deg[0],
                 edge_margin_deg: m,
             }),
+            clears_ghosts: self.depth.clears_ghosts,
         }
     }
 }
