@@ -445,12 +445,14 @@ pub fn iso_search(
             // A pair that keeps S_p at the current best fraction cannot lower it (S_p is
             // non-decreasing in f, so its largest fraction is at least `best`): one S_p
             // instead of the bisection's thirty.
-            if s_p(t_s_best, v, best).is_some_and(|s| s <= d - margin_m) {
+            let s_best = s_p(t_s_best, v, best);
+            if s_best.is_some_and(|s| s <= d - margin_m) {
                 return;
             }
             // `None`: even standing still does not keep S_p; the robot must stop. The search
-            // goes on at f = 0 so every violated pair is exported.
-            let f = law::max_fraction(iso, &arm, v, d - margin_m);
+            // goes on at f = 0 so every violated pair is exported. (`max_fraction` of a pair
+            // that does not fit at `best`: a few S_p, and none once `best` is 0.)
+            let f = law::max_fraction_below(iso, &arm, v, d - margin_m, best, s_best);
             if f.is_none() {
                 stop = true;
             }

@@ -209,6 +209,85 @@ pub fn max_fraction(
     Some(lo)
 }
 
+/// The grid of [`max_fraction`]'s results: its bisection over [0, 1] returns a multiple of
+/// 2⁻³⁰ (every midpoint is one, exactly).
+const FRACTION_GRID: f64 = 1.0 / (1u64 << FRACTION_STEPS) as f64;
+
+/// [`max_fraction`] of a pair already known not to fit at `below` in (0, 1]: `s_below` is its
+/// S_p there (`None`: beyond the stopping model), the caller's own check. The same result,
+/// found with a handful of S_p evaluations instead of thirty-two; the ISO search calls it for
+/// the pairs that lower its best fraction.
+///
+/// Why the same: S_p is non-decreasing in `f` (to the bit, not only in exact arithmetic: every
+/// term is a sum, product or maximum of non-negative terms that are non-decreasing in `f`, and
+/// rounding is monotone; the search's pruning relies on the same property). So the bisection
+/// of [`max_fraction`] ends with the largest multiple of 2⁻³⁰ whose S_p fits, and no multiple
+/// at or above `below` fits. This search keeps the same bracket (the lower end fits, the upper
+/// does not) on the same grid and ends when it is one grid step wide, at that same multiple;
+/// it only picks its probes by false position (the Illinois variant, with a bisection step
+/// whenever two probes in a row failed to halve the bracket), which for the nearly linear S_p
+/// takes a few steps. A `below` of 0 does not fit, so neither does anything: `None`.
+pub fn max_fraction_below(
+    iso: &Iso15066,
+    arm: &ArmMotion,
+    v_toward_full: f64,
+    separation_m: f64,
+    below: f64,
+    s_below: Option<f64>,
+) -> Option<f64> {
+    if below == 0.0 {
+        return None;
+    }
+    if !(below > 0.0 && below <= 1.0) {
+        return max_fraction(iso, arm, v_toward_full, separation_m);
+    }
+    let s_at = |k: u64| pair_protective_distance(iso, arm, v_toward_full, k as f64 * FRACTION_GRID);
+    // `max_fraction`'s first test, the same arithmetic.
+    let s0 = s_at(0).filter(|s| *s <= separation_m)?;
+    // Bracket on the grid: `lo` fits, `hi` does not (`hi` at or above `below`); with the
+    // excess S_p - separation at each end for the false-position probes.
+    let (mut lo, mut g_lo) = (0u64, s0 - separation_m);
+    let mut hi = (below / FRACTION_GRID).ceil() as u64;
+    let mut g_hi = s_below.map_or(f64::INFINITY, |s| s - separation_m);
+    let mut last_moved_lo: Option<bool> = None;
+    let mut stale = 0u32;
+    let mut width_ref = hi - lo;
+    while hi - lo > 1 {
+        let width = hi - lo;
+        let k = if stale < 2 && g_hi.is_finite() && g_hi > g_lo {
+            let t = -g_lo / (g_hi - g_lo);
+            (lo + (t * width as f64) as u64).clamp(lo + 1, hi - 1)
+        } else {
+            lo + width / 2
+        };
+        match s_at(k) {
+            Some(s) if s <= separation_m => {
+                lo = k;
+                g_lo = s - separation_m;
+                if last_moved_lo == Some(true) {
+                    g_hi *= 0.5;
+                }
+                last_moved_lo = Some(true);
+            }
+            s => {
+                hi = k;
+                g_hi = s.map_or(f64::INFINITY, |s| s - separation_m);
+                if last_moved_lo == Some(false) {
+                    g_lo *= 0.5;
+                }
+                last_moved_lo = Some(false);
+            }
+        }
+        if 2 * (hi - lo) <= width_ref + 1 {
+            width_ref = hi - lo;
+            stale = 0;
+        } else {
+            stale += 1;
+        }
+    }
+    Some(lo as f64 * FRACTION_GRID)
+}
+
 /// The highest robot speed toward the person (m/s) that keeps `S_p(v) <= separation`, or `None`
 /// when even standing still does not (the robot must stop). `S_p` is non-decreasing in `v`.
 pub fn max_robot_speed(iso: &Iso15066, separation_m: f64) -> Option<f64> {
@@ -404,6 +483,67 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    fn table() -> StoppingModel {
+        StoppingModel::Table(vec![
+            StoppingRow {
+                speed_mps: 0.25,
+                time_s: 0.2,
+                distance_m: 0.03,
+            },
+            StoppingRow {
+                speed_mps: 1.0,
+                time_s: 0.45,
+                distance_m: 0.23,
+            },
+            StoppingRow {
+                speed_mps: 2.0,
+                time_s: 0.7,
+                distance_m: 0.6,
+            },
+        ])
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(2000))]
+
+        /// The ISO search's shortcut for a pair that does not fit at its best fraction so far
+        /// returns exactly what the bisection returns, for both stopping models (the table's
+        /// top speed is within reach, so S_p is `None` for the fast fractions).
+        #[test]
+        fn max_fraction_below_equals_the_bisection(
+            use_table in proptest::bool::ANY,
+            accel in proptest::sample::select(vec![0.0, 1.0, 2.0]),
+            assumed in proptest::sample::select(vec![0.0, 0.5, 1.0]),
+            omega in 0.0f64..3.0,
+            v_arm in 0.0f64..2.5,
+            v in 0.0f64..2.5,
+            separation in 0.0f64..4.0,
+            below_kind in 0u8..4,
+            below_x in 0.0f64..1.0,
+            below_k in 0u64..(1u64 << FRACTION_STEPS),
+        ) {
+            let mut p = iso(if use_table { table() } else { decel(2.0) });
+            p.robot_acceleration_mps2 = accel;
+            p.assumed_robot_speed_mps = assumed;
+            let a = arm(omega, v_arm);
+            let below = match below_kind {
+                0 => below_x,
+                1 => below_k as f64 * FRACTION_GRID,
+                2 => 1.0,
+                _ => 0.0,
+            };
+            let s_below = pair_protective_distance(&p, &a, v, below);
+            // The precondition: the pair does not fit at `below`.
+            if s_below.is_some_and(|s| s <= separation) {
+                return Ok(());
+            }
+            let fast = max_fraction_below(&p, &a, v, separation, below, s_below);
+            let exact = max_fraction(&p, &a, v, separation);
+            proptest::prop_assert_eq!(fast, exact);
+            proptest::prop_assert!(exact.is_none_or(|f| f < below));
         }
     }
 
