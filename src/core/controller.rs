@@ -7,16 +7,27 @@
 //!    describes) must stay inside the stop's envelope (`supervise.rs`), then the fault
 //!    condition of the inputs, a stop that is not effective first (`faults.rs`);
 //! 3. the separation law over the fresh data (`eval.rs`, `fusion.rs`, `law.rs`);
-//! 4. the latches advance with this cycle's evidence (`latch.rs`): fault, separation, pose
-//!    (raised hands: `pose.rs`);
+//! 4. the latches (`latch.rs`: `Latches`) advance with this cycle's evidence: implausible
+//!    data, the fault, the separation (`eval.rs`), the pose (raised hands: `pose.rs`);
 //! 5. the lifecycle [`Phase`] (the first start);
 //! 6. [`decide`](Controller::decide) the state (pure priority) and
 //!    [`transition`](Controller::transition) to it (outputs, the stop);
 //! 7. the speed ramp (`ramp.rs`).
 //!
-//! Deadlines are derived from the state on each call and named ([`Timer`], `timer.rs`). See
-//! `docs/safety.md` for the rules and the hazards they cover, and `docs/ARCHITECTURE.md` for
-//! where new rules plug in.
+//! Deadlines are derived from the state on each call and named ([`Timer`], `timer.rs`).
+//!
+//! The contract with the shell (quinn-proto's shape), in calling order:
+//! - [`new`](Controller::new), then [`restore_latches`](Controller::restore_latches) with what
+//!   the state file kept (when there is one), then drain [`poll_output`](Controller::poll_output);
+//! - for each input, [`handle_input`](Controller::handle_input); when nothing arrives by
+//!   [`poll_timeout`](Controller::poll_timeout), [`handle_timeout`](Controller::handle_timeout);
+//!   after either, drain `poll_output` and re-read `poll_timeout`;
+//! - the queries ([`state`](Controller::state), [`snapshot`](Controller::snapshot), ...) show
+//!   the last cycle; `Input::ShutdownRequested` ends it, every call after is a no-op.
+//!
+//! What each input does before the cycle is `controller/intake.rs`; the operator reset and
+//! start, `controller/reset.rs`. See `docs/safety.md` for the rules and the hazards they
+//! cover, and `docs/ARCHITECTURE.md` for where new rules plug in.
 
 use std::collections::{BTreeMap, VecDeque};
 
@@ -29,7 +40,6 @@ use super::latch::{Evidence, LatchKind, Latches, PersistedLatch};
 use super::output::{Alarm, Output, ResetSource, RobotCommand};
 use super::pose::RaisedHands;
 use super::ramp::SpeedRamp;
-use super::reconfig;
 use super::reset_button::ResetButton;
 use super::snapshot::{self, CoreSnapshot, EventRecord};
 use super::state::{Cause, SafetyState, SpeedLimit, StateName};
@@ -122,7 +132,9 @@ impl Controller {
         c
     }
 
-    /// Restores the latches the state file kept (call right after `new`, before any input).
+    /// Restores the latches the state file kept. Call it once, right after `new` and before
+    /// any input (a latch restored later is armed at that later time), then drain
+    /// `poll_output`: it announces the restored list (`Output::LatchesChanged`).
     /// Hazard (F5): a crash or restart releasing a latched stop. Every restored latch is held
     /// and released only by an operator reset, whatever the policy. `lost` (the state file of
     /// a host that had one is missing, unreadable or corrupt) latches a fault of its own.
@@ -131,13 +143,15 @@ impl Controller {
         self.announce_latches();
     }
 
-    /// The latches that need an operator reset now (what the state file must hold).
+    /// The latches that need an operator reset now (what the state file must hold). The
+    /// shell need not poll it: every change of this list is an `Output::LatchesChanged`.
     #[must_use]
     pub fn manual_latches(&self) -> Vec<PersistedLatch> {
         self.latches.manual(&self.cfg.safety)
     }
 
-    /// Whether the robot waits for an operator start (the start interlock).
+    /// Whether the robot waits for an operator start (the start interlock): an operator reset
+    /// now would give it. As of the last cycle, like every query.
     #[must_use]
     pub fn awaiting_operator_start(&self) -> bool {
         self.phase == Phase::Startup && !self.start_permitted()
@@ -147,7 +161,8 @@ impl Controller {
         self.start_given || self.cfg.safety.restart.daemon_start == ResetPolicy::Auto
     }
 
-    /// The current state.
+    /// The state the last cycle entered. It changes only inside `handle_input` /
+    /// `handle_timeout`, and each change is also an `Output::StateChanged`.
     #[must_use]
     pub fn state(&self) -> &SafetyState {
         &self.state
@@ -159,7 +174,8 @@ impl Controller {
         self.phase
     }
 
-    /// The configuration in force (a deferred loosening change is not in it yet).
+    /// The configuration in force (a deferred loosening change is not in it yet; it enters at
+    /// the start of a cycle, with `Alarm::ConfigApplied`).
     #[must_use]
     pub fn config(&self) -> &CoreConfig {
         &self.cfg
@@ -279,7 +295,8 @@ impl Controller {
         self.step(now);
     }
 
-    /// Everything `/api/status` needs from the core.
+    /// Everything `/api/status` needs from the core, as of the last cycle (building it
+    /// changes nothing in the core).
     #[must_use]
     pub fn snapshot(&self) -> CoreSnapshot {
         snapshot::build(self.view())
@@ -301,20 +318,6 @@ impl Controller {
             latches: &self.latches,
             awaiting_operator_start: self.awaiting_operator_start(),
             ghosts: self.ghosts.list(),
-        }
-    }
-
-    /// A deferred (loosening) config applies once the robot is stopped or the hazard is gone,
-    /// and never while a latch waits for an operator reset. Hazard (F7): a file save releasing
-    /// a latched stop (the pose stop disabled, or its restart policy made `auto`); the reset
-    /// must be a deliberate action at the cell.
-    fn maybe_apply_pending(&mut self) {
-        if reconfig::may_apply_pending(&self.state)
-            && self.manual_latches().is_empty()
-            && let Some(cfg) = self.pending.take()
-        {
-            self.install(*cfg);
-            self.outputs.push_back(Output::Alarm(Alarm::ConfigApplied));
         }
     }
 
@@ -374,9 +377,10 @@ impl Controller {
             .observe(LatchKind::Implausible, implausible, now, safety);
         let fault = self.latches.fault_evidence(fault, safety);
         self.latches.observe(LatchKind::Fault, fault, now, safety);
-        let separation = self.separation_evidence();
+        let separation =
+            eval::separation_evidence(self.eval.as_ref(), &safety.law, &self.cameras, now);
         self.latches
-            .observe(LatchKind::Separation, separation, now, &self.cfg.safety);
+            .observe(LatchKind::Separation, separation, now, safety);
         let pose = self.raised.latch_evidence(
             self.cfg.safety.pose_stop.as_ref(),
             self.latches.get(LatchKind::Pose),
@@ -436,12 +440,6 @@ impl Controller {
         }
     }
 
-    /// The separation latch's evidence (`eval::separation_evidence`).
-    fn separation_evidence(&self) -> Evidence {
-        let law = &self.cfg.safety.law;
-        eval::separation_evidence(self.eval.as_ref(), law, &self.cameras, self.now)
-    }
-
     /// Emits `LatchesChanged` when the set of latches needing a reset changed.
     fn announce_latches(&mut self) {
         if let Some(latches) = self.latches.announce(&self.cfg.safety) {
@@ -454,32 +452,18 @@ impl Controller {
     /// start; then the latched stops (pose before separation: the person asked for it); then
     /// the law's speed.
     fn decide(&self, now: Time) -> SafetyState {
-        if let Some(f) = self.latches.get(LatchKind::Implausible) {
-            return SafetyState::Fault {
-                cause: f.cause.clone(),
-                since: f.since,
-            };
-        }
-        if let Some(f) = self.latches.get(LatchKind::Fault) {
-            return SafetyState::Fault {
-                cause: f.cause.clone(),
-                since: f.since,
-            };
+        for kind in [LatchKind::Implausible, LatchKind::Fault] {
+            if let Some(latch) = self.latches.get(kind) {
+                return latch.state();
+            }
         }
         if self.phase == Phase::Startup {
             return SafetyState::Startup;
         }
-        if let Some(p) = self.latches.get(LatchKind::Pose) {
-            return SafetyState::PoseStop {
-                cause: p.cause.clone(),
-                since: p.since,
-            };
-        }
-        if let Some(s) = self.latches.get(LatchKind::Separation) {
-            return SafetyState::MonitoredStop {
-                cause: s.cause.clone(),
-                since: s.since,
-            };
+        for kind in [LatchKind::Pose, LatchKind::Separation] {
+            if let Some(latch) = self.latches.get(kind) {
+                return latch.state();
+            }
         }
         match &self.eval {
             Some(e) if e.allowed >= 1.0 => SafetyState::Normal,

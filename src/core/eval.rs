@@ -75,6 +75,7 @@ impl Evaluation {
 /// progress towards a resume). Clearance needs fresh frames from every required camera (and
 /// from some camera at all): stale or missing data never advances the resume timer, so after
 /// a camera fault a full resume delay of fresh evidence is needed.
+#[must_use]
 pub fn separation_evidence(
     eval: Option<&Evaluation>,
     law: &Law,

@@ -18,6 +18,7 @@ use super::track::{CameraTrack, RobotTrack};
 /// Implausible data, robot first: its own latch, released only by an operator reset
 /// (`[safety.restart] implausible_data` is always `manual`). Faults at any time, also before
 /// the first start.
+#[must_use]
 pub fn implausible(cameras: &[CameraTrack], robot: &RobotTrack) -> Option<Cause> {
     if let Some(reason) = robot.implausible {
         return Some(Cause::ImplausibleRobot { reason });
@@ -33,6 +34,7 @@ pub fn implausible(cameras: &[CameraTrack], robot: &RobotTrack) -> Option<Cause>
 /// The first active stale-or-missing fault condition, in priority order (implausible data is
 /// [`implausible`]'s). Before the first start (`started` false) missing inputs are `startup`,
 /// not a fault.
+#[must_use]
 pub fn condition(
     cfg: &CoreConfig,
     cameras: &[CameraTrack],
@@ -88,6 +90,7 @@ pub fn condition(
 /// Whether every input the first start needs is there: the link up, a fresh robot state,
 /// every required camera fresh and at least one camera fresh. Hazard: an unexpected start on
 /// partial data.
+#[must_use]
 pub fn all_inputs_ready(
     cfg: &CoreConfig,
     cameras: &[CameraTrack],

@@ -11,7 +11,7 @@
 //!
 //! Invariants:
 //! - A latch is released only by `observe` (`Clear` evidence held for the release delay) or by
-//!   an accepted operator reset ([`Latches::release_by_reset`], after the controller found
+//!   an accepted operator reset (`Latches::release_by_reset`, after the controller found
 //!   every latch that waits for a reset with `Clear` [`ResetEvidence`] at that moment: all or
 //!   nothing). Nothing else drops a latch.
 //! - `Unknown` evidence (a hysteresis band, or the camera that saw the cause is not fresh)
@@ -25,11 +25,11 @@ use std::time::Duration;
 use serde::{Deserialize, Serialize};
 
 use super::config::{ResetPolicy, SafetyConfig};
-use super::state::Cause;
+use super::state::{Cause, SafetyState};
 use super::time::Time;
 
 /// Which protective rule a latch belongs to. New latched rules (a start interlock, a stop that
-/// was not effective) add a variant here and a slot in [`Latches`].
+/// was not effective) add a variant here and a slot in `Latches`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum LatchKind {
@@ -232,7 +232,20 @@ impl Latch {
         None
     }
 
+    /// The state this latch holds the core in: `fault` for implausible data and faults,
+    /// `pose_stop`, `monitored_stop`; since the latch was armed, with its cause.
+    #[must_use]
+    pub fn state(&self) -> SafetyState {
+        let (cause, since) = (self.cause.clone(), self.since);
+        match self.kind {
+            LatchKind::Implausible | LatchKind::Fault => SafetyState::Fault { cause, since },
+            LatchKind::Pose => SafetyState::PoseStop { cause, since },
+            LatchKind::Separation => SafetyState::MonitoredStop { cause, since },
+        }
+    }
+
     /// When the latch releases if its cause stays clear (`None` unless it is clearing).
+    #[must_use]
     pub fn release_deadline(&self, release: Release) -> Option<Time> {
         match (self.phase, release) {
             (LatchPhase::Clearing { since }, Release::AfterClear(delay)) => {
@@ -299,6 +312,7 @@ impl Latches {
     /// How the latch of `kind` is released under `safety.restart`. A restored latch always
     /// needs an operator reset. A fault latch follows its current cause, so its class is that
     /// cause's (camera or robot fault).
+    #[must_use]
     pub(super) fn release(&self, kind: LatchKind, safety: &SafetyConfig) -> Release {
         if self.restored.contains(&kind) {
             return Release::OperatorReset;
@@ -337,6 +351,7 @@ impl Latches {
     /// that cause while a later one would be released automatically: a stop that did not
     /// bite, followed by the robot state going stale, must not become a fault that clears by
     /// itself once the data is back (no latched stop is released by a timeout).
+    #[must_use]
     pub(super) fn fault_evidence(&self, fault: Option<Cause>, safety: &SafetyConfig) -> Evidence {
         let policy = &safety.restart;
         match (&self.fault, fault) {
@@ -362,6 +377,7 @@ impl Latches {
     }
 
     /// The latches that need an operator reset now (what the state file must hold).
+    #[must_use]
     pub(super) fn manual(&self, safety: &SafetyConfig) -> Vec<PersistedLatch> {
         self.iter()
             .filter(|l| self.release(l.kind, safety) == Release::OperatorReset)
@@ -398,6 +414,7 @@ impl Latches {
 
     /// The latches needing an operator reset, when that list changed since it was last
     /// announced (the shell persists it: `Output::LatchesChanged`).
+    #[must_use]
     pub(super) fn announce(&mut self, safety: &SafetyConfig) -> Option<Vec<PersistedLatch>> {
         let now = self.manual(safety);
         (now != self.announced).then(|| {

@@ -106,6 +106,7 @@ impl RaisedHands {
     /// The pose latch's evidence this cycle, under the rule in force (`None`: switched off)
     /// with the latch as it is (`None`: not set). Raised hands seen only by a camera that
     /// went stale no longer count as seen.
+    #[must_use]
     pub fn latch_evidence(
         &mut self,
         pose: Option<&PoseStop>,
@@ -127,6 +128,7 @@ impl RaisedHands {
 
     /// Evidence for arming the pose latch: the earliest hand raised for at least the hold
     /// time, else `Clear`.
+    #[must_use]
     pub fn arming(&self, pose: &PoseStop, now: Time) -> Evidence {
         self.raised
             .values()
@@ -139,6 +141,7 @@ impl RaisedHands {
 
     /// Evidence for releasing a pose latch armed by `cause`: a raised hand on a fresh camera
     /// holds it; so does a stale camera that saw the raised hand (it cannot see it go down).
+    #[must_use]
     pub fn holding(&self, cause: &Cause, cameras: &[CameraTrack], now: Time) -> Evidence {
         match self.reset_evidence(cause, cameras, now) {
             ResetEvidence::Clear => Evidence::Clear,
@@ -147,6 +150,7 @@ impl RaisedHands {
     }
 
     /// What an operator reset of a pose latch armed by `cause` would see now.
+    #[must_use]
     pub fn reset_evidence(
         &self,
         cause: &Cause,

@@ -23,6 +23,7 @@ pub struct Offer {
 }
 
 /// Splits a new config into what applies now and what waits.
+#[must_use]
 pub fn offer(active: &CoreConfig, new: CoreConfig) -> Offer {
     let merged = merge::most_restrictive(active, &new);
     let new_is_no_looser = merged == new;
@@ -41,12 +42,14 @@ pub fn offer(active: &CoreConfig, new: CoreConfig) -> Offer {
 
 /// Whether a pending (loosening) config may apply now: the robot is stopped, or the cell is
 /// clear (`normal`: nothing limits the speed).
+#[must_use]
 pub fn may_apply_pending(state: &SafetyState) -> bool {
     !state.is_moving() || matches!(state, SafetyState::Normal)
 }
 
 /// The camera tracks for `cfg`: existing tracks kept by id (with the new requirement), new
 /// cameras start without data.
+#[must_use]
 pub fn carry_tracks(mut old: Vec<CameraTrack>, cfg: &CoreConfig) -> Vec<CameraTrack> {
     cfg.cameras
         .iter()

@@ -340,6 +340,7 @@ impl CameraTrack {
 /// Whether the cameras have the cell in view at `now`: every required camera fresh, and some
 /// camera at all. Only then is "nobody there" evidence (a separation clear, persons the
 /// tracker lost gone).
+#[must_use]
 pub fn cell_in_view(cameras: &[CameraTrack], now: Time) -> bool {
     cameras.iter().all(|c| !c.req.required || c.is_fresh(now))
         && cameras.iter().any(|c| c.is_fresh(now))

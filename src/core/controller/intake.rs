@@ -1,6 +1,7 @@
 //! What each input does before the cycle runs: a camera frame to its track, the persons the
 //! tracker lost and the raised hands; a point cloud to its track; a robot sample to the robot
-//! track and the reset button; a config change to the config in force and the pending one.
+//! track and the reset button; a config change to the config in force and the pending one,
+//! which applies at the start of a later cycle (`maybe_apply_pending`, the cycle's step 1).
 //! Counted, never trusted: an input the core ignores is counted by [`IgnoreReason`] (shown in
 //! `/api/status`). Decisions are the cycle's (`controller.rs`), not made here.
 
@@ -133,6 +134,20 @@ impl Controller {
         self.cfg = cfg;
         if geometry_changed {
             self.robot.recompute(&self.cfg.robot, &self.cfg.geometry);
+        }
+    }
+
+    /// A deferred (loosening) config applies once the robot is stopped or the hazard is gone,
+    /// and never while a latch waits for an operator reset. Hazard (F7): a file save releasing
+    /// a latched stop (the pose stop disabled, or its restart policy made `auto`); the reset
+    /// must be a deliberate action at the cell.
+    pub(super) fn maybe_apply_pending(&mut self) {
+        if reconfig::may_apply_pending(&self.state)
+            && self.manual_latches().is_empty()
+            && let Some(cfg) = self.pending.take()
+        {
+            self.install(*cfg);
+            self.outputs.push_back(Output::Alarm(Alarm::ConfigApplied));
         }
     }
 }

@@ -12,12 +12,12 @@
 
 use super::Controller;
 use super::Phase;
-use crate::core::faults;
 use crate::core::latch::{Evidence, Latch, LatchKind, Release, ResetEvidence, ResetRefusal};
 use crate::core::output::{Alarm, Cleared, Output, ResetSource};
 use crate::core::reset_button::{ButtonEvent, ButtonTiming};
 use crate::core::time::Time;
 use crate::core::track;
+use crate::core::{eval, faults};
 
 impl Controller {
     /// One sample of the reset button (`reset_button.rs`): a valid press, at its release, is an
@@ -124,7 +124,12 @@ impl Controller {
             // The rule was switched off since (restored under a config without it).
             LatchKind::Pose => ResetEvidence::Clear,
             LatchKind::Separation => refused(
-                self.separation_evidence() != Evidence::Clear,
+                eval::separation_evidence(
+                    self.eval.as_ref(),
+                    &self.cfg.safety.law,
+                    &self.cameras,
+                    now,
+                ) != Evidence::Clear,
                 ResetRefusal::SeparationNotClear,
             ),
             LatchKind::Fault => refused(
