@@ -5,12 +5,14 @@
 //! Reading order: [`input`] and [`output`] (the contract with the shell), [`config`] (the
 //! `[safety]` section and [`CoreConfig`]), [`state`] (states and causes), [`law`] (the zones
 //! and ISO/TS 15066 formulas), then [`Controller`] (`controller.rs`: the map of one decision
-//! cycle) and the concerns it composes, each owning its state: [`track`] (per-source data and
-//! plausibility), [`faults`] (fault priority, readiness), [`eval`] and [`fusion`] (separation
-//! law over the fresh data), [`latch`] (one latch type: phases, evidence, release, reset),
-//! [`pose`] (raised hands), [`ramp`] (the speed ramp), [`reconfig`] and [`merge`] (config
-//! changes), [`timer`] (named deadlines), [`snapshot`] (what `/api/status` shows);
-//! [`transcript`] drives a core on simulated time (replay, scenarios, property tests). The rules
+//! cycle; what each input does before it in `controller/intake.rs`, the operator reset in
+//! `controller/reset.rs`) and the concerns it composes, each owning its state: [`track`]
+//! (per-source data and plausibility), [`faults`] (fault priority, readiness), [`eval`] and
+//! [`fusion`] (separation law over the fresh data), [`latch`] (one latch type: phases,
+//! evidence, release; the set of latches and their restart policy), [`pose`] (raised hands),
+//! [`ramp`] (the speed ramp), [`reconfig`] and [`merge`] (config changes), [`timer`] (named
+//! deadlines), [`snapshot`] (what `/api/status` shows); [`transcript`] drives a core on
+//! simulated time (replay, scenarios, property tests). The rules
 //! and the hazards they cover are in `docs/safety.md`.
 
 #![deny(clippy::disallowed_methods, clippy::disallowed_types)]

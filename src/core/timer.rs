@@ -3,7 +3,7 @@
 //! recomputed from the state on each call, so none can be forgotten or left armed; naming them
 //! lets `handle_timeout` log which one fired and a transcript say why the core woke up.
 //!
-//! A new time-driven rule adds a variant here and a line in `Controller::deadlines`.
+//! A new time-driven rule adds a variant here and a line in `Controller::poll_timer`.
 
 use super::latch::LatchKind;
 
