@@ -482,4 +482,71 @@ mod tests {
             Some(LatchPhase::AwaitingReset)
         );
     }
+
+    #[test]
+    fn the_set_releases_by_policy_restored_latches_need_a_reset_and_announces_only_changes() {
+        use crate::core::tests::{SAFETY_TOML, core_config};
+        // SAFETY_TOML: monitored_stop and camera/robot faults auto, pose manual.
+        let safety = core_config(SAFETY_TOML).safety;
+        let auto = Release::AfterClear(safety.resume_delay);
+        let mut set = Latches::default();
+        let separation = Evidence::Active(Cause::SeparationBelowStopDistance);
+        set.observe(LatchKind::Separation, separation, ms(0), &safety);
+        assert_eq!(set.release(LatchKind::Separation, &safety), auto);
+        assert_eq!(
+            set.announce(&safety),
+            None,
+            "an auto latch is not persisted"
+        );
+
+        // A fault latch's release is its current cause's class.
+        let stale = Evidence::Active(Cause::RobotStateStale);
+        set.observe(LatchKind::Fault, stale, ms(0), &safety);
+        assert_eq!(set.release(LatchKind::Fault, &safety), auto);
+        let not_effective = Evidence::Active(Cause::StopNotEffective);
+        set.observe(LatchKind::Fault, not_effective, ms(10), &safety);
+        assert_eq!(
+            set.release(LatchKind::Fault, &safety),
+            Release::OperatorReset
+        );
+        // ... and keeps that cause while a later one would release by itself.
+        assert_eq!(
+            set.fault_evidence(Some(Cause::RobotStateStale), &safety),
+            Evidence::Active(Cause::StopNotEffective)
+        );
+        let persisted = PersistedLatch {
+            kind: LatchKind::Fault,
+            cause: Cause::StopNotEffective,
+        };
+        assert_eq!(set.announce(&safety), Some(vec![persisted.clone()]));
+        assert_eq!(set.announce(&safety), None, "unchanged: announced once");
+
+        // Restored (even a kind whose policy is auto): only a reset releases it.
+        let mut restored = Latches::default();
+        let kept = PersistedLatch {
+            kind: LatchKind::Separation,
+            cause: Cause::SeparationBelowStopDistance,
+        };
+        restored.restore(vec![kept.clone()], true, ms(5));
+        assert_eq!(
+            restored.release(LatchKind::Separation, &safety),
+            Release::OperatorReset
+        );
+        assert_eq!(
+            restored.get(LatchKind::Fault).map(|l| l.cause.clone()),
+            Some(Cause::LatchStateLost)
+        );
+        restored.observe(LatchKind::Separation, Evidence::Clear, ms(60_000), &safety);
+        assert_eq!(
+            restored.get(LatchKind::Separation).map(|l| l.phase),
+            Some(LatchPhase::AwaitingReset)
+        );
+        restored.release_by_reset(LatchKind::Separation);
+        assert!(restored.get(LatchKind::Separation).is_none());
+        assert_eq!(
+            restored.manual(&safety).len(),
+            1,
+            "the lost-state fault stays"
+        );
+    }
 }

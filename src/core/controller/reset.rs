@@ -2,7 +2,7 @@
 //! the one decision of the core that releases latches on request. It reads every concern's
 //! evidence (raised hands, the separation, the fault condition, plausibility, the inputs'
 //! readiness, persons the tracker lost), so it is a part of `Controller` rather than a struct
-//! of its own: passing it the ten fields it reads would hide what it reads. The latches it
+//! of its own: passing it the dozen fields it reads would hide what it reads. The latches it
 //! releases and how each is released are `latch.rs`'s (`Latches`).
 //!
 //! Hazard: an unexpected restart (IEC 60204-1 §7.5). A reset is all or nothing: accepted only
