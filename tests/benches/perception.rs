@@ -1,8 +1,9 @@
 //! Criterion benchmark of the depth path (issue 5 target: a 512x424 frame from depth bytes to
 //! separation in <= 5 ms median on one core): frame decode, deprojection through the ray
 //! table, world transform, crop, background removal, voxel outlier guard, robot self-filter
-//! and separation. The frame is the simulated camera's render of `reach_over_table` (floor,
-//! table, a person reaching over it). After criterion, a 1000-run loop prints median and p99.
+//! and separation; and the free-space range image of the same frame (`clears_ghosts`). The
+//! frame is the simulated camera's render of `reach_over_table` (floor, table, a person
+//! reaching over it). After criterion, a 1000-run loop prints median and p99.
 //! Figures go to `docs/benchmarks.md`.
 
 use std::hint::black_box;
@@ -99,6 +100,13 @@ fn run(s: &Setup, cloud: &mut CameraCloud) -> Option<f64> {
         .map(|c| c.distance_m)
 }
 
+/// The free-space range image of the same frame (`[cameras.depth] clears_ghosts`), built in
+/// addition to the point cloud.
+fn range(s: &Setup, cloud: &mut CameraCloud) -> Option<usize> {
+    let (frame, _) = decode_depth_frame(&s.bytes, 8 << 20).ok()??;
+    cloud.range_image(&frame).map(|i| i.nearest_mm.len())
+}
+
 fn bench(c: &mut Criterion) {
     let s = setup();
     let mut bg = s.with_background.clone();
@@ -110,6 +118,11 @@ fn bench(c: &mut Criterion) {
     let mut crop = s.crop_only.clone();
     c.bench_function("depth_512x424_to_separation_crop_and_boxes", |b| {
         b.iter(|| run(black_box(&s), &mut crop))
+    });
+    let mut ranged = s.crop_only.clone();
+    assert_eq!(range(&s, &mut ranged), Some(32 * 26));
+    c.bench_function("depth_512x424_range_image", |b| {
+        b.iter(|| range(black_box(&s), &mut ranged))
     });
     // Median and p99 over 1000 single runs (criterion reports means and medians of batches).
     for (name, cloud) in [
@@ -133,6 +146,20 @@ fn bench(c: &mut Criterion) {
             d
         );
     }
+    let mut times: Vec<f64> = (0..1000)
+        .map(|_| {
+            let t = Instant::now();
+            black_box(range(&s, &mut ranged));
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    let _ = writeln!(
+        std::io::stdout().lock(),
+        "depth_512x424_range_image: median {:.3} ms, p99 {:.3} ms",
+        times[500],
+        times[990],
+    );
 }
 
 criterion_group!(benches, bench);

@@ -702,6 +702,10 @@ async fn a_background_calibration_file_removes_the_empty_cell() {
         }
     };
     assert!(cloud.points.len() > 50, "{} points", cloud.points.len());
+    assert!(
+        cloud.free_space.is_none(),
+        "a camera not clearing ghosts sends no range image"
+    );
     for p in &cloud.points {
         // Nothing of the floor (it fills the whole view) survives; the person at (0, -2.5)
         // does, down to the feet.
@@ -710,6 +714,64 @@ async fn a_background_calibration_file_removes_the_empty_cell() {
     sim.stop().await;
     h.cancel.cancel();
     let _ = std::fs::remove_file(path);
+}
+
+/// `[cameras.depth] clears_ghosts`: the simulated Kinect's depth frames reach the core with
+/// their range image, in which the person blocks the region where they stand and the floor
+/// blocks nothing (the core's ghost rule, `core::free_space`, reads it).
+#[tokio::test]
+async fn a_camera_that_clears_ghosts_sends_the_range_image_of_its_depth() {
+    use cellguard::core::free_space::sees_ball_free;
+    use cellguard::perception::range_image::{ONLY_FLOOR, UNKNOWN};
+    use cellguard::tasks::sensors::config::{CameraDepthRaw, PointCloudRaw};
+    let scenario = Scenario::builtin("hand_raise").unwrap();
+    let sensors = SensorsConfigRaw {
+        pointcloud: Some(PointCloudRaw {
+            crop_min_m: Some([-3.0, -3.0, 0.05]),
+            crop_max_m: Some([3.0, 3.0, 2.5]),
+            voxel_m: Some(0.03),
+            min_neighbors: Some(8),
+            self_filter_margin_m: Some(0.05),
+            ..Default::default()
+        }),
+        ..Default::default()
+    };
+    let mut cam0 = camera("cam0", "kinect_v2_25");
+    cam0.depth = Some(CameraDepthRaw {
+        clears_ghosts: Some(true),
+        ..Default::default()
+    });
+    let mut h = start(sensors, vec![cam0]).await;
+    let sim = SimCamera::start(SimCameraOptions {
+        scenario,
+        connect: h.skeleton,
+        depth: Some(h.depth),
+        camera_id: None,
+        token: None,
+    })
+    .unwrap();
+    let cloud = loop {
+        if let (_, Input::PointCloud(pc)) = h.next_input().await {
+            break pc;
+        }
+    };
+    let img = cloud.free_space.expect("a range image");
+    assert_eq!((img.cols, img.rows), (32, 26));
+    assert!(
+        img.nearest_mm.contains(&ONLY_FLOOR),
+        "the floor blocks nothing"
+    );
+    assert!(
+        img.nearest_mm
+            .iter()
+            .any(|&n| n != ONLY_FLOOR && n != UNKNOWN)
+    );
+    // The person stands at (0, -2.5): a region there is not free. A ball between the camera
+    // and the person, whose rays go on to the floor, is.
+    assert!(!sees_ball_free(&img, [0.0, -2.5, 1.0], 0.3));
+    assert!(sees_ball_free(&img, [1.25, -0.5, 0.6], 0.2));
+    sim.stop().await;
+    h.cancel.cancel();
 }
 
 #[tokio::test]
