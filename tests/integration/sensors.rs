@@ -1110,3 +1110,136 @@ async fn the_clock_offset_gauge_follows_the_capture_stamps() {
     );
     cancel.cancel();
 }
+
+/// Ghost rule (c) over real sockets, the simulated Kinect's skeleton and depth streams through
+/// the sensors task into the core's ghost rules: the tracker loses the person at 1 s (the sim
+/// camera's `lose_people`). Where the depth still shows them, their ghost stays; where they
+/// are gone from the depth as well (they vanish out of view 0.1 s after the loss: a phantom),
+/// the first depth frame that sees their region free drops it. The camera looks steeply down
+/// from (0, 1, 4) m at the person at (0, -1.5): every ray through the region goes on to the
+/// floor (which blocks nothing) within the sim's 8 m range.
+#[tokio::test]
+async fn the_sim_kinects_depth_drops_a_vanished_persons_ghost_and_keeps_a_present_ones() {
+    for vanishes in [true, false] {
+        let (made, dropped, depth_frames) = lose_a_person(vanishes).await;
+        assert_eq!(made, 1, "vanishes {vanishes}: one ghost");
+        // The present person's ghost had its chances: two seconds of depth frames.
+        let least = if vanishes { 1 } else { 10 };
+        assert!(
+            depth_frames >= least,
+            "vanishes {vanishes}: {depth_frames} depth frames"
+        );
+        assert_eq!(
+            dropped,
+            u64::from(vanishes),
+            "vanishes {vanishes}: seen free"
+        );
+    }
+}
+
+/// Runs the chain for 3 s of scenario time (or until the ghost is seen free); returns ghosts
+/// made, ghosts seen free, and depth frames with a range image after the loss. Nothing here
+/// depends on how fast frames come: the region is free on every frame after the vanishing
+/// while it fits the view (its reach passes 1 m only 0.6 s after the loss).
+async fn lose_a_person(vanishes: bool) -> (u64, u64, usize) {
+    use cellguard::core::config::Persistence;
+    use cellguard::core::free_space::on_free_space;
+    use cellguard::core::ghosts::Ghosts;
+    use cellguard::geometry::{HumanModel, body_capsules};
+    use cellguard::tasks::sensors::config::{CameraDepthRaw, PointCloudRaw};
+    // Looking along (0, -2.5, -3.1): intrinsic XYZ Euler (180 - atan(2.5 / 3.1), 0, 180) deg.
+    let alpha = 180.0 - (2.5f64 / 3.1).atan().to_degrees();
+    let waypoints = if vanishes {
+        "[{ x_m = 0.0, y_m = -1.5, t_s = 0.0 }, { x_m = 0.0, y_m = -1.5, t_s = 1.05 }, \
+         { x_m = 0.0, y_m = -9.0, t_s = 1.1 }]"
+    } else {
+        "[{ x_m = 0.0, y_m = -1.5, t_s = 0.0 }]"
+    };
+    let text = format!(
+        r#"
+name = "lost_below"
+description = "test"
+duration_s = 60.0
+loop = false
+
+[[cameras]]
+id = "cam0"
+rate_hz = 30
+joint_set = "kinect_v2_25"
+pose = {{ x_m = 0.0, y_m = 1.0, z_m = 4.0, alpha_deg = {alpha}, beta_deg = 0.0, gamma_deg = 180.0 }}
+events = [{{ kind = "lose_people", from_s = 1.0, to_s = 60.0 }}]
+
+[[people]]
+id = 1
+height_m = 1.75
+waypoints = {waypoints}
+"#
+    );
+    let scenario = Scenario::from_toml_str(&text, "lost_below").unwrap();
+    let sensors = SensorsConfigRaw {
+        pointcloud: Some(PointCloudRaw {
+            crop_min_m: Some([-3.0, -3.0, 0.05]),
+            crop_max_m: Some([3.0, 3.0, 2.5]),
+            voxel_m: Some(0.03),
+            min_neighbors: Some(8),
+            self_filter_margin_m: Some(0.05),
+            ..Default::default()
+        }),
+        ..Default::default()
+    };
+    let mut cam0 = camera("cam0", "kinect_v2_25");
+    cam0.pose = Some(PoseRaw {
+        x_m: Some(0.0),
+        y_m: Some(1.0),
+        z_m: Some(4.0),
+        alpha_deg: Some(alpha),
+        beta_deg: Some(0.0),
+        gamma_deg: Some(180.0),
+        quaternion_wxyz: None,
+    });
+    cam0.depth = Some(CameraDepthRaw {
+        clears_ghosts: Some(true),
+        ..Default::default()
+    });
+    let mut h = start(sensors, vec![cam0]).await;
+    let sim = SimCamera::start(SimCameraOptions {
+        scenario,
+        connect: h.skeleton,
+        depth: Some(h.depth),
+        camera_id: None,
+        token: None,
+    })
+    .unwrap();
+    let persistence = Persistence {
+        human_speed_mps: 1.6,
+        exit_areas: Vec::new(),
+    };
+    let human = HumanModel::example();
+    let mut ghosts = Ghosts::default();
+    let mut depth_frames = 0;
+    let start_at = tokio::time::Instant::now();
+    while start_at.elapsed() < Duration::from_millis(3000) && ghosts.counts.seen_free == 0 {
+        match h.next_input().await {
+            (_, Input::Camera(obs)) => {
+                let caps: Vec<_> = obs
+                    .bodies
+                    .iter()
+                    .map(|b| body_capsules(&human, obs.joint_set, b))
+                    .collect();
+                ghosts.on_frame(&obs.camera_id, obs.t_capture, &caps, &persistence);
+            }
+            (_, Input::PointCloud(pc)) => {
+                if let Some(img) = &pc.free_space
+                    && ghosts.counts.made > 0
+                {
+                    depth_frames += 1;
+                    on_free_space(&mut ghosts, img, pc.t_capture, &persistence);
+                }
+            }
+            _ => {}
+        }
+    }
+    sim.stop().await;
+    h.cancel.cancel();
+    (ghosts.counts.made, ghosts.counts.seen_free, depth_frames)
+}
