@@ -609,6 +609,18 @@ fn validate_camera(
         },
     };
     let depth_raw = raw.depth.clone().unwrap_or_default();
+    // Hazard: a ghost dropped on a depth frame older than its time stamp says. The rule
+    // compares the frame's capture time with the time the person was last seen; with
+    // `unsynchronized` both are receive times, and a depth stream lagging behind the skeleton
+    // stream would show the region as it was before they walked into it.
+    let clears_ghosts = depth_raw.clears_ghosts.unwrap_or(false);
+    if clears_ghosts && clock == CaptureClock::Unsynchronized {
+        problem(
+            problems,
+            format!("{key}.depth.clears_ghosts"),
+            "needs clock = \"synchronized\": the rule compares capture times".into(),
+        );
+    }
     let centre = match depth_raw.pixel_centre.as_deref() {
         None | Some("half") => PixelCentre::HalfPixel,
         Some("integer") => PixelCentre::Integer,
@@ -648,7 +660,7 @@ fn validate_camera(
         depth: CameraDepth {
             background,
             centre,
-            clears_ghosts: depth_raw.clears_ghosts.unwrap_or(false),
+            clears_ghosts,
         },
         id: id?,
         spec: SkeletonSpec {
@@ -1007,6 +1019,36 @@ mod tests {
                 "cameras[0].depth.background_tolerance_mm"
             ]
         );
+    }
+
+    #[test]
+    fn a_camera_clears_ghosts_only_when_asked_and_with_a_synchronised_clock() {
+        let text = |extra: &str| {
+            format!(
+                r#"
+            [[cameras]]
+            id = "cam0"
+            joint_set = "kinect_v2_25"
+            timeout_ms = 200
+            pose = {{ x_m = 0.0, y_m = 0.0, z_m = 2.0, quaternion_wxyz = [1.0, 0.0, 0.0, 0.0] }}
+            {extra}
+            "#
+            )
+        };
+        let (cams, problems) = parse_cameras(&text(""));
+        assert!(problems.is_empty(), "{problems:?}");
+        let cam = &cams.unwrap()[0];
+        assert!(!cam.depth.clears_ghosts && !cam.requirement().clears_ghosts);
+        let (cams, problems) = parse_cameras(&text("depth = { clears_ghosts = true }"));
+        assert!(problems.is_empty(), "{problems:?}");
+        let cam = &cams.unwrap()[0];
+        assert!(cam.depth.clears_ghosts && cam.requirement().clears_ghosts);
+        let (cams, problems) = parse_cameras(&text(
+            "clock = \"unsynchronized\"\ndepth = { clears_ghosts = true }",
+        ));
+        assert!(cams.is_none());
+        let paths: Vec<_> = problems.iter().map(|p| p.key_path.as_str()).collect();
+        assert_eq!(paths, ["cameras[0].depth.clears_ghosts"]);
     }
 
     #[test]
