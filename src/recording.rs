@@ -96,12 +96,17 @@ impl RecordedEvent {
         }
     }
 
+    /// Its weight against the point cap: its points, and a range image's cells at six to a
+    /// point (2 bytes each against a point's 12).
     fn points(&self) -> usize {
         match self {
             RecordedEvent::Input {
                 input: Input::PointCloud(pc),
                 ..
-            } => pc.points.len(),
+            } => {
+                let cells = pc.free_space.as_ref().map_or(0, |f| f.nearest_mm.len());
+                pc.points.len() + cells.div_ceil(6)
+            }
             _ => 0,
         }
     }
@@ -601,6 +606,30 @@ mod tests {
         r.push(Time::from_millis(61), &cloud);
         // 120 points > 100: everything up to and including the first cloud is dropped.
         assert_eq!(r.len(), 1);
+        // A range image weighs its cells at six to a point: 600 cells, 100 points.
+        let Input::PointCloud(mut pc) = cloud else {
+            unreachable!("a cloud")
+        };
+        pc.points.clear();
+        pc.free_space = Some(Box::new(
+            crate::perception::range_image::RangeImage::filled(
+                &crate::perception::extrinsics::Extrinsics::identity(),
+                &crate::protocol::sensor::Intrinsics {
+                    fx: 1.0,
+                    fy: 1.0,
+                    cx: 0.0,
+                    cy: 0.0,
+                },
+                30,
+                20,
+                1000,
+            ),
+        ));
+        let mut r = Recorder::new(Duration::from_secs(3600), "").with_limits(10, 100);
+        r.push(Time::from_millis(70), &Input::PointCloud(pc.clone()));
+        assert_eq!(r.len(), 1);
+        r.push(Time::from_millis(71), &Input::PointCloud(pc));
+        assert_eq!(r.len(), 1, "200 points' weight > 100");
     }
 
     #[test]
