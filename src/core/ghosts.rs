@@ -180,15 +180,16 @@ impl Ghosts {
             .collect();
         // Claims first: a body the tracker (re)acquired within a ghost's reach accounts for
         // it. Each body claims at most one ghost, the nearest.
+        // (The reach test goes first: it is a few flops, the `known` lookup a set search with
+        // a string key, and both are pure filters, so the order does not change the claim.)
         for s in &now {
-            let key = (camera.to_owned(), s.id);
             let claim = self
                 .ghosts
                 .iter()
                 .enumerate()
-                .filter(|(_, g)| !g.known.contains(&key))
                 .map(|(i, g)| (i, dist(g.centroid, s.centroid), g))
                 .filter(|(_, d, g)| *d <= g.reach_m(t, cfg.human_speed_mps) + REASSOCIATION_SLACK_M)
+                .filter(|(_, _, g)| !g.known.contains(&(camera.to_owned(), s.id)))
                 .min_by(|a, b| a.1.total_cmp(&b.1))
                 .map(|(i, _, _)| i);
             if let Some(i) = claim {
