@@ -57,15 +57,26 @@ pub struct Evaluation {
     pub arm: ArmMotion,
     /// ISO law: the pairs evaluated exactly.
     pub pairs: Vec<LinkPair>,
+    /// ISO law: the commanded fraction `protective_m` and `protective_margin_m` are for.
+    protective_at: Option<f64>,
 }
 
 impl Evaluation {
-    /// Recomputes the exported S_p and margin for the speed actually commanded this cycle.
+    /// Recomputes the exported S_p and margin for the speed actually commanded this cycle
+    /// (with the law this evaluation was made with). A fraction equal to the one they were
+    /// computed for keeps them: they are a function of it, the arm and the pairs only.
     pub fn refresh_protective(&mut self, law: &Law, commanded: f64) {
         let Law::Iso15066(iso) = law else { return };
+        if self
+            .protective_at
+            .is_some_and(|f| f.to_bits() == commanded.to_bits())
+        {
+            return;
+        }
         let (sp, margin) = protective(iso, &self.arm, &self.pairs, commanded);
         self.protective_m = sp;
         self.protective_margin_m = margin;
+        self.protective_at = Some(commanded);
     }
 }
 
@@ -251,6 +262,7 @@ pub fn evaluate(
                     protective_margin_m: None,
                     arm: ArmMotion::default(),
                     pairs: Vec::new(),
+                    protective_at: None,
                 };
             };
             let raw = law::zones_fraction_hysteresis(z, d, slowed, cfg.resume_hysteresis_m);
@@ -265,6 +277,7 @@ pub fn evaluate(
                 protective_margin_m: None,
                 arm: ArmMotion::default(),
                 pairs: Vec::new(),
+                protective_at: None,
             }
         }
         Law::Iso15066(iso) => iso_evaluation(
@@ -587,6 +600,7 @@ fn iso_evaluation(
         protective_margin_m,
         arm: inputs.arm,
         pairs,
+        protective_at: Some(commanded),
     }
 }
 
