@@ -191,7 +191,14 @@ pub fn evaluate(
     };
     // Hazard: one camera occluded while another sees the person. The minimum over every fresh
     // camera and every body is the only safe fusion.
-    let best = fusion::scan(now, cameras, caps);
+    // Every fresh body, then every ghost, and each one's (body, link) lower bounds: computed
+    // once for the scan, the ghosts' nearest pair and the ISO search, which all prune by them.
+    let mut bodies = fresh_bodies(now, cameras);
+    let tracked = bodies.len();
+    bodies.extend(ghosts.iter().map(|g| (&g.capsules, g.bound.as_ref())));
+    let lbs = fusion::lower_bounds(caps, &bodies);
+    let split = (tracked * caps.links.len()).min(lbs.len());
+    let best = fusion::scan(now, cameras, caps, &lbs[..split]);
     if let Some(hit) = best
         && let Some(c) = fusion::resolve(now, cameras, caps, &hit)
     {
@@ -207,11 +214,8 @@ pub fn evaluate(
     }
     // Hazard: a person the tracker lost is still there. A ghost counts like a person.
     if !ghosts.is_empty() {
-        let bodies: Vec<(&BodyCapsules, Option<&fusion::Bound>)> = ghosts
-            .iter()
-            .map(|g| (&g.capsules, g.bound.as_ref()))
-            .collect();
-        if let Some((gi, c)) = fusion::nearest(caps, &bodies) {
+        let ghost_bodies = bodies.get(tracked..).unwrap_or(&[]);
+        if let Some((gi, c)) = fusion::nearest(caps, ghost_bodies, &lbs[split..]) {
             consider(ClosestPair {
                 camera: ghosts[gi].camera_id.clone(),
                 link: c.link.as_str().to_string(),
@@ -283,7 +287,7 @@ pub fn evaluate(
         Law::Iso15066(iso) => iso_evaluation(
             now,
             cameras,
-            ghosts,
+            (&bodies, &lbs),
             robot,
             cloud_margin_m,
             status,
@@ -412,14 +416,15 @@ pub struct IsoInputs<'a> {
 /// capsule moves faster than its faster end (the velocity field of a rigid link is affine), so
 /// a pair whose separation is at least S_p at the current best fraction with that end speed
 /// cannot lower the best fraction and is skipped; bodies are skipped by their bounding capsule
-/// the same way. (`props::iso_pruned_search_equals_brute_force` checks it.)
+/// the same way (`lbs` is [`fusion::lower_bounds`] of `skeletons`; a missing entry prunes
+/// nothing). (`props::iso_pruned_search_equals_brute_force` checks it.)
 ///
 /// `start` is where the best fraction starts (1, or an upper bound of the answer known from
 /// another search: the search with the hysteresis margin starts from the one without it, since
 /// less separation never allows more); the result is the same, only fewer pairs are visited.
 pub fn iso_search(
     inputs: &IsoInputs<'_>,
-    skeletons: &[(&BodyCapsules, Option<&fusion::Bound>)],
+    (skeletons, lbs): (&[(&BodyCapsules, Option<&fusion::Bound>)], &[f64]),
     clouds: &[Vec<[f64; 3]>],
     margin_m: f64,
     start: f64,
@@ -477,10 +482,9 @@ pub fn iso_search(
                 *thr = threshold(t_s_best, best);
             }
         };
-        for (body, bound) in skeletons {
-            if let Some(b) = bound
-                && fusion::lower_bound(link, b) >= thr
-            {
+        for (bi, (body, bound)) in skeletons.iter().enumerate() {
+            let lb = lbs.get(bi * caps.links.len() + li).copied();
+            if bound.is_some() && lb.is_some_and(|lb| lb >= thr) {
                 continue;
             }
             for part in &body.parts {
@@ -537,7 +541,7 @@ fn fresh_bodies(
 fn iso_evaluation(
     now: Time,
     cameras: &[CameraTrack],
-    ghosts: &[GhostBody],
+    (bodies, lbs): (&[(&BodyCapsules, Option<&fusion::Bound>)], &[f64]),
     robot: &(RobotCapsules, Vec<LinkVelocity>),
     cloud_margin_m: Option<f64>,
     status: &RobotStatus,
@@ -554,10 +558,8 @@ fn iso_evaluation(
         robot,
         to_full: 1.0 / effective_slider(status),
     };
-    let mut bodies = fresh_bodies(now, cameras);
-    bodies.extend(ghosts.iter().map(|g| (&g.capsules, g.bound.as_ref())));
     let clouds = filtered_clouds(now, cameras, &robot.0, cloud_margin_m);
-    let search = iso_search(&inputs, &bodies, &clouds, 0.0, 1.0);
+    let search = iso_search(&inputs, (bodies, lbs), &clouds, 0.0, 1.0);
     // Hazard: a floor speed that is still too fast. When the law allows less than the floor
     // the robot must stop, not creep at the floor.
     let stop = search.allowed.is_none_or(|f| f < floor);
@@ -565,7 +567,14 @@ fn iso_evaluation(
     let with_margin = (!stop)
         .then(|| {
             let start = search.allowed.unwrap_or(1.0);
-            iso_search(&inputs, &bodies, &clouds, cfg.resume_hysteresis_m, start).allowed
+            iso_search(
+                &inputs,
+                (bodies, lbs),
+                &clouds,
+                cfg.resume_hysteresis_m,
+                start,
+            )
+            .allowed
         })
         .flatten();
     let clear = with_margin.is_some_and(|f| f >= floor);
@@ -705,7 +714,8 @@ mod tests {
             .zip(&bounds)
             .map(|(b, o)| (b, o.as_ref()))
             .collect();
-        iso_search(inputs, &refs, clouds, margin, 1.0).allowed
+        let lbs = fusion::lower_bounds(&inputs.robot.0, &refs);
+        iso_search(inputs, (&refs, &lbs), clouds, margin, 1.0).allowed
     }
 
     /// Ghosts as the controller makes them: `lost` bodies seen at 0 ms, gone at 0 ms, held
@@ -764,6 +774,11 @@ mod tests {
             let pruned = search(&inputs, &bodies, &clouds, margin);
             let exact = brute_force(&inputs, &bodies, &clouds, margin);
             prop_assert_eq!(pruned, exact);
+            // Without the (body, link) lower bounds nothing is pruned by body: the same.
+            let refs: Vec<(&BodyCapsules, Option<&fusion::Bound>)> =
+                bodies.iter().map(|b| (b, None)).collect();
+            let unbounded = iso_search(&inputs, (&refs, &[]), &clouds, margin, 1.0).allowed;
+            prop_assert_eq!(unbounded, exact);
         }
 
         /// The controller's two searches (without and with the hysteresis margin, the second
@@ -800,9 +815,11 @@ mod tests {
             refs.extend(ghosts.iter().map(|g| (&g.capsules, g.bound.as_ref())));
             let mut all = tracked.clone();
             all.extend(ghosts.iter().map(|g| g.capsules.clone()));
-            let first = iso_search(&inputs, &refs, &[], 0.0, 1.0).allowed;
+            let lbs = fusion::lower_bounds(&robot.0, &refs);
+            let first = iso_search(&inputs, (&refs, &lbs), &[], 0.0, 1.0).allowed;
             prop_assert_eq!(first, brute_force(&inputs, &all, &[], 0.0));
-            let second = iso_search(&inputs, &refs, &[], margin, first.unwrap_or(1.0)).allowed;
+            let second =
+                iso_search(&inputs, (&refs, &lbs), &[], margin, first.unwrap_or(1.0)).allowed;
             prop_assert_eq!(second, brute_force(&inputs, &all, &[], margin));
         }
 
@@ -821,7 +838,8 @@ mod tests {
             let refs: Vec<(&BodyCapsules, Option<&fusion::Bound>)> =
                 ghosts.iter().map(|g| (&g.capsules, g.bound.as_ref())).collect();
             let all: Vec<BodyCapsules> = ghosts.iter().map(|g| g.capsules.clone()).collect();
-            let pruned = fusion::nearest(&robot.0, &refs);
+            let lbs = fusion::lower_bounds(&robot.0, &refs);
+            let pruned = fusion::nearest(&robot.0, &refs, &lbs);
             let exact = geometry::min_separation(&robot.0, &all);
             prop_assert_eq!(pruned.as_ref().map(|(_, c)| c), exact.as_ref());
             if let Some((gi, c)) = pruned {

@@ -95,24 +95,45 @@ pub fn lower_bound(link: &LinkCapsule, b: &Bound) -> f64 {
     d2.sqrt() - link.radius - b.radius
 }
 
+/// [`lower_bound`] of every (body, link) pair, one row of `caps.links.len()` per body in
+/// `bodies`' order (`INFINITY` for a body without a bound, which has no parts). One evaluation
+/// computes them once for the fusion scan, the ghosts' nearest pair and the ISO search.
+pub fn lower_bounds(caps: &RobotCapsules, bodies: &[(&BodyCapsules, Option<&Bound>)]) -> Vec<f64> {
+    let mut lbs = Vec::with_capacity(bodies.len() * caps.links.len());
+    for (_, bound) in bodies {
+        match bound {
+            Some(b) => lbs.extend(caps.links.iter().map(|l| lower_bound(l, b))),
+            None => lbs.extend(caps.links.iter().map(|_| f64::INFINITY)),
+        }
+    }
+    lbs
+}
+
 /// Searches every fresh skeleton for the closest (link, body part) pair. The answer is the
 /// exhaustive minimum; among equal gaps, the first body in nearest-first order (by its bound;
 /// ties in camera and body order), then link, then part order, so the search is
-/// deterministic.
-pub fn scan(now: Time, cameras: &[CameraTrack], caps: &RobotCapsules) -> Option<Hit> {
+/// deterministic. `lbs` is [`lower_bounds`] of the fresh bodies in camera, then body order
+/// (every body of every fresh skeleton frame, bounded or not).
+pub fn scan(now: Time, cameras: &[CameraTrack], caps: &RobotCapsules, lbs: &[f64]) -> Option<Hit> {
     // Every (body, link) lower bound, once: the body's rank takes their minimum and the
     // best-first order takes them all (the same values `best_first` would compute).
-    let mut lbs: Vec<f64> = Vec::new();
+    let n = caps.links.len();
     let mut bodies: Vec<(f64, usize, usize, &BodyCapsules, &Bound, usize)> = Vec::new();
+    let mut fresh = 0;
     for (ci, cam) in cameras.iter().enumerate() {
         let Some(f) = cam.fresh_skeleton(now) else {
             continue;
         };
         for (bi, (body, bound)) in f.capsules.iter().zip(&f.bounds).enumerate() {
+            let row = fresh * n;
+            fresh += 1;
             if let Some(bound) = bound {
-                let row = lbs.len();
-                lbs.extend(caps.links.iter().map(|l| lower_bound(l, bound)));
-                let lb = lbs[row..].iter().copied().fold(f64::INFINITY, f64::min);
+                let lb = lbs
+                    .get(row..row + n)
+                    .unwrap_or(&[])
+                    .iter()
+                    .copied()
+                    .fold(f64::INFINITY, f64::min);
                 bodies.push((lb, ci, bi, body, bound, row));
             }
         }
@@ -249,10 +270,11 @@ const BOUND_SLACK_M: f64 = 1e-9;
 /// same pair, ties included: the first in body, part, link order). Bodies are visited
 /// nearest-first by their bound, and a (body, link) pair whose bound cannot beat the best gap
 /// so far is skipped: with ghosts (bodies that count like people) the exhaustive search was
-/// the core step's largest cost.
+/// the core step's largest cost. `lbs` is [`lower_bounds`] of `bodies`.
 pub fn nearest(
     caps: &RobotCapsules,
     bodies: &[(&BodyCapsules, Option<&Bound>)],
+    lbs: &[f64],
 ) -> Option<(usize, geometry::Closest)> {
     // A body without a bound has no parts, hence no pair.
     let (index, bounded): (Vec<usize>, Vec<(&BodyCapsules, &Bound)>) = bodies
@@ -261,10 +283,15 @@ pub fn nearest(
         .filter_map(|(i, (b, bound))| Some((i, (*b, (*bound)?))))
         .unzip();
     // `min_separation`'s tie order: body, part, link (in the caller's body order).
+    let n = caps.links.len();
     let (k, li, pi, _) = best_first(
         caps,
         &bounded,
-        |k, li| lower_bound(&caps.links[li], bounded[k].1),
+        |k, li| {
+            lbs.get(index[k] * n + li)
+                .copied()
+                .unwrap_or(f64::NEG_INFINITY)
+        },
         |k, li, pi| (index[k], pi, li),
     )?;
     let closest = geometry::closest_of_pair(caps, bounded[k].0, li, pi)?;
