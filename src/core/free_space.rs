@@ -316,7 +316,7 @@ mod tests {
             let t = Time::from_millis(1100 + dt_ms);
             // Unless every return fell outside the image or below the floor clip.
             let seen = points.iter().skip(k % points.len()).step_by(7).any(|p| {
-                p[2] >= crate::perception::range_image::FLOOR_CLIP_M
+                p[2] >= crate::perception::range_image::MAX_FLOOR_CLIP_M
                     && img.cell_of(img.to_camera(*p)).is_some()
             });
             if seen {
@@ -351,7 +351,7 @@ mod tests {
             let mut blocked = img.clone();
             let inside = pose.to_world(dir.map(|v| v * (dist - 0.5 * r)));
             blocked.add_return(inside);
-            if inside[2] >= crate::perception::range_image::FLOOR_CLIP_M {
+            if inside[2] >= crate::perception::range_image::MAX_FLOOR_CLIP_M {
                 proptest::prop_assert!(!sees_ball_free(&blocked, centre, r));
             }
         }

@@ -20,7 +20,7 @@ use crate::protocol::sensor::{DecodeError, DepthEncoding, DepthFrame, RejectReas
 
 use super::depth::{PixelCentre, RayTable};
 use super::extrinsics::Extrinsics;
-use super::range_image::RangeImage;
+use super::range_image::{RangeImage, floor_clip};
 
 /// An axis-aligned box in the world frame, metres.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -240,9 +240,13 @@ impl CameraCloud {
 
 impl CameraCloud {
     /// The frame's coarse range image (free-space evidence, `range_image.rs`), seen from this
-    /// camera's pose; `None` for point-list frames, frames without intrinsics and frames the
-    /// ray table cannot describe.
-    pub fn range_image(&mut self, frame: &DepthFrame<'_>) -> Option<RangeImage> {
+    /// camera's pose, its floor clip from the cell volume's bottom; `None` for point-list
+    /// frames, frames without intrinsics and frames the ray table cannot describe.
+    pub fn range_image(
+        &mut self,
+        settings: &CloudSettings,
+        frame: &DepthFrame<'_>,
+    ) -> Option<RangeImage> {
         let h = &frame.header;
         let k = h.intrinsics?;
         if !self
@@ -252,7 +256,8 @@ impl CameraCloud {
         {
             self.rays = Some(RayTable::with_centre(h.width, h.height, &k, self.centre));
         }
-        RangeImage::from_frame(self.rays.as_ref()?, frame, &self.extrinsics)
+        let clip = floor_clip(f64::from(settings.crop.min[2]));
+        RangeImage::from_frame(self.rays.as_ref()?, frame, &self.extrinsics, clip)
     }
 }
 

@@ -12,11 +12,17 @@
 //! - [`UNKNOWN`] (0) when any pixel of the cell has no return (0 = too near, too far, or an
 //!   absorbing surface such as dark clothes): that ray may have stopped anywhere;
 //! - otherwise the smallest depth along the optical axis (mm, rounded down) over the pixels
-//!   whose return is at least [`FLOOR_CLIP_M`] above the world floor (z = 0);
+//!   whose return is at or above the floor clip [`RangeImage::floor_clip_m`] (world z);
 //! - [`ONLY_FLOOR`] (`u16::MAX`) when every pixel of the cell returned from below the floor
 //!   clip. A floor return means that the ray crossed everything above the floor in front of it
 //!   unobstructed, and behind its return the ray is under the floor, so it blocks nothing. What
 //!   lies lower than the clip (a foot, something flat on the floor) is not seen.
+//!
+//! The floor clip is the bottom of the cell volume (`[sensors.pointcloud] crop_min_m` z, set
+//! just above the floor: the point cloud drops what is below it too), but never above
+//! [`MAX_FLOOR_CLIP_M`] ([`floor_clip`]): a crop that cuts higher must not hide a crouching
+//! person from this evidence. A crop bottom below the floor makes the floor block (no ghost
+//! is ever seen free: the safe direction).
 //!
 //! Cells are the image's whole 16-pixel tiles; the partial tiles at the right and bottom edges
 //! are left out, so every cell is covered by pixels. Coarse intrinsics map a camera-frame point
@@ -35,8 +41,16 @@ use super::extrinsics::Extrinsics;
 /// Pixels per cell side.
 pub const CELL_PX: u32 = 16;
 
-/// Returns lower than this above the world floor (z = 0) do not block (m).
-pub const FLOOR_CLIP_M: f64 = 0.10;
+/// The highest floor clip (world z, m): returns at least this high always block.
+pub const MAX_FLOOR_CLIP_M: f64 = 0.10;
+
+/// The floor clip for a cell volume whose bottom is at world z `crop_bottom_m`.
+pub fn floor_clip(crop_bottom_m: f64) -> f64 {
+    if crop_bottom_m.is_nan() {
+        return f64::NEG_INFINITY;
+    }
+    crop_bottom_m.min(MAX_FLOOR_CLIP_M)
+}
 
 /// A cell with a pixel that returned nothing.
 pub const UNKNOWN: u16 = 0;
@@ -63,19 +77,22 @@ pub struct RangeImage {
     pub cols: u32,
     /// Rows of cells.
     pub rows: u32,
+    /// Returns lower than this (world z, m) did not block ([`floor_clip`]).
+    pub floor_clip_m: f64,
     /// Per cell, row-major: [`UNKNOWN`], the nearest blocking depth (mm), or [`ONLY_FLOOR`].
     pub nearest_mm: Vec<u16>,
 }
 
 impl RangeImage {
     /// The range image of a `u16le_mm` or `f32le_mm` frame whose rays are `rays`, seen from
-    /// `pose`; `None` for other encodings or an image smaller than one cell. Missing payload
-    /// pixels are no return.
+    /// `pose`, with returns below world z `floor_clip_m` not blocking; `None` for other
+    /// encodings or an image smaller than one cell. Missing payload pixels are no return.
     pub fn from_depth(
         rays: &RayTable,
         encoding: DepthEncoding,
         payload: &[u8],
         pose: &Extrinsics,
+        floor_clip_m: f64,
     ) -> Option<RangeImage> {
         let (cols, rows) = (rays.width() / CELL_PX, rays.height() / CELL_PX);
         if cols == 0 || rows == 0 {
@@ -123,7 +140,7 @@ impl RangeImage {
                 let z = mm * 1e-3;
                 let c = [f64::from(ray[0]) * z, f64::from(ray[1]) * z, z];
                 let world_z = z_row[0] * c[0] + z_row[1] * c[1] + z_row[2] * c[2] + z_t;
-                if world_z < FLOOR_CLIP_M {
+                if world_z < floor_clip_m {
                     continue;
                 }
                 // Rounded down (never beyond the return), and never the floor marker.
@@ -155,6 +172,7 @@ impl RangeImage {
             cy: (k.cy + shift) / s,
             cols,
             rows,
+            floor_clip_m,
             nearest_mm: nearest,
         })
     }
@@ -164,13 +182,20 @@ impl RangeImage {
         rays: &RayTable,
         frame: &DepthFrame<'_>,
         pose: &Extrinsics,
+        floor_clip_m: f64,
     ) -> Option<RangeImage> {
-        Self::from_depth(rays, frame.header.encoding?, frame.payload, pose)
+        Self::from_depth(
+            rays,
+            frame.header.encoding?,
+            frame.payload,
+            pose,
+            floor_clip_m,
+        )
     }
 
     /// A range image of `cols` × `rows` cells with coarse intrinsics `k` (in cells), seen from
-    /// `pose`, every cell holding `value` (synthetic evidence for scenarios and tests; add
-    /// returns with [`RangeImage::add_return`]).
+    /// `pose`, every cell holding `value`, floor clip [`MAX_FLOOR_CLIP_M`] (synthetic evidence
+    /// for scenarios and tests; add returns with [`RangeImage::add_return`]).
     pub fn filled(pose: &Extrinsics, k: &Intrinsics, cols: u32, rows: u32, value: u16) -> Self {
         let m = pose.camera_to_world.to_homogeneous();
         RangeImage {
@@ -182,6 +207,7 @@ impl RangeImage {
             cy: k.cy,
             cols,
             rows,
+            floor_clip_m: MAX_FLOOR_CLIP_M,
             nearest_mm: vec![value; cols as usize * rows as usize],
         }
     }
@@ -190,7 +216,7 @@ impl RangeImage {
     /// becomes at most its depth (an unknown cell stays unknown; a point below the floor clip,
     /// behind the camera or outside the image changes nothing).
     pub fn add_return(&mut self, p: [f64; 3]) {
-        if p[2] < FLOOR_CLIP_M {
+        if p[2].is_nan() || p[2] < self.floor_clip_m {
             return;
         }
         let c = self.to_camera(p);
@@ -267,7 +293,7 @@ mod tests {
 
     fn build(payload: &[u8], centre: PixelCentre) -> RangeImage {
         let rays = RayTable::with_centre(512, 424, &K, centre);
-        RangeImage::from_depth(&rays, DepthEncoding::U16leMm, payload, &pose())
+        RangeImage::from_depth(&rays, DepthEncoding::U16leMm, payload, &pose(), 0.1)
             .unwrap_or_else(|| panic!("a range image"))
     }
 
@@ -300,8 +326,9 @@ mod tests {
         assert_eq!(img.at(100 / 16 + 1, 50 / 16), Some(3000));
         // A short payload: the missing pixels are no return.
         let rays = RayTable::new(512, 424, &K);
-        let short = RangeImage::from_depth(&rays, DepthEncoding::U16leMm, &[0xb8, 0x0b], &pose())
-            .unwrap_or_else(|| panic!("a range image"));
+        let short =
+            RangeImage::from_depth(&rays, DepthEncoding::U16leMm, &[0xb8, 0x0b], &pose(), 0.1)
+                .unwrap_or_else(|| panic!("a range image"));
         assert!(short.nearest_mm.iter().all(|&n| n == UNKNOWN));
     }
 
@@ -336,6 +363,30 @@ mod tests {
     }
 
     #[test]
+    fn the_floor_clip_is_the_crop_bottom_but_never_above_ten_centimetres() {
+        assert_eq!(floor_clip(0.05), 0.05);
+        assert_eq!(floor_clip(0.5), MAX_FLOOR_CLIP_M);
+        // A world frame on a pedestal: the floor is 0.8 m below z = 0.
+        assert_eq!(floor_clip(-0.75), -0.75);
+        assert_eq!(floor_clip(f64::NAN), f64::NEG_INFINITY);
+        // A crop bottom below the floor: the floor blocks.
+        let rays = RayTable::new(512, 424, &K);
+        let floor = |u: u32, v: u32| -> u16 {
+            let ray = rays.rays()[(v * 512 + u) as usize];
+            if ray[1] > 0.2 {
+                (1000.0 / ray[1]).floor() as u16
+            } else {
+                3000
+            }
+        };
+        let img =
+            RangeImage::from_depth(&rays, DepthEncoding::U16leMm, &image(floor), &pose(), -0.5)
+                .unwrap_or_else(|| panic!("a range image"));
+        let bottom = img.at(16, img.rows - 1).unwrap_or(ONLY_FLOOR);
+        assert!(bottom < ONLY_FLOOR && bottom > 1000, "{bottom}");
+    }
+
+    #[test]
     fn a_return_in_front_blocks_whatever_it_is() {
         // The background, a fixture or the robot: a near return is the cell's value whatever
         // the point cloud would make of it.
@@ -367,10 +418,13 @@ mod tests {
     #[test]
     fn point_lists_make_no_range_image() {
         let rays = RayTable::new(512, 424, &K);
-        assert!(RangeImage::from_depth(&rays, DepthEncoding::XyzF32leM, &[], &pose()).is_none());
+        assert!(
+            RangeImage::from_depth(&rays, DepthEncoding::XyzF32leM, &[], &pose(), 0.1).is_none()
+        );
         let tiny = RayTable::new(8, 8, &K);
         assert!(
-            RangeImage::from_depth(&tiny, DepthEncoding::U16leMm, &[0; 128], &pose()).is_none()
+            RangeImage::from_depth(&tiny, DepthEncoding::U16leMm, &[0; 128], &pose(), 0.1)
+                .is_none()
         );
     }
 }

@@ -104,7 +104,9 @@ fn run(s: &Setup, cloud: &mut CameraCloud) -> Option<f64> {
 /// addition to the point cloud.
 fn range(s: &Setup, cloud: &mut CameraCloud) -> Option<usize> {
     let (frame, _) = decode_depth_frame(&s.bytes, 8 << 20).ok()??;
-    cloud.range_image(&frame).map(|i| i.nearest_mm.len())
+    cloud
+        .range_image(&s.settings, &frame)
+        .map(|i| i.nearest_mm.len())
 }
 
 fn bench(c: &mut Criterion) {

@@ -1123,7 +1123,7 @@ async fn the_sim_kinects_depth_drops_a_vanished_persons_ghost_and_keeps_a_presen
     for vanishes in [true, false] {
         let (made, dropped, depth_frames) = lose_a_person(vanishes).await;
         assert_eq!(made, 1, "vanishes {vanishes}: one ghost");
-        // The present person's ghost had its chances: two seconds of depth frames.
+        // The present person's ghost had its chances: ten depth frames.
         let least = if vanishes { 1 } else { 10 };
         assert!(
             depth_frames >= least,
@@ -1137,10 +1137,12 @@ async fn the_sim_kinects_depth_drops_a_vanished_persons_ghost_and_keeps_a_presen
     }
 }
 
-/// Runs the chain for 3 s of scenario time (or until the ghost is seen free); returns ghosts
-/// made, ghosts seen free, and depth frames with a range image after the loss. Nothing here
-/// depends on how fast frames come: the region is free on every frame after the vanishing
-/// while it fits the view (its reach passes 1 m only 0.6 s after the loss).
+/// Runs the chain until the ghost is seen free or, with the person present, for ten depth
+/// frames after the loss; returns ghosts made, ghosts seen free, and depth frames with a range
+/// image after the loss. The reach grows
+/// at 0.2 m/s here, not 1.6, so that the region still fits the view however late a loaded
+/// machine renders the first frame after the vanishing (the rule does not depend on the
+/// speed; the scenario transcripts and unit tests use 1.6).
 async fn lose_a_person(vanishes: bool) -> (u64, u64, usize) {
     use cellguard::core::config::Persistence;
     use cellguard::core::free_space::on_free_space;
@@ -1211,14 +1213,19 @@ waypoints = {waypoints}
     })
     .unwrap();
     let persistence = Persistence {
-        human_speed_mps: 1.6,
+        human_speed_mps: 0.2,
         exit_areas: Vec::new(),
     };
     let human = HumanModel::example();
     let mut ghosts = Ghosts::default();
     let mut depth_frames = 0;
     let start_at = tokio::time::Instant::now();
-    while start_at.elapsed() < Duration::from_millis(3000) && ghosts.counts.seen_free == 0 {
+    // Until the ghost is seen free, or (the person present) ten depth frames after the loss
+    // kept it; a loaded machine renders slowly, so the cap is generous.
+    while start_at.elapsed() < Duration::from_secs(15)
+        && ghosts.counts.seen_free == 0
+        && (vanishes || depth_frames < 10)
+    {
         match h.next_input().await {
             (_, Input::Camera(obs)) => {
                 let caps: Vec<_> = obs

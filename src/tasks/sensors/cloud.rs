@@ -93,7 +93,7 @@ impl DepthProcessor for CloudProcessor {
     fn free_space(&self, camera: &CameraConfig, frame: &DepthFrame<'_>) -> Option<RangeImage> {
         let slot = self.slot(camera);
         let mut slot = slot.lock().unwrap_or_else(|p| p.into_inner());
-        slot.cloud.range_image(frame)
+        slot.cloud.range_image(&self.settings, frame)
     }
 }
 
