@@ -861,6 +861,9 @@ fn joint(body: &Body, i: usize, model: &HumanModel) -> Option<([f64; 3], bool)> 
     Some((j.position, low))
 }
 
+/// Joints [`body_capsules`] looks up once each: the largest joint set (`points`).
+const JOINT_TABLE: usize = crate::body::MAX_POINTS;
+
 /// The capsules of one body: bones whose two joints are present, head and hand spheres whose
 /// joint is present.
 pub fn body_capsules(model: &HumanModel, set: JointSet, body: &Body) -> BodyCapsules {
@@ -872,10 +875,21 @@ pub fn body_capsules(model: &HumanModel, set: JointSet, body: &Body) -> BodyCaps
     } else {
         (joint_names(set).len(), sphere_table)
     };
+    // Every joint looked up once (the bones share them): the same `joint` values, from a
+    // table on the stack; an index beyond it (none of the sets has one) asks `joint` itself.
+    let mut table = [None; JOINT_TABLE];
+    let n_table = body.joints.len().min(JOINT_TABLE);
+    for (i, slot) in table.iter_mut().enumerate().take(n_table) {
+        *slot = joint(body, i, model);
+    }
+    let joint = |i: usize| match table.get(i) {
+        Some(j) if i < n_table => *j,
+        _ => joint(body, i, model),
+    };
     let mut missing_joints = 0;
     let mut low_confidence_joints = 0;
     for i in 0..expected {
-        match joint(body, i, model) {
+        match joint(i) {
             None => missing_joints += 1,
             Some((_, true)) => low_confidence_joints += 1,
             Some((_, false)) => {}
@@ -890,9 +904,7 @@ pub fn body_capsules(model: &HumanModel, set: JointSet, body: &Body) -> BodyCaps
     };
     let mut parts = Vec::with_capacity(bone_table.len() + sphere_table.len());
     for bone in bone_table {
-        let (Some((a, la)), Some((b, lb))) =
-            (joint(body, bone.a, model), joint(body, bone.b, model))
-        else {
+        let (Some((a, la)), Some((b, lb))) = (joint(bone.a), joint(bone.b)) else {
             continue;
         };
         let low = la || lb;
@@ -906,7 +918,7 @@ pub fn body_capsules(model: &HumanModel, set: JointSet, body: &Body) -> BodyCaps
         });
     }
     for sphere in sphere_table {
-        let Some((c, low)) = joint(body, sphere.joint, model) else {
+        let Some((c, low)) = joint(sphere.joint) else {
             continue;
         };
         parts.push(BodyPart {
