@@ -461,6 +461,11 @@ pub fn iso_search(
                 separation_m: d,
                 v_full: v,
             });
+            // Once a pair demands a stop, `best` is 0 (or below) and no pair can change the
+            // outcome: a later one can only demand the stop again. The rest are only exported.
+            if stop {
+                return;
+            }
             // A pair that keeps S_p at the current best fraction cannot lower it (S_p is
             // non-decreasing in f, so its largest fraction is at least `best`): one S_p
             // instead of the bisection's thirty.
