@@ -193,7 +193,7 @@ pub fn evaluate(
     // camera and every body is the only safe fusion.
     // Every fresh body, then every ghost, and each one's (body, link) lower bounds: computed
     // once for the scan, the ghosts' nearest pair and the ISO search, which all prune by them.
-    let mut bodies = fresh_bodies(now, cameras);
+    let mut bodies = fresh_bodies(now, cameras, ghosts.len());
     let tracked = bodies.len();
     bodies.extend(ghosts.iter().map(|g| (&g.capsules, g.bound.as_ref())));
     let lbs = fusion::lower_bounds(caps, &bodies);
@@ -525,21 +525,22 @@ pub fn iso_search(
     }
 }
 
-/// The fresh skeleton bodies of every camera with their bounds.
+/// The fresh skeleton bodies of every camera with their bounds, with room for `extra` more.
 fn fresh_bodies(
     now: Time,
     cameras: &[CameraTrack],
+    extra: usize,
 ) -> Vec<(&BodyCapsules, Option<&fusion::Bound>)> {
-    cameras
-        .iter()
-        .filter_map(|c| c.fresh_skeleton(now))
-        .flat_map(|f| {
-            f.capsules
-                .iter()
-                .zip(&f.bounds)
-                .map(|(c, b)| (c, b.as_ref()))
-        })
-        .collect()
+    let frames = || cameras.iter().filter_map(|c| c.fresh_skeleton(now));
+    let n: usize = frames().map(|f| f.capsules.len().min(f.bounds.len())).sum();
+    let mut bodies = Vec::with_capacity(n + extra);
+    bodies.extend(frames().flat_map(|f| {
+        f.capsules
+            .iter()
+            .zip(&f.bounds)
+            .map(|(c, b)| (c, b.as_ref()))
+    }));
+    bodies
 }
 
 #[allow(clippy::too_many_arguments)]

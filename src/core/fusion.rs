@@ -118,7 +118,8 @@ pub fn scan(now: Time, cameras: &[CameraTrack], caps: &RobotCapsules, lbs: &[f64
     // Every (body, link) lower bound, once: the body's rank takes their minimum and the
     // best-first order takes them all (the same values `best_first` would compute).
     let n = caps.links.len();
-    let mut bodies: Vec<(f64, usize, usize, &BodyCapsules, &Bound, usize)> = Vec::new();
+    let mut bodies: Vec<(f64, usize, usize, &BodyCapsules, &Bound, usize)> =
+        Vec::with_capacity(lbs.len() / n.max(1));
     let mut fresh = 0;
     for (ci, cam) in cameras.iter().enumerate() {
         let Some(f) = cam.fresh_skeleton(now) else {
