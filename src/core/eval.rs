@@ -853,6 +853,75 @@ mod tests {
             }
         }
 
+        /// The fusion scan's hit, resolved, is exactly `min_separation` on the hit's link and
+        /// body (the part, the witness points, the distance), and its gap is the minimum over
+        /// every fresh body.
+        #[test]
+        fn resolved_scan_hit_equals_min_separation(
+            (q, qd) in joints(),
+            spots in prop::collection::vec(spot(), 1..6),
+            jitter in prop::collection::vec(prop::array::uniform3(-0.3f64..0.3), 25),
+        ) {
+            let (_, track) = robot_at(q, qd, 1.0);
+            let Some(robot) = track.capsules.as_ref() else {
+                return Ok(());
+            };
+            let bodies: Vec<crate::core::Body> = spots
+                .iter()
+                .enumerate()
+                .map(|(i, (x, y))| {
+                    let mut b = standing(i as u64 + 1, *x, *y, false);
+                    for (j, d) in b.joints.iter_mut().zip(&jitter) {
+                        if let Some(j) = j {
+                            for k in 0..3 {
+                                j.position[k] += d[k] * (1.0 + i as f64 * 0.3);
+                            }
+                        }
+                    }
+                    b
+                })
+                .collect();
+            let mut cam = CameraTrack::new(crate::core::CameraRequirement {
+                id: "cam0".into(),
+                required: true,
+                timeout: std::time::Duration::from_secs(1),
+                view: None,
+                clears_ghosts: false,
+            });
+            let now = Time::from_millis(1);
+            let _ = cam.offer_skeleton(
+                crate::core::CameraObservation {
+                    camera_id: "cam0".into(),
+                    epoch: 0,
+                    seq: 1,
+                    t_capture: now,
+                    joint_set: crate::core::JointSet::KinectV2_25,
+                    bodies,
+                },
+                now,
+                &HumanModel::example(),
+                5.0,
+            );
+            let cams = [cam];
+            let fresh = fresh_bodies(now, &cams, 0);
+            prop_assert_eq!(fresh.len(), spots.len());
+            let lbs = fusion::lower_bounds(&robot.0, &fresh);
+            let Some(hit) = fusion::scan(now, &cams, &robot.0, &lbs) else {
+                return Err(TestCaseError::fail("no hit"));
+            };
+            let frame = cams[0].fresh_skeleton(now).map(|f| &f.capsules);
+            let body = frame.and_then(|c| c.get(hit.body));
+            let single = RobotCapsules { links: vec![robot.0.links[hit.link]] };
+            let exact = body.and_then(|b| geometry::min_separation(&single, std::slice::from_ref(b)));
+            prop_assert!(exact.is_some());
+            prop_assert_eq!(fusion::resolve(now, &cams, &robot.0, &hit), exact.clone());
+            let all = frame.and_then(|c| geometry::min_separation(&robot.0, c));
+            prop_assert_eq!(
+                all.map(|c| c.distance_m),
+                exact.map(|c| c.distance_m)
+            );
+        }
+
         #[test]
         fn adding_a_body_never_raises_the_allowed_speed(
             (q, qd) in joints(),

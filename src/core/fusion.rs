@@ -247,7 +247,11 @@ pub fn axis_points(
     Some((hit.gap.max(0.0), cr, ch))
 }
 
-/// The exact closest pair (witness points, part name) of a hit.
+/// The exact closest pair (witness points, part name) of a [`scan`] hit: what
+/// `geometry::min_separation` returns for the hit's link and body. The scan visited every part
+/// of that (body, link) pair and kept the first part (in part order) with the least gap,
+/// computed as `min_separation` computes it, so that is the part `min_separation` picks; only
+/// its witness points are computed again, not every part's distance.
 pub fn resolve(
     now: Time,
     cameras: &[CameraTrack],
@@ -255,10 +259,7 @@ pub fn resolve(
     hit: &Hit,
 ) -> Option<geometry::Closest> {
     let f = cameras.get(hit.camera)?.fresh_skeleton(now)?;
-    let single = RobotCapsules {
-        links: vec![*caps.links.get(hit.link)?],
-    };
-    geometry::min_separation(&single, std::slice::from_ref(f.capsules.get(hit.body)?))
+    geometry::closest_of_pair(caps, f.capsules.get(hit.body)?, hit.link, hit.part)
 }
 
 /// Slack on the bound test of [`nearest`]: the lower bound and a pair's gap are computed with
