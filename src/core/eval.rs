@@ -873,8 +873,8 @@ mod tests {
                     let mut b = standing(i as u64 + 1, *x, *y, false);
                     for (j, d) in b.joints.iter_mut().zip(&jitter) {
                         if let Some(j) = j {
-                            for k in 0..3 {
-                                j.position[k] += d[k] * (1.0 + i as f64 * 0.3);
+                            for (p, dk) in j.position.iter_mut().zip(d) {
+                                *p += dk * (1.0 + i as f64 * 0.3);
                             }
                         }
                     }
