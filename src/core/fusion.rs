@@ -31,11 +31,14 @@ pub struct Bound {
 pub fn body_bound(b: &BodyCapsules) -> Option<Bound> {
     let first = b.parts.first()?;
     let (mut lo, mut hi) = (first.a, first.a);
+    // Selects, not `f64::min`/`max`: the parts' coordinates are finite (see `body_capsules`),
+    // and for those both give the same value (the running bound when equal), without `min`'s
+    // NaN handling.
     for p in &b.parts {
         for e in [p.a, p.b] {
             for k in 0..3 {
-                lo[k] = lo[k].min(e[k]);
-                hi[k] = hi[k].max(e[k]);
+                lo[k] = if e[k] < lo[k] { e[k] } else { lo[k] };
+                hi[k] = if e[k] > hi[k] { e[k] } else { hi[k] };
             }
         }
     }
@@ -298,4 +301,74 @@ pub fn nearest(
     )?;
     let closest = geometry::closest_of_pair(caps, bounded[k].0, li, pi)?;
     Some((index[k], closest))
+}
+
+#[cfg(test)]
+mod tests {
+    //! The bounding capsule against the straightforward `f64::min`/`max` construction.
+
+    use proptest::prelude::*;
+
+    use super::*;
+    use crate::geometry::{BodyPart, PartKind};
+
+    fn reference(b: &BodyCapsules) -> Option<([f64; 3], [f64; 3])> {
+        let first = b.parts.first()?;
+        let (mut lo, mut hi) = (first.a, first.a);
+        for p in &b.parts {
+            for e in [p.a, p.b] {
+                for k in 0..3 {
+                    lo[k] = lo[k].min(e[k]);
+                    hi[k] = hi[k].max(e[k]);
+                }
+            }
+        }
+        Some((lo, hi))
+    }
+
+    proptest! {
+        /// The box `body_bound` spans is `f64::min`/`max`'s over every end point, and every
+        /// end point lies within the bound's radius of its axis.
+        #[test]
+        fn body_bound_spans_the_min_max_box(
+            ends in prop::collection::vec(
+                (prop::array::uniform3(-3.0f64..3.0), prop::array::uniform3(-3.0f64..3.0)),
+                1..30,
+            ),
+        ) {
+            let body = BodyCapsules {
+                body_id: 1,
+                parts: ends
+                    .iter()
+                    .map(|(a, b)| BodyPart {
+                        name: "test",
+                        kind: PartKind::Arm,
+                        a: *a,
+                        b: *b,
+                        radius: 0.05,
+                        low_confidence: false,
+                    })
+                    .collect(),
+                missing_joints: 0,
+                low_confidence_joints: 0,
+            };
+            let Some(bound) = body_bound(&body) else {
+                return Err(TestCaseError::fail("no bound"));
+            };
+            let Some((lo, hi)) = reference(&body) else {
+                return Err(TestCaseError::fail("no box"));
+            };
+            for k in 0..3 {
+                let mid = 0.5 * (lo[k] + hi[k]);
+                prop_assert!(bound.a[k] == lo[k] || bound.a[k] == mid);
+                prop_assert!(bound.b[k] == hi[k] || bound.b[k] == mid);
+            }
+            for p in &body.parts {
+                for e in [p.a, p.b] {
+                    let (_, _, d2) = geometry::closest_points_segments(bound.a, bound.b, e, e);
+                    prop_assert!(d2.sqrt() + p.radius <= bound.radius + 1e-12);
+                }
+            }
+        }
+    }
 }
