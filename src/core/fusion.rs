@@ -164,16 +164,28 @@ pub fn scan(now: Time, cameras: &[CameraTrack], caps: &RobotCapsules, lbs: &[f64
     })
 }
 
-/// A (body, link) pair in the best-first order: `(lower bound, body, link)`. The heap pops the
-/// greatest, so the order is reversed: the least bound first, ties by body, then link.
-struct Ranked(f64, usize, usize);
+/// A (body, link) pair in the best-first order: `(lower bound, body, link)` and its sort key,
+/// the bound in [`f64::total_cmp`]'s order ([`total_order_key`]), then body, then link. The
+/// heap pops the greatest, so the order is reversed: the least bound first, ties by body, then
+/// link.
+struct Ranked(f64, usize, usize, (i64, usize, usize));
+
+impl Ranked {
+    fn new(lb: f64, body: usize, link: usize) -> Ranked {
+        Ranked(lb, body, link, (total_order_key(lb), body, link))
+    }
+}
+
+/// An integer that orders like [`f64::total_cmp`] (the same transform of the bits it makes
+/// for every comparison), so the heap compares integers.
+fn total_order_key(x: f64) -> i64 {
+    let bits = x.to_bits() as i64;
+    bits ^ ((((bits >> 63) as u64) >> 1) as i64)
+}
 
 impl Ord for Ranked {
     fn cmp(&self, other: &Self) -> Ordering {
-        other
-            .0
-            .total_cmp(&self.0)
-            .then((other.1, other.2).cmp(&(self.1, self.2)))
+        other.3.cmp(&self.3)
     }
 }
 
@@ -206,14 +218,14 @@ fn best_first<K: Ord>(
     let mut order: Vec<Ranked> = Vec::with_capacity(bodies.len() * caps.links.len());
     for bi in 0..bodies.len() {
         for li in 0..caps.links.len() {
-            order.push(Ranked(lb(bi, li), bi, li));
+            order.push(Ranked::new(lb(bi, li), bi, li));
         }
     }
     // A heap, not a sort: the search usually stops after a few pairs, and the keys are unique
     // (body, link), so it pops exactly the sorted order.
     let mut order = BinaryHeap::from(order);
     let mut best: Option<(f64, K, (usize, usize, usize))> = None;
-    while let Some(Ranked(lb, bi, li)) = order.pop() {
+    while let Some(Ranked(lb, bi, li, _)) = order.pop() {
         if best
             .as_ref()
             .is_some_and(|(g, _, _)| lb - BOUND_SLACK_M > *g)
@@ -327,6 +339,16 @@ mod tests {
     }
 
     proptest! {
+        /// The heap's integer key orders exactly like `f64::total_cmp` (negative values, both
+        /// zeros, infinities and NaNs included).
+        #[test]
+        fn total_order_key_orders_like_total_cmp(
+            a in prop_oneof![any::<f64>(), prop::sample::select(vec![0.0, -0.0, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, -f64::NAN])],
+            b in prop_oneof![any::<f64>(), prop::sample::select(vec![0.0, -0.0, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, -f64::NAN])],
+        ) {
+            prop_assert_eq!(total_order_key(a).cmp(&total_order_key(b)), a.total_cmp(&b));
+        }
+
         /// The box `body_bound` spans is `f64::min`/`max`'s over every end point, and every
         /// end point lies within the bound's radius of its axis.
         #[test]
