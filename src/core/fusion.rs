@@ -69,11 +69,15 @@ pub fn body_bound(b: &BodyCapsules) -> Option<Bound> {
         }
         d2
     };
+    // Selects again: the squared distances and radii are finite and never -0.
     let radius = b
         .parts
         .iter()
-        .map(|p| off_axis(p.a).max(off_axis(p.b)).sqrt() + p.radius)
-        .fold(0.0, f64::max);
+        .map(|p| {
+            let (da, db) = (off_axis(p.a), off_axis(p.b));
+            (if db > da { db } else { da }).sqrt() + p.radius
+        })
+        .fold(0.0, |m, r| if r > m { r } else { m });
     Some(Bound { a, b: bb, radius })
 }
 
