@@ -107,6 +107,11 @@ pub struct CameraStatus {
     pub fps: f64,
     /// Frames rejected since start.
     pub rejects_total: u64,
+    /// Accepted frames a newer one of the same camera replaced before the controller took
+    /// them (latest wins): each is a decision not made on that frame. Growing means the
+    /// controller falls behind its cameras.
+    #[serde(default)]
+    pub superseded_total: u64,
 }
 
 /// The robot link and the latest state sample (nulls before the first sample).
@@ -376,6 +381,7 @@ impl StatusBuilder {
                             bodies: c.bodies,
                             fps: counted.and_then(|s| s.fps).unwrap_or(0.0),
                             rejects_total: counted.map_or(0, |s| s.rejects_total),
+                            superseded_total: counted.map_or(0, |s| s.superseded_total),
                         }
                     })
                     .collect()

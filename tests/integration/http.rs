@@ -34,6 +34,7 @@ fn camera(id: &str, fresh: bool) -> CameraStatus {
         bodies: 1,
         fps: 30.0,
         rejects_total: 0,
+        superseded_total: 0,
     }
 }
 
@@ -229,6 +230,7 @@ async fn status_carries_the_spec_fields() {
         "bodies",
         "fps",
         "rejects_total",
+        "superseded_total",
     ] {
         assert!(
             json["cameras"][0].get(key).is_some(),
