@@ -3,7 +3,7 @@
 depth cameras at 30 Hz (skeleton and depth), the simulated robot at 500 Hz over RTDE (its own
 process), 20 SSE clients on /api/events and one /metrics scrape a second.
 
-    python3 tests/load/load.py --bin target/release/cellguard [--secs 600]
+    python3 tests/load/load.py --bin target/release/cellguard [--secs 600] [--walk]
 
 Reports, from the daemon's own /metrics at the end: the decision latency p50/p99 (from the
 histogram buckets, so an upper bound at bucket resolution), frames accepted and rejected per
@@ -51,7 +51,7 @@ def toml_dump(d, prefix=""):
     return "\n".join(out)
 
 
-def scenario(ids):
+def scenario(ids, near):
     cams = "\n".join(f'[[cameras]]\nid = "{i}"\nrate_hz = 30\njoint_set = "kinect_v2_25"\n'
                      f"pose = {toml_value(POSE)}\n" for i in ids)
     return f'''name = "load"
@@ -62,7 +62,7 @@ loop = true
 {cams}
 [[people]]
 id = 1
-waypoints = [{{ x_m = -0.5, y_m = -3.2, t_s = 0.0 }}, {{ x_m = 0.5, y_m = -3.2, t_s = 10.0 }}, {{ x_m = -0.5, y_m = -3.2, t_s = 20.0 }}]
+waypoints = [{{ x_m = -0.5, y_m = -3.2, t_s = 0.0 }}, {{ x_m = 0.5, y_m = {near}, t_s = 10.0 }}, {{ x_m = -0.5, y_m = -3.2, t_s = 20.0 }}]
 '''
 
 
@@ -106,6 +106,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--bin", default=os.path.join(ROOT, "target", "release", "cellguard"))
     ap.add_argument("--secs", type=int, default=600)
+    ap.add_argument("--walk", action="store_true", help="people walk in to 1.2 m and out again")
     args = ap.parse_args()
     w = tempfile.mkdtemp(prefix="cellguard-load-")
     skel = [f"cam{i}" for i in range(8)]
@@ -123,8 +124,12 @@ def main():
     cfg["recording"] = {"enabled": False}
     cfg["safety"]["robot_state_timeout_ms"] = 400
     open(os.path.join(w, "cellguard.toml"), "w").write(toml_dump(cfg) + "\n")
-    open(os.path.join(w, "skel.toml"), "w").write(scenario(skel))
-    open(os.path.join(w, "depth.toml"), "w").write(scenario(depth))
+    # --walk: the person comes to 1.2 m of the base and back every 20 s (normal, reduced_speed,
+    # the speed ramps), so most seconds hold new robot commands and the decision latency is
+    # timed many times; without it they stay at 3.2 m (the state stays normal).
+    near = -1.2 if args.walk else -3.2
+    open(os.path.join(w, "skel.toml"), "w").write(scenario(skel, near))
+    open(os.path.join(w, "depth.toml"), "w").write(scenario(depth, near))
     log = lambda n: open(os.path.join(w, f"{n}.log"), "ab")
     b = os.path.abspath(args.bin)
     procs = []
