@@ -194,6 +194,7 @@ def main():
                   flush=True)
         cpu1, dcpu1 = cpu_times(), proc_cpu(daemon.pid)
         metrics = get("/metrics", timeout=5)
+        status = json.loads(get("/api/status", timeout=5))
     finally:
         stop.set()
         for p in procs:
@@ -228,6 +229,9 @@ def main():
               f"last {warm[-1]} (growth {warm[-1] - warm[0]} KiB)")
     print(f"SSE bytes per client: min {min(sse_bytes)}, max {max(sse_bytes)}; scrapes ok "
           f"{scrapes[0]}, failed {scrapes[1]}; state samples {states}")
+    # Accepted frames a newer one replaced before the controller took them: decisions not made.
+    superseded = sum(c.get("superseded_total", 0) for c in status.get("cameras", []))
+    print(f"frames superseded before the controller took them (decisions not made): {superseded}")
     print(f"logs in {w}")
 
 
