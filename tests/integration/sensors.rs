@@ -48,6 +48,23 @@ struct Harness {
     cancel: CancellationToken,
 }
 
+/// Sensors with the depth pipeline on: the cell volume the sim Kinect scenes fit in, 3 cm
+/// voxels with the outlier guard, the robot self-filter at 5 cm.
+fn pointcloud_sensors() -> SensorsConfigRaw {
+    use cellguard::tasks::sensors::config::PointCloudRaw;
+    SensorsConfigRaw {
+        pointcloud: Some(PointCloudRaw {
+            crop_min_m: Some([-3.0, -3.0, 0.05]),
+            crop_max_m: Some([3.0, 3.0, 2.5]),
+            voxel_m: Some(0.03),
+            min_neighbors: Some(8),
+            self_filter_margin_m: Some(0.05),
+            ..Default::default()
+        }),
+        ..Default::default()
+    }
+}
+
 async fn start(sensors: SensorsConfigRaw, cameras: Vec<CameraConfigRaw>) -> Harness {
     let mut problems = Vec::new();
     let sensors_raw = SensorsConfigRaw {
@@ -438,18 +455,7 @@ async fn rejects_oversized_depth_frame_and_closes() {
 
 #[tokio::test]
 async fn sim_camera_depth_becomes_a_point_cloud_of_the_person() {
-    use cellguard::tasks::sensors::config::PointCloudRaw;
-    let sensors = SensorsConfigRaw {
-        pointcloud: Some(PointCloudRaw {
-            crop_min_m: Some([-3.0, -3.0, 0.05]),
-            crop_max_m: Some([3.0, 3.0, 2.5]),
-            voxel_m: Some(0.03),
-            min_neighbors: Some(8),
-            self_filter_margin_m: Some(0.05),
-            ..Default::default()
-        }),
-        ..Default::default()
-    };
+    let sensors = pointcloud_sensors();
     let mut h = start(sensors, vec![camera("cam0", "kinect_v2_25")]).await;
     let sim = SimCamera::start(SimCameraOptions {
         scenario: Scenario::builtin("hand_raise").unwrap(),
@@ -723,19 +729,9 @@ async fn a_background_calibration_file_removes_the_empty_cell() {
 async fn a_camera_that_clears_ghosts_sends_the_range_image_of_its_depth() {
     use cellguard::core::free_space::sees_ball_free;
     use cellguard::perception::range_image::{ONLY_FLOOR, UNKNOWN};
-    use cellguard::tasks::sensors::config::{CameraDepthRaw, PointCloudRaw};
+    use cellguard::tasks::sensors::config::CameraDepthRaw;
     let scenario = Scenario::builtin("hand_raise").unwrap();
-    let sensors = SensorsConfigRaw {
-        pointcloud: Some(PointCloudRaw {
-            crop_min_m: Some([-3.0, -3.0, 0.05]),
-            crop_max_m: Some([3.0, 3.0, 2.5]),
-            voxel_m: Some(0.03),
-            min_neighbors: Some(8),
-            self_filter_margin_m: Some(0.05),
-            ..Default::default()
-        }),
-        ..Default::default()
-    };
+    let sensors = pointcloud_sensors();
     let mut cam0 = camera("cam0", "kinect_v2_25");
     cam0.depth = Some(CameraDepthRaw {
         clears_ghosts: Some(true),
@@ -1148,7 +1144,7 @@ async fn lose_a_person(vanishes: bool) -> (u64, u64, usize) {
     use cellguard::core::free_space::on_free_space;
     use cellguard::core::ghosts::Ghosts;
     use cellguard::geometry::{HumanModel, body_capsules};
-    use cellguard::tasks::sensors::config::{CameraDepthRaw, PointCloudRaw};
+    use cellguard::tasks::sensors::config::CameraDepthRaw;
     // Looking along (0, -2.5, -3.1): intrinsic XYZ Euler (180 - atan(2.5 / 3.1), 0, 180) deg.
     let alpha = 180.0 - (2.5f64 / 3.1).atan().to_degrees();
     let waypoints = if vanishes {
@@ -1178,17 +1174,7 @@ waypoints = {waypoints}
 "#
     );
     let scenario = Scenario::from_toml_str(&text, "lost_below").unwrap();
-    let sensors = SensorsConfigRaw {
-        pointcloud: Some(PointCloudRaw {
-            crop_min_m: Some([-3.0, -3.0, 0.05]),
-            crop_max_m: Some([3.0, 3.0, 2.5]),
-            voxel_m: Some(0.03),
-            min_neighbors: Some(8),
-            self_filter_margin_m: Some(0.05),
-            ..Default::default()
-        }),
-        ..Default::default()
-    };
+    let sensors = pointcloud_sensors();
     let mut cam0 = camera("cam0", "kinect_v2_25");
     cam0.pose = Some(PoseRaw {
         x_m: Some(0.0),
