@@ -169,12 +169,34 @@ pub fn seconds_in(
 ) -> Option<Duration> {
     let ok = value.is_finite() && value >= min && value <= max;
     let message = format!("{value} is outside [{min}, {max}] seconds");
-    check(ok, key_path, &message, problems).then_some(Duration::from_secs_f64(value))
+    // Lazily: `from_secs_f64` panics on a negative or non-finite value, so it must only see a
+    // value that passed the check (`then_some` would build it first; found by fuzz_config).
+    check(ok, key_path, &message, problems).then(|| Duration::from_secs_f64(value))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_negative_or_non_finite_seconds_value_is_a_problem_not_a_panic() {
+        for v in [
+            -1.0,
+            -0.0001,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            1e300,
+        ] {
+            let mut problems = Vec::new();
+            assert_eq!(
+                seconds_in(v, 0.0, 3600.0, "a.b_s", &mut problems),
+                None,
+                "{v}"
+            );
+            assert_eq!(problems.len(), 1, "{v}: {problems:?}");
+        }
+    }
 
     #[test]
     fn validators_report_the_key_path_and_the_range() {
