@@ -10,6 +10,7 @@
 #                                            first; new inputs kept in target/fuzz/work/TARGET,
 #                                            final stats printed
 #   tests/fuzz/fuzz.sh minimize TARGET       merges work/TARGET into a minimised corpus/TARGET
+#                                            (named inputs, seed-* and regression-*, are kept)
 #
 # Findings (crash-*, oom-*, timeout-*, leak-*) are written to target/fuzz/artifacts/TARGET/;
 # any of them makes the command fail. Limits: a run fails on an input taking over 10 s
@@ -97,11 +98,18 @@ case "$cmd" in
     mkdir -p "$out/work/$t"
     rm -rf "$out/min/$t" && mkdir -p "$out/min/$t"
     fuzz "$t" -merge=1 "$out/min/$t" "$(corpus "$t")" "$out/work/$t"
+    # Named inputs (seed-*, regression-*) stay under their names whatever the merge thinks of
+    # them: a regression input must keep running in the replay even once other inputs cover
+    # its edges. The merge may also have kept one under its content hash; that copy goes.
+    find "$(corpus "$t")" -type f -name '*-*' | while read -r f; do
+      cp "$f" "$out/min/$t/"
+      rm -f "$out/min/$t/$(sha1sum "$f" | cut -d' ' -f1)"
+    done
     rm -rf "$here/corpus/$t" && mv "$out/min/$t" "$here/corpus/$t"
     echo "corpus/$t: $(find "$here/corpus/$t" -type f | wc -l) inputs"
     ;;
   *)
-    sed -n '2,15p' "$0"
+    sed -n '2,16p' "$0"
     exit 2
     ;;
 esac
