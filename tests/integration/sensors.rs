@@ -51,10 +51,16 @@ struct Harness {
 /// Sensors with the depth pipeline on: the cell volume the sim Kinect scenes fit in, 3 cm
 /// voxels with the outlier guard, the robot self-filter at 5 cm.
 fn pointcloud_sensors() -> SensorsConfigRaw {
+    // The crop starts 5 cm above the floor, so the floor never reaches the voxel grid.
+    pointcloud_sensors_cropped_from(0.05)
+}
+
+/// [`pointcloud_sensors`] with the crop's lower bound at `floor_z_m`.
+fn pointcloud_sensors_cropped_from(floor_z_m: f64) -> SensorsConfigRaw {
     use cellguard::tasks::sensors::config::PointCloudRaw;
     SensorsConfigRaw {
         pointcloud: Some(PointCloudRaw {
-            crop_min_m: Some([-3.0, -3.0, 0.05]),
+            crop_min_m: Some([-3.0, -3.0, floor_z_m]),
             crop_max_m: Some([3.0, 3.0, 2.5]),
             voxel_m: Some(0.03),
             min_neighbors: Some(8),
@@ -648,7 +654,7 @@ async fn a_flood_of_bad_input_does_not_starve_the_good_stream() {
 async fn a_background_calibration_file_removes_the_empty_cell() {
     use cellguard::protocol::sensor::{DepthEncoding, DepthHeader, encode_depth_frame};
     use cellguard::sim::camera::render::DepthRenderer;
-    use cellguard::tasks::sensors::config::{CameraDepthRaw, PointCloudRaw};
+    use cellguard::tasks::sensors::config::CameraDepthRaw;
     // Calibration: two frames of the scenario's empty cell (floor only), as a depth-port capture.
     let scenario = Scenario::builtin("hand_raise").unwrap();
     let cam = &scenario.cameras[0];
@@ -674,18 +680,8 @@ async fn a_background_calibration_file_removes_the_empty_cell() {
     let path = std::env::temp_dir().join(format!("cellguard-bg-{}.frames", std::process::id()));
     std::fs::write(&path, &file).unwrap();
 
-    let sensors = SensorsConfigRaw {
-        pointcloud: Some(PointCloudRaw {
-            // The crop keeps the floor: only the background calibration may remove it.
-            crop_min_m: Some([-3.0, -3.0, -0.5]),
-            crop_max_m: Some([3.0, 3.0, 2.5]),
-            voxel_m: Some(0.03),
-            min_neighbors: Some(8),
-            self_filter_margin_m: Some(0.05),
-            ..Default::default()
-        }),
-        ..Default::default()
-    };
+    // The crop keeps the floor: only the background calibration may remove it.
+    let sensors = pointcloud_sensors_cropped_from(-0.5);
     let mut cam0 = camera("cam0", "kinect_v2_25");
     cam0.depth = Some(CameraDepthRaw {
         background_file: Some(path.clone()),
