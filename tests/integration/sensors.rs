@@ -55,12 +55,12 @@ fn pointcloud_sensors() -> SensorsConfigRaw {
     pointcloud_sensors_cropped_from(0.05)
 }
 
-/// [`pointcloud_sensors`] with the crop's lower bound at `floor_z_m`.
-fn pointcloud_sensors_cropped_from(floor_z_m: f64) -> SensorsConfigRaw {
+/// [`pointcloud_sensors`] with the crop's lower bound at `crop_min_z_m`.
+fn pointcloud_sensors_cropped_from(crop_min_z_m: f64) -> SensorsConfigRaw {
     use cellguard::tasks::sensors::config::PointCloudRaw;
     SensorsConfigRaw {
         pointcloud: Some(PointCloudRaw {
-            crop_min_m: Some([-3.0, -3.0, floor_z_m]),
+            crop_min_m: Some([-3.0, -3.0, crop_min_z_m]),
             crop_max_m: Some([3.0, 3.0, 2.5]),
             voxel_m: Some(0.03),
             min_neighbors: Some(8),
